@@ -16,6 +16,7 @@ from viper_sim.errors import ViperError
 # Each module defines register(subparsers); add yours here.
 COMMAND_MODULES = [
     "viper_sim.maps.cli_maps",
+    "viper_sim.learning.cli_train",
 ]
 
 

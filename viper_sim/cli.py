@@ -16,7 +16,13 @@ from viper_sim.errors import ViperError
 # Each module defines register(subparsers); add yours here.
 COMMAND_MODULES = [
     "viper_sim.maps.cli_maps",
+    "viper_sim.estimation.cli_odometry",
+    "viper_sim.sim.cli_scene",
+    "viper_sim.control.cli_tune",
     "viper_sim.learning.cli_train",
+    "viper_sim.evaluation.cli_eval",
+    "viper_sim.viz.cli_render",
+    "viper_sim.demo",
 ]
 
 

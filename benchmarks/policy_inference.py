@@ -1,0 +1,79 @@
+"""Median time of one team decision of the learned policy on the CPU.
+
+A team of 4 explores a generated 100 m map (the project's own dungeon generator) with
+the greedy planner until the known graph holds about 300 nodes; then the policy
+planner decides for all 4 agents (one padded batch of 4 graphs) many times.
+
+    python benchmarks/policy_inference.py [--policy policies/NAME] [--threads 1] [--runs 50]
+
+Without --policy it uses the shipped policy in policies/ when there is exactly one,
+else a randomly initialised network of configs/train/cpu_small.yaml's size.
+Last line: ``policy_team_decision_n4: X ms``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from viper_sim.maps.dungeon import generate_dungeon  # noqa: E402
+from viper_sim.planners.base import BeliefView, make_planner  # noqa: E402
+from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig  # noqa: E402
+from viper_sim.planners.policy_planner import PolicyPlanner  # noqa: E402
+from viper_sim.pursuit import World, WorldConfig  # noqa: E402
+
+
+def observations_with_about(n_nodes: int, seed: int = 0):
+    occ = generate_dungeon(seed)
+    world = World(occ, WorldConfig(n_agents=4), seed=seed)
+    obs = world.reset(seed=seed)
+    greedy = make_planner("greedy")
+    greedy.reset(seed)
+    while len(obs[0].node_ids) < n_nodes and not world.done:
+        obs = world.step(greedy.plan(obs, BeliefView(world))).observations
+    return obs
+
+
+def default_policy() -> PolicyPlanner:
+    shipped = sorted(p for p in (REPO / "policies").glob("*/policy.pt"))
+    if len(shipped) == 1:
+        return PolicyPlanner(shipped[0])
+    import yaml
+
+    net_cfg = yaml.safe_load((REPO / "configs/train/cpu_small.yaml").read_text())["network"]
+    return PolicyPlanner(policy=PolicyNet(PolicyNetConfig.from_dict(net_cfg)))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--policy", default=None)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (the 2 cores here are shared: 1 is steadier)")
+    ap.add_argument("--runs", type=int, default=50)
+    ap.add_argument("--nodes", type=int, default=300)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    planner = PolicyPlanner(args.policy) if args.policy else default_policy()
+    obs = observations_with_about(args.nodes)
+    for _ in range(5):
+        planner.plan(obs)
+    times = []
+    for _ in range(args.runs):
+        t0 = time.perf_counter()
+        planner.plan(obs)
+        times.append((time.perf_counter() - t0) * 1000.0)
+    cfg = planner.policy.cfg
+    print(f"graph nodes: {len(obs[0].node_ids)}, agents: {len(obs)}, network d={cfg.embed_dim} layers={cfg.n_layers} heads={cfg.n_heads} ff={cfg.ff_dim}, torch threads {args.threads}")
+    print(f"min {min(times):.2f} ms, p90 {sorted(times)[int(0.9 * len(times))]:.2f} ms over {args.runs} runs")
+    print(f"policy_team_decision_n4: {statistics.median(times):.1f} ms")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,188 @@
+"""The training loop on the real 2D world (tiny generated maps): files, exact resume after
+a kill, Ray workers, config errors."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from viper_sim.cli import main as cli_main
+from viper_sim.errors import CheckpointError, ConfigError
+from viper_sim.learning.checkpoint import load_training_checkpoint
+from viper_sim.learning.config import load_train_config
+from viper_sim.learning.rollout import EpisodeSpec, RolloutPool
+from viper_sim.learning.trainer import Trainer
+from viper_sim.planners.base import make_planner
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def tiny_config(tmp_path: Path, run: str, **over) -> Path:
+    cfg = {
+        "name": "tiny",
+        "seed": 3,
+        "run_dir": str(tmp_path / run),
+        "torch_threads": 1,
+        "network": {"embed_dim": 16, "n_layers": 1, "n_heads": 2, "ff_dim": 32},
+        "critic_network": {"embed_dim": 16, "n_layers": 1, "n_heads": 2, "ff_dim": 32},
+        "world": {"max_steps": 5},
+        "curriculum": [{"until_episode": 1000, "maps": "generated", "tiles": [8], "n_agents": [2, 3]}],
+        "imitation": {"expert": "greedy", "episodes": 2, "batch_size": 8, "updates_per_round": 2, "dataset_size": 100},
+        "sac": {"episodes": 4, "batch_size": 8, "replay_size": 200, "learning_starts": 10, "updates_per_round": 2, "lr_actor": 1e-3, "lr_critic": 1e-3, "lr_alpha": 1e-3},
+        "rollout": {"num_workers": 0, "episodes_per_round": 1},
+        "validation": {"every_rounds": 3, "maps": ["generated:5:8"], "n_agents": [2]},
+        "checkpoint": {"every_seconds": 1000, "every_rounds": 1},
+        "logging": {"tensorboard": True},
+    }
+    for k, v in over.items():
+        cfg[k] = dict(cfg[k], **v) if isinstance(v, dict) else v
+    path = tmp_path / f"{run}.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def _learner_tensors(trainer: Trainer) -> dict:
+    st = trainer.learner.state_dict()
+    out = {f"policy.{k}": v for k, v in st["policy"].items()}
+    out.update({f"critics.{k}": v for k, v in st["critics"].items()})
+    out.update({f"target.{k}": v for k, v in st["target_critics"].items()})
+    out["log_alpha"] = st["log_alpha"]
+    return out
+
+
+def test_training_run_writes_checkpoint_policies_logs(tmp_path):
+    cfg = load_train_config(tiny_config(tmp_path, "a"))
+    trainer = Trainer(cfg)
+    trainer.run()
+    run = Path(cfg["run_dir"])
+    names = {p.name for p in run.iterdir()}
+    assert {"checkpoint.pt", "checkpoint.prev.pt", "policy_latest.pt", "policy_best.pt", "progress.log", "config.yaml", "tb"} <= names
+    assert any(p.name.startswith("events.out.tfevents") for p in (run / "tb").iterdir())
+    rows = (run / "progress.log").read_text().splitlines()
+    assert len(rows) == 6 == trainer.rounds_done
+    assert trainer.episodes_done == 6 and len(trainer.validations) == 2
+    phases = [h["phase"] for h in trainer.history]
+    assert phases == ["imitation"] * 2 + ["sac"] * 4
+    assert "loss/bc" in trainer.history[0] and "loss/critic" in trainer.history[-1]
+    assert len(trainer.dataset) > 0 and len(trainer.replay) > 0
+    # the shipped-policy file is small and runs as a planner
+    assert (run / "policy_latest.pt").stat().st_size < 200_000
+    planner = make_planner(f"policy:{run / 'policy_best.pt'}")
+    assert planner.meta["episodes"] > 0
+    with pytest.raises(CheckpointError, match="--resume"):
+        Trainer(cfg)  # a second fresh run never overwrites a checkpoint
+
+
+def test_kill_at_any_moment_then_resume_gives_identical_next_update(tmp_path):
+    # A long run in a subprocess, checkpointing every round; SIGKILL it mid-run.
+    cfg_path = tiny_config(tmp_path, "killed", sac={"episodes": 400})
+    ckpt = tmp_path / "killed" / "checkpoint.pt"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.Popen([sys.executable, "-m", "viper_sim", "train", "--config", str(cfg_path)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if ckpt.exists() and load_training_checkpoint(ckpt)["rounds_done"] >= 3:
+                break
+            assert proc.poll() is None, proc.stderr.read().decode()
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    # Nothing saved is lost: the checkpoint on disk is whole.
+    saved = load_training_checkpoint(ckpt)
+    k = saved["rounds_done"]
+    assert k >= 3
+
+    resumed = Trainer(load_train_config(cfg_path), resume=True)
+    assert resumed.rounds_done == k
+    resumed.run(max_rounds=1)
+
+    reference = Trainer(load_train_config(tiny_config(tmp_path, "reference", sac={"episodes": 400})))
+    reference.run(max_rounds=k + 1)
+    assert reference.rounds_done == resumed.rounds_done == k + 1
+    a, b = _learner_tensors(resumed), _learner_tensors(reference)
+    assert a.keys() == b.keys()
+    for name in a:
+        assert torch.equal(a[name], b[name]), name
+    strip = lambda h: {key: v for key, v in h.items() if "seconds" not in key}  # noqa: E731
+    assert strip(resumed.history[-1]) == strip(reference.history[-1])
+    assert resumed.history[-1]["phase"] == "sac" and "loss/critic" in resumed.history[-1]
+    assert resumed.rng.bit_generator.state == reference.rng.bit_generator.state
+
+
+def test_ray_workers_play_the_same_episodes_as_in_process(tmp_path):
+    cfg = load_train_config(tiny_config(tmp_path, "ray"))
+    trainer = Trainer(cfg)
+    specs = [trainer.episode_spec(e) for e in range(3)]
+    weights = trainer.learner.policy.state_dict()
+    local = RolloutPool(0, trainer.policy_cfg.to_dict(), cfg["world"], None).run(weights, specs)
+    pool = RolloutPool(2, trainer.policy_cfg.to_dict(), cfg["world"], None)
+    try:
+        remote = pool.run(weights, specs)
+    finally:
+        pool.close()
+        import ray
+
+        ray.shutdown()
+    assert [r["stats"]["episode"] for r in remote] == [0, 1, 2]
+    for x, y in zip(local, remote):
+        drop = lambda s: {k: v for k, v in s.items() if k != "seconds"}  # noqa: E731
+        assert drop(x["stats"]) == drop(y["stats"])
+        assert [t["action"] for t in x["transitions"]] == [t["action"] for t in y["transitions"]]
+        assert all(np.array_equal(t1["obs_features"], t2["obs_features"]) for t1, t2 in zip(x["transitions"], y["transitions"]))
+
+
+def test_dagger_episode_labels_every_state_with_the_expert(tmp_path):
+    cfg = load_train_config(tiny_config(tmp_path, "dagger"))
+    trainer = Trainer(cfg)
+    pool = RolloutPool(0, trainer.policy_cfg.to_dict(), cfg["world"], None)
+    spec = EpisodeSpec(episode=0, map_spec="generated:11:8", n_agents=3, seed=5, beta=1.0, expert="greedy", privileged=True)
+    res = pool.run(trainer.learner.policy.state_dict(), [spec])[0]
+    trs = res["transitions"]
+    assert len(trs) == 3 * res["stats"]["steps"]
+    assert all(t["expert_action"] == t["action"] for t in trs)  # beta 1: the expert drove
+    for t in trs:
+        assert t["obs_neighbors"][t["obs_current"], t["action"]] >= 0
+        # the action's direction exists in the ground-truth graph too
+        assert t["priv_neighbors"][t["priv_current"], t["action"]] >= 0
+        assert len(t["priv_others_current"]) == 2
+
+
+def test_config_errors_are_one_clear_sentence(tmp_path):
+    with pytest.raises(ConfigError, match="held-out"):
+        load_train_config(tiny_config(tmp_path, "bad1", validation={"maps": ["viper:3950"]}))
+    p = tmp_path / "bad2.yaml"
+    p.write_text("sac: {learning_rate: 1}\n")
+    with pytest.raises(ConfigError, match="unknown setting 'learning_rate'"):
+        load_train_config(p)
+    p.write_text("curriculum: [{maps: viper, ids: [3800, 4000]}]\nmaps: {viper_dir: /tmp}\n")
+    with pytest.raises(ConfigError, match="1..3900"):
+        load_train_config(p)
+
+
+def test_cli_train_and_export_onnx(tmp_path, capsys):
+    cfg_path = tiny_config(tmp_path, "cli", imitation={"episodes": 1}, sac={"episodes": 1}, validation={"every_rounds": 0})
+    assert cli_main(["train", "--config", str(cfg_path)]) == 0
+    assert cli_main(["train", "--config", str(cfg_path)]) == 2  # would overwrite: refused, one line
+    assert "--resume" in capsys.readouterr().err
+    out = tmp_path / "p.onnx"
+    assert cli_main(["export-onnx", str(tmp_path / "cli" / "policy_latest.pt"), str(out)]) == 0
+    assert out.stat().st_size > 1000

@@ -1,0 +1,161 @@
+"""The graph-attention policy network: shapes, masks, gather == dense, padding, planner."""
+
+import numpy as np
+import pytest
+import torch
+
+from policy_synthetic import FakeObservation, lattice_graph
+from viper_sim.errors import CheckpointError, ConfigError
+from viper_sim.planners.policy_net import (
+    MASKED_LOGIT,
+    PolicyNet,
+    PolicyNetConfig,
+    collate_observations,
+    compact_neighbors,
+    count_parameters,
+    pad_graphs,
+)
+from viper_sim.planners.policy_planner import PolicyPlanner, load_policy_file, save_policy_file
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    # The machine's 2 cores are shared: one thread avoids OpenMP spin contention (10x faster here).
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+SMALL = PolicyNetConfig(embed_dim=32, n_layers=3, n_heads=4, ff_dim=64)
+
+
+def _batch(graphs, currents):
+    obs = [FakeObservation(f, nb, c) for (f, nb, _), c in zip(graphs, currents)]
+    return collate_observations(obs), obs
+
+
+def test_paper_size_network_has_about_1_45_million_parameters():
+    n = count_parameters(PolicyNet(PolicyNetConfig()))
+    assert 1.35e6 < n < 1.55e6, n
+
+
+def test_bad_network_config_is_one_clear_error():
+    with pytest.raises(ConfigError, match="divisible"):
+        PolicyNetConfig(embed_dim=30, n_heads=4)
+    with pytest.raises(ConfigError, match="unknown field"):
+        PolicyNetConfig.from_dict({"embed_dim": 32, "layers": 3})
+
+
+def test_padding_slots_get_zero_probability_and_k_neighbours_give_k_actions():
+    torch.manual_seed(0)
+    net = PolicyNet(SMALL).eval()
+    graphs = [lattice_graph(5, 6, seed=s, block=0.3, keep=0.5) for s in range(4)]
+    # Pick, per graph, the node with the fewest and with the most edges.
+    currents = []
+    for f, nb, _ in graphs:
+        deg = (nb >= 0).sum(1)
+        currents += [int(deg.argmin()), int(deg.argmax())]
+    graphs = [g for g in graphs for _ in range(2)]
+    batch, obs = _batch(graphs, currents)
+    with torch.no_grad():
+        logits = net(batch["features"], batch["neighbors"], batch["node_mask"], batch["current"])
+        probs = net.probs(batch).numpy()
+    assert logits.shape == (8, 25) and probs.shape == (8, 25)
+    np.testing.assert_allclose(probs.sum(1), 1.0, atol=1e-6)
+    for i, o in enumerate(obs):
+        k = int(o.action_mask.sum())
+        assert (probs[i] > 0).sum() == k  # exactly the node's neighbours are actions
+        assert np.all(probs[i][~o.action_mask] == 0.0)  # padding: exactly zero, not tiny
+        assert np.all(logits[i].numpy()[~o.action_mask] == MASKED_LOGIT)
+    degrees = sorted({int(o.action_mask.sum()) for o in obs})
+    assert len(degrees) > 2  # the test really covers nodes of different degree
+
+
+def test_gather_attention_equals_dense_masked_attention():
+    torch.manual_seed(1)
+    net = PolicyNet(SMALL).eval()
+    graphs = [lattice_graph(6, 7, seed=10), lattice_graph(3, 4, seed=11), lattice_graph(5, 5, seed=12, keep=0.4)]
+    batch, _ = _batch(graphs, [3, 1, 7])
+    args = (batch["features"], batch["neighbors"], batch["node_mask"], batch["current"])
+    with torch.no_grad():
+        enc_g = net.encoder(*args[:3], form="gather")
+        enc_d = net.encoder(*args[:3], form="dense")
+        out_g, out_d = net(*args, form="gather"), net(*args, form="dense")
+    torch.testing.assert_close(enc_g, enc_d, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(out_g, out_d, atol=1e-5, rtol=1e-5)
+    assert enc_g[0].abs().sum() > 0  # not trivially zero
+
+
+def test_compaction_keeps_every_edge():
+    _, nb, _ = lattice_graph(5, 5, seed=3, keep=0.5)
+    nbt = torch.from_numpy(nb)[None]
+    comp = compact_neighbors(nbt)[0].numpy()
+    assert comp.shape[1] == (nb >= 0).sum(1).max() < 25
+    for row, crow in zip(nb, comp):
+        assert sorted(row[row >= 0]) == sorted(crow[crow >= 0])
+
+
+def test_padding_nodes_do_not_change_a_graphs_output():
+    torch.manual_seed(2)
+    net = PolicyNet(SMALL).eval()
+    small, big = lattice_graph(3, 4, seed=20), lattice_graph(7, 7, seed=21)
+    alone, _ = _batch([small], [2])
+    padded, _ = _batch([small, big], [2, 5])
+    assert padded["features"].shape[1] > alone["features"].shape[1]
+    with torch.no_grad():
+        p_alone = net.probs(alone)[0]
+        p_padded = net.probs(padded)[0]
+    torch.testing.assert_close(p_alone, p_padded, atol=1e-6, rtol=1e-5)
+
+
+def test_pad_graphs_rejects_too_small_padding():
+    f, nb, _ = lattice_graph(3, 3, seed=0)
+    with pytest.raises(ValueError, match="smaller"):
+        pad_graphs([(f, nb)], n_pad=len(f) - 1)
+
+
+def test_gradient_step_on_tiny_problem_lowers_the_loss():
+    torch.manual_seed(3)
+    net = PolicyNet(SMALL)
+    graphs = [lattice_graph(4, 5, seed=30 + i) for i in range(6)]
+    batch, obs = _batch(graphs, [1] * 6)
+    target = torch.tensor([int(np.flatnonzero(o.action_mask)[-1]) for o in obs])
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(15):
+        loss = torch.nn.functional.cross_entropy(net(batch["features"], batch["neighbors"], batch["node_mask"], batch["current"]), target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_policy_file_round_trip_and_planner_any_team_size(tmp_path):
+    torch.manual_seed(4)
+    net = PolicyNet(SMALL).eval()
+    path = save_policy_file(tmp_path / "p" / "policy.pt", net, meta={"episodes": 3})
+    loaded, meta = load_policy_file(tmp_path / "p")
+    assert meta == {"episodes": 3}
+    f, nb, _ = lattice_graph(6, 6, seed=40)
+    for n_agents in (1, 3, 5):
+        obs = [FakeObservation(f, nb, c, i, list(range(n_agents))) for i, c in enumerate(range(n_agents))]
+        planner = PolicyPlanner(path)
+        acts = planner.plan(obs)
+        assert acts.shape == (n_agents,) and acts.dtype == np.int64
+        assert all(o.action_mask[a] for o, a in zip(obs, acts))
+        torch.testing.assert_close(torch.from_numpy(planner.action_probabilities(obs)), net.probs(collate_observations(obs)).detach())
+    sampler = PolicyPlanner(path, sample=True, seed=7)
+    obs = [FakeObservation(f, nb, c) for c in range(len(f))]
+    draws = np.stack([sampler.plan(obs) for _ in range(5)])
+    assert all(obs[i].action_mask[a] for row in draws for i, a in enumerate(row))
+    sampler.reset(7)
+    np.testing.assert_array_equal(sampler.plan(obs), draws[0])  # seeded: replays exactly
+
+
+def test_missing_or_foreign_policy_file_is_a_checkpoint_error(tmp_path):
+    with pytest.raises(CheckpointError, match="no policy file"):
+        load_policy_file(tmp_path)
+    torch.save({"hello": 1}, tmp_path / "policy.pt")
+    with pytest.raises(CheckpointError, match="not a viper-sim policy"):
+        load_policy_file(tmp_path)

@@ -1,0 +1,218 @@
+"""Flow/range/IMU odometry on filterpy's ``ExtendedKalmanFilter``.
+
+State (9): position p and velocity v in the drone's *odometry frame* (ENU axes, origin at
+its take-off point, as the paper's drones did), and the accelerometer bias b (body frame).
+The global estimate is p + take-off position.
+
+- Prediction (100 Hz, like the firmware) from the mean specific force f over the interval:
+  a = R (f - b) + g. The model is linear in the state for a given attitude R, so filterpy's
+  F/B/Q prediction is exact; only the measurements are non-linear.
+- Attitude R is an input, not a state: the caller passes either the true attitude or the
+  gyro-integrated one (``AttitudeIntegrator``). The paper's drones got attitude from the
+  Crazyflie's onboard estimator, which is accurate in roll/pitch; the drift this module
+  studies is the position drift of flow odometry.
+- Flow update: derotated flow = R22 (R^T v)_xy / z_s with z_s the sensor's height above
+  the floor. Range update: d = z_s / R22. Both pass a chi-square gate on the innovation
+  (Mahalanobis distance with S = H P H^T + R); rejected samples are counted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from scipy.stats import chi2
+
+from viper_sim.errors import ConfigError
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    accel_density: float = 1.72e-3  # m/s^2/sqrt(Hz), accelerometer white noise (ImuNoise)
+    accel_extra: float = 0.02  # m/s^2 per prediction, unmodelled dynamics (tilt error, sensor lag)
+    accel_bias_walk: float = 2.0e-4  # m/s^3/sqrt(Hz)
+    accel_bias_sigma0: float = 0.02  # m/s^2, initial bias std
+    pos_sigma0: float = 0.005  # m, take-off position is the origin: known well
+    vel_sigma0: float = 0.01  # m/s, starts at rest
+    gate_prob: float = 0.999  # chi-square gate: samples beyond this quantile are rejected
+    min_height: float = 0.05  # m, floor on z_s in the flow model (avoids dividing by ~0)
+    sensor_offset: float = 0.0  # m, flow and range sensors below the IMU along body -z
+
+    def validate(self) -> None:
+        if not 0.5 < self.gate_prob < 1.0:
+            raise ConfigError(f"EKF gate_prob={self.gate_prob} must lie in (0.5, 1).")
+        for k in ("accel_density", "accel_extra", "accel_bias_walk", "accel_bias_sigma0", "pos_sigma0", "vel_sigma0"):
+            if getattr(self, k) < 0:
+                raise ConfigError(f"EKF {k}={getattr(self, k)} must be >= 0.")
+
+
+@dataclass
+class GateStats:
+    flow_accepted: int = 0
+    flow_rejected: int = 0
+    range_accepted: int = 0
+    range_rejected: int = 0
+    nis_flow: list[float] = field(default_factory=list)  # accepted normalised innovations squared
+
+
+class FlowOdometryEkf:
+    """One drone's odometry filter. ``takeoff`` is the global take-off position (m)."""
+
+    def __init__(self, takeoff: np.ndarray, floor_z: float = 0.0, config: EkfConfig | None = None,
+                 keep_nis: bool = False):
+        self.cfg = config or EkfConfig()
+        self.cfg.validate()
+        self.takeoff = np.asarray(takeoff, float).copy()
+        self.h0 = float(self.takeoff[2] - floor_z)  # IMU height above the floor at take-off
+        kf = ExtendedKalmanFilter(dim_x=9, dim_z=2)
+        kf.x = np.zeros(9)
+        c = self.cfg
+        kf.P = np.diag([c.pos_sigma0 ** 2] * 3 + [c.vel_sigma0 ** 2] * 3 + [c.accel_bias_sigma0 ** 2] * 3)
+        self.kf = kf
+        self.stats = GateStats()
+        self.keep_nis = keep_nis
+        self._dt = -1.0
+        self._gate = {d: float(chi2.ppf(c.gate_prob, d)) for d in (1, 2)}
+
+    # -- state access -------------------------------------------------------------------
+    @property
+    def position_local(self) -> np.ndarray:
+        return self.kf.x[:3].copy()
+
+    @property
+    def position(self) -> np.ndarray:
+        """Global position estimate: odometry position plus take-off point."""
+        return self.kf.x[:3] + self.takeoff
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.kf.x[3:6].copy()
+
+    @property
+    def accel_bias(self) -> np.ndarray:
+        return self.kf.x[6:9].copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return self.kf.P.copy()
+
+    def sensor_height(self, x: np.ndarray, r22: float) -> float:
+        return float(x[2] + self.h0 - self.cfg.sensor_offset * r22)
+
+    # -- prediction ---------------------------------------------------------------------
+    def predict(self, accel_body: np.ndarray, rot: np.ndarray, dt: float) -> None:
+        """``accel_body``: mean specific force over dt (m/s^2); ``rot``: world-from-body."""
+        kf = self.kf
+        if dt != self._dt:
+            self._set_dt(dt)
+        f = self._F
+        f[0:3, 6:9] = (-0.5 * dt * dt) * rot
+        f[3:6, 6:9] = -dt * rot
+        kf.F = f
+        kf.predict(rot @ accel_body + GRAVITY)
+
+    def _set_dt(self, dt: float) -> None:
+        """F (rotation blocks filled per step), B and Q for a prediction interval dt."""
+        c, kf = self.cfg, self.kf
+        eye = np.eye(3)
+        self._dt = dt
+        self._F = np.eye(9)
+        self._F[0:3, 3:6] = dt * eye
+        kf.B = np.vstack([0.5 * dt * dt * eye, dt * eye, np.zeros((3, 3))])
+        # white accelerometer noise on the mean over dt has std density / sqrt(dt)
+        var_a = c.accel_density ** 2 / dt + c.accel_extra ** 2
+        g0, g1 = 0.5 * dt * dt, dt
+        q = np.zeros((9, 9))
+        q[:3, :3] = g0 * g0 * var_a * eye
+        q[:3, 3:6] = q[3:6, :3] = g0 * g1 * var_a * eye
+        q[3:6, 3:6] = g1 * g1 * var_a * eye
+        q[6:, 6:] = c.accel_bias_walk ** 2 * dt * eye
+        kf.Q = q
+
+    # -- updates ------------------------------------------------------------------------
+    def _gated_update(self, z, hjac, hx, r, dof: int) -> tuple[bool, float]:
+        """filterpy's update, undone when the innovation fails the chi-square gate.
+
+        The gate uses the innovation ``y`` and its inverse covariance ``SI`` that filterpy
+        computed for this very update, so nothing is evaluated twice."""
+        kf = self.kf
+        x0, p0 = kf.x.copy(), kf.P.copy()
+        kf.update(z, hjac, hx, R=r)
+        y = kf.y
+        d2 = float(y @ kf.SI @ y)
+        if not math.isfinite(d2) or d2 > self._gate[dof]:
+            kf.x, kf.P = x0, p0
+            kf.x_post, kf.P_post = x0.copy(), p0.copy()
+            return False, d2
+        return True, d2
+
+    def update_flow(self, flow: np.ndarray, rot: np.ndarray, sigma: float) -> bool:
+        """Fuse one derotated flow sample (rad/s, body x/y); False if the gate rejected it."""
+        r22 = float(rot[2, 2])
+        rt = rot.T
+
+        def hx(x):
+            zs = max(self.sensor_height(x, r22), self.cfg.min_height)
+            return r22 * (rt @ x[3:6])[:2] / zs
+
+        def hjac(x):
+            zs = max(self.sensor_height(x, r22), self.cfg.min_height)
+            vb = (rt @ x[3:6])[:2]
+            h = np.zeros((2, 9))
+            h[:, 3:6] = r22 / zs * rt[:2, :]
+            h[:, 2] = -r22 * vb / zs ** 2
+            return h
+
+        ok, d2 = self._gated_update(np.asarray(flow, float), hjac, hx, np.eye(2) * sigma ** 2, 2)
+        if ok:
+            self.stats.flow_accepted += 1
+            if self.keep_nis:
+                self.stats.nis_flow.append(d2)
+        else:
+            self.stats.flow_rejected += 1
+        return ok
+
+    def update_range(self, distance: float, rot: np.ndarray, sigma: float) -> bool:
+        """Fuse one rangefinder distance (m, along body -z); False if the gate rejected it."""
+        r22 = max(float(rot[2, 2]), 0.2)
+
+        def hx(x):
+            return np.array([self.sensor_height(x, r22) / r22])
+
+        def hjac(x):
+            h = np.zeros((1, 9))
+            h[0, 2] = 1.0 / r22
+            return h
+
+        ok, _ = self._gated_update(np.array([distance], float), hjac, hx, np.array([[sigma ** 2]]), 1)
+        if ok:
+            self.stats.range_accepted += 1
+        else:
+            self.stats.range_rejected += 1
+        return ok
+
+
+def _expm_so3(w: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(w))
+    kx = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    if th < 1e-9:
+        return np.eye(3) + kx
+    return np.eye(3) + math.sin(th) / th * kx + (1 - math.cos(th)) / th ** 2 * kx @ kx
+
+
+class AttitudeIntegrator:
+    """World-from-body attitude integrated from the (biased, noisy) gyro: the 'gyro' mode."""
+
+    def __init__(self, rot0: np.ndarray):
+        self.rot = np.asarray(rot0, float).copy()
+
+    def step(self, gyro: np.ndarray, dt: float) -> np.ndarray:
+        self.rot = self.rot @ _expm_so3(np.asarray(gyro, float) * dt)
+        # re-orthonormalise so rounding never accumulates into a non-rotation
+        u, _, vt = np.linalg.svd(self.rot)
+        self.rot = u @ vt
+        return self.rot

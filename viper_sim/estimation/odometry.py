@@ -1,0 +1,226 @@
+"""One drone's odometry pipeline: IMU ticks in, EKF estimate out, at the firmware's rates.
+
+``DroneOdometry.tick`` is called at every IMU sample (every physics step in MuJoCo). It
+integrates the gyro attitude when asked, averages the specific force, predicts the EKF
+at ``predict_rate`` (100 Hz), and asks its callables for a flow sample (100 Hz) and a
+range sample (40 Hz) only when one is due, so a rendered camera is only rendered then.
+
+``SensorSuite`` bundles the noise settings of the three sensors with presets:
+``full`` (the drift model: scale error, outliers, bias walk, quantisation), ``white``
+(Gaussian white noise only: the case a consistent filter models exactly) and ``off``.
+``run_kinematic`` flies a ``KinematicTruth`` through the whole sensor + EKF chain.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from viper_sim.errors import ConfigError
+from viper_sim.estimation.ekf import AttitudeIntegrator, EkfConfig, FlowOdometryEkf
+from viper_sim.estimation.flow_sensor import AnalyticFlowSensor, FlowNoise, FlowSample
+from viper_sim.estimation.kinematic_truth import KinematicTruth
+from viper_sim.sim.imu import ImuNoise, ImuNoiseModel
+from viper_sim.sim.rangefinder import RangeNoise, RangeNoiseModel, RangeSample
+
+FLOW_MODES = ("analytic", "rendered")
+ATTITUDE_MODES = ("true", "gyro")
+NOISE_PRESETS = ("full", "white", "off")
+
+
+@dataclass(frozen=True)
+class SensorSuite:
+    imu: ImuNoise = field(default_factory=ImuNoise)
+    flow: FlowNoise = field(default_factory=FlowNoise)
+    range: RangeNoise = field(default_factory=RangeNoise)
+    flow_mode: str = "analytic"
+    attitude: str = "true"
+    predict_rate: float = 100.0
+    flow_rate: float = 100.0
+
+    @classmethod
+    def preset(cls, name: str, **kw) -> "SensorSuite":
+        if name == "full":
+            return cls(**kw)
+        if name == "white":
+            return cls(imu=ImuNoise.white_only(), flow=FlowNoise.white_only(), range=RangeNoise(), **kw)
+        if name == "off":
+            return cls(imu=ImuNoise.off(), flow=FlowNoise.off(), range=RangeNoise.off(), **kw)
+        raise ConfigError(f"noise preset must be one of {NOISE_PRESETS}, got {name!r}.")
+
+    def validate(self) -> None:
+        if self.flow_mode not in FLOW_MODES:
+            raise ConfigError(f"flow mode must be one of {FLOW_MODES}, got {self.flow_mode!r}.")
+        if self.attitude not in ATTITUDE_MODES:
+            raise ConfigError(f"attitude source must be one of {ATTITUDE_MODES}, got {self.attitude!r}.")
+
+    def ekf_config(self, sensor_offset: float = 0.0, **kw) -> EkfConfig:
+        """EKF noise figures matched to this suite's IMU."""
+        bias_walk = max(self.imu.accel_bias_walk, 1e-6)
+        if self.attitude == "gyro":
+            # a gyro bias tilts the integrated attitude at gyro_bias rad/s, which leaks gravity
+            # into the horizontal: the filter sees an accelerometer bias drifting ~g x that fast
+            bias_walk = math.hypot(bias_walk, 9.81 * max(self.imu.gyro_bias_sigma, 1e-4))
+        base = EkfConfig(accel_density=max(self.imu.accel_density, 1e-4),
+                         accel_bias_walk=bias_walk,
+                         accel_bias_sigma0=max(self.imu.accel_bias_sigma, 1e-3),
+                         sensor_offset=sensor_offset)
+        return replace(base, **kw)
+
+
+@dataclass
+class OdometryLog:
+    """Per prediction step (predict_rate): times, truth and estimate in the global frame."""
+
+    t: list = field(default_factory=list)
+    true_position: list = field(default_factory=list)
+    est_position: list = field(default_factory=list)
+    true_velocity: list = field(default_factory=list)
+    est_velocity: list = field(default_factory=list)
+    pos_var: list = field(default_factory=list)  # diagonal of P for position
+    nees_pv: list = field(default_factory=list)  # NEES of (position, velocity), when logged
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.__dict__.items()}
+
+
+class DroneOdometry:
+    """Sensors-in, estimate-out for one drone; see the module docstring for the rates."""
+
+    def __init__(self, takeoff: np.ndarray, rot0: np.ndarray, suite: SensorSuite, flow_sigma: float,
+                 floor_z: float = 0.0, ekf_config: EkfConfig | None = None, keep_nis: bool = False):
+        suite.validate()
+        self.suite = suite
+        self.ekf = FlowOdometryEkf(takeoff, floor_z, ekf_config or suite.ekf_config(), keep_nis=keep_nis)
+        self.attitude = AttitudeIntegrator(rot0) if suite.attitude == "gyro" else None
+        self.rot = np.asarray(rot0, float).copy()  # the attitude the filter uses
+        gyro_sigma = suite.imu.gyro_density * math.sqrt(suite.flow_rate)
+        self.flow_sigma = max(math.hypot(flow_sigma, gyro_sigma), 1e-3)
+        self.gyro = np.zeros(3)
+        self.t = 0.0
+        self._acc_sum = np.zeros(3)
+        self._acc_time = 0.0
+        self._next = {"predict": 1.0 / suite.predict_rate, "flow": 1.0 / suite.flow_rate,
+                      "range": 1.0 / suite.range.rate_hz}
+        self.flow_samples = 0
+        self.flow_invalid = 0
+        self.flow_outliers = 0  # valid samples the drift model made outliers
+        self.flow_outliers_rejected = 0  # ... of which the gate rejected
+        self.last_flow: FlowSample | None = None
+
+    def _due(self, what: str, rate: float) -> bool:
+        if self.t + 1e-9 >= self._next[what]:
+            self._next[what] += 1.0 / rate
+            return True
+        return False
+
+    def tick(self, dt: float, gyro: np.ndarray, accel: np.ndarray, rot_true: np.ndarray,
+             read_flow: Callable[[np.ndarray, float], FlowSample],
+             read_range: Callable[[], RangeSample]) -> bool:
+        """One IMU sample after ``dt``; returns True when the EKF predicted on this tick."""
+        self.t += dt
+        self.gyro = gyro
+        self.rot = self.attitude.step(gyro, dt) if self.attitude is not None else rot_true
+        self._acc_sum += (self.rot @ accel) * dt  # world-frame, averaged over the interval
+        self._acc_time += dt
+        if not self._due("predict", self.suite.predict_rate):
+            return False
+        self.rot = self.rot.copy()  # kept by the filter's update below and by state()
+        accel_mean = self.rot.T @ (self._acc_sum / self._acc_time)
+        self.ekf.predict(accel_mean, self.rot, self._acc_time)
+        self._acc_sum[:] = 0.0
+        self._acc_time = 0.0
+        if self._due("flow", self.suite.flow_rate):
+            s = read_flow(self.gyro, 1.0 / self.suite.flow_rate)
+            self.last_flow = s
+            self.flow_samples += 1
+            if s.valid:
+                accepted = self.ekf.update_flow(s.flow, self.rot, self.flow_sigma)
+                if s.outlier:
+                    self.flow_outliers += 1
+                    self.flow_outliers_rejected += int(not accepted)
+            else:
+                self.flow_invalid += 1
+        if self._due("range", self.suite.range.rate_hz):
+            r = read_range()
+            if r.valid:
+                self.ekf.update_range(r.distance, self.rot, max(r.sigma, 1e-3))
+        return True
+
+
+def run_kinematic(truth: KinematicTruth, suite: SensorSuite, seed: int, takeoff: np.ndarray | None = None,
+                  floor_z: float = 0.0, texture_quality: float = 1.0, ekf_config: EkfConfig | None = None,
+                  log_nees: bool = False, draw_initial_error: bool = False) -> tuple[DroneOdometry, OdometryLog]:
+    """Fly a kinematic trajectory through IMU, analytic flow, range and the EKF (seeded).
+
+    ``draw_initial_error``: start the filter off the truth by a draw from its own prior
+    covariance, as a consistency (NEES) check requires.
+    """
+    rng = np.random.default_rng(seed)
+    imu = ImuNoiseModel(suite.imu, rng)
+    flow = AnalyticFlowSensor(noise=suite.flow, rng=rng)
+    rng_range = RangeNoiseModel(suite.range, rng)
+    takeoff = truth.position[0] if takeoff is None else np.asarray(takeoff, float)
+    odo = DroneOdometry(takeoff, truth.rot[0], suite, flow.model.flow_sigma(1.0 / suite.flow_rate),
+                        floor_z, ekf_config, keep_nis=log_nees)
+    if draw_initial_error:
+        odo.ekf.kf.x = rng.multivariate_normal(odo.ekf.kf.x, odo.ekf.kf.P)
+    log = OdometryLog()
+    k_now = 0
+
+    def read_flow(gyro, dt):
+        k = k_now
+        rot = truth.rot[k]
+        return flow.measure(rot.T @ truth.velocity[k], rot[2, 2], truth.position[k, 2] - floor_z,
+                            truth.omega[k], gyro, dt, texture_quality)
+
+    def read_range():
+        rot = truth.rot[k_now]
+        return rng_range.apply((truth.position[k_now, 2] - floor_z) / max(rot[2, 2], 1e-6))
+
+    for k in range(1, len(truth)):
+        k_now = k
+        g, a = imu.sample(truth.omega[k], truth.specific_force[k], truth.dt)
+        if odo.tick(truth.dt, g, a, truth.rot[k], read_flow, read_range):
+            _log(log, odo, truth.t[k], truth.position[k], truth.velocity[k], log_nees)
+    return odo, log
+
+
+def _log(log: OdometryLog, odo: DroneOdometry, t: float, p_true: np.ndarray, v_true: np.ndarray,
+         nees: bool) -> None:
+    ekf = odo.ekf
+    log.t.append(t)
+    log.true_position.append(np.array(p_true, float))
+    log.est_position.append(ekf.position)
+    log.true_velocity.append(np.array(v_true, float))
+    log.est_velocity.append(ekf.velocity)
+    log.pos_var.append(np.diag(ekf.kf.P)[:3].copy())
+    if nees:
+        e = np.concatenate([ekf.position - p_true, ekf.velocity - v_true])
+        log.nees_pv.append(float(e @ np.linalg.solve(ekf.kf.P[:6, :6], e)))
+
+
+def drift_report(log: OdometryLog) -> dict:
+    """Final and RMS error, distance flown and final error as a percentage of it."""
+    a = log.arrays()
+    err = a["est_position"] - a["true_position"]
+    err_h = np.linalg.norm(err[:, :2], axis=1)
+    steps = np.diff(a["true_position"], axis=0)
+    dist = float(np.linalg.norm(steps, axis=1).sum()) if len(steps) else 0.0
+    dist_h = float(np.linalg.norm(steps[:, :2], axis=1).sum()) if len(steps) else 0.0
+    final_h = float(err_h[-1]) if len(err_h) else float("nan")
+    return {
+        "duration_s": float(a["t"][-1] - a["t"][0]) if len(a["t"]) else 0.0,
+        "distance_flown_m": dist,
+        "horizontal_distance_m": dist_h,
+        "final_error_m": float(np.linalg.norm(err[-1])) if len(err) else float("nan"),
+        "final_horizontal_error_m": final_h,
+        "rms_horizontal_error_m": float(np.sqrt(np.mean(err_h ** 2))) if len(err_h) else float("nan"),
+        "max_horizontal_error_m": float(err_h.max()) if len(err_h) else float("nan"),
+        "final_height_error_m": float(err[-1, 2]) if len(err) else float("nan"),
+        "rms_height_error_m": float(np.sqrt(np.mean(err[:, 2] ** 2))) if len(err) else float("nan"),
+        "error_pct_of_distance": 100.0 * final_h / dist_h if dist_h > 0 else float("nan"),
+    }

@@ -1,0 +1,1 @@
+"""Evaluation: many episodes of a planner over many maps, in parallel and resumable."""

@@ -1,0 +1,491 @@
+"""The evaluation harness: many episodes, in parallel, resumable, into CSV + JSONL + JSON.
+
+Files in the output folder:
+
+- ``eval_config.json``: the settings that decide the results (planner, evader
+  speed, map mode, length limit, seed, failures). A resumed evaluation must match.
+- ``runs.csv``: one row per finished run, appended and flushed as each finishes.
+  It is the record of what is done: a resumed evaluation skips every
+  (map, n, run) key found here and never writes a key twice.
+- ``trace.jsonl``: per run, the (trajectory length, cleared rate) after every step
+  (for the Fig. 4 plot). Written before the CSV row, so every CSV row has its trace.
+- ``summary.json``: success rate and mean trajectory length per team size, from the
+  CSV rows of the requested runs (rewritten atomically as runs finish).
+
+Seeds: run (map, n, run) uses ``SeedSequence([seed, crc32(map key), n, run])`` for
+the start nodes (the world's own draw near the start marker), the planner and the
+choice of a failing agent, so any run replays alone, in any order, on any worker.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import sys
+import time
+import zlib
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from viper_sim.errors import ConfigError
+from viper_sim.evaluation.map_sources import MapRef, default_max_length, load_map_source
+from viper_sim.io_atomic import write_text_atomic
+
+CSV_NAME = "runs.csv"
+TRACE_NAME = "trace.jsonl"
+SUMMARY_NAME = "summary.json"
+CONFIG_NAME = "eval_config.json"
+
+CSV_FIELDS = [
+    "map", "n", "run", "seed", "success", "trajectory_length", "steps", "cleared_rate", "explored_rate",
+    "end", "max_length", "failed_agent", "planner", "speed", "map_mode", "wall_s",
+]
+
+
+def parse_speed(spec: str) -> float | None:
+    """'unbounded' -> None; 'bounded:V' -> V metres per decision step (V > 0)."""
+    s = str(spec).strip()
+    if s == "unbounded":
+        return None
+    if s.startswith("bounded:"):
+        try:
+            v = float(s[len("bounded:"):])
+        except ValueError:
+            v = float("nan")
+        if math.isfinite(v) and v > 0:
+            return v
+    raise ConfigError(f"--speed {spec!r}: expected 'unbounded' or 'bounded:V' with V a positive number of metres per step.")
+
+
+def speed_label(speed: float | None) -> str:
+    return "unbounded" if speed is None else f"bounded:{speed:g}"
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """What decides an episode's outcome besides the map, the team size and the run index."""
+
+    planner: str = "durham"
+    speed: float | None = None
+    known_map: bool = False
+    max_length: float | None = None  # None: 1000 m, or 3000 m for maps larger than 100 m
+    max_steps: int = 128
+    fail_at_explored: float | None = None
+    seed: int = 0
+    trace: bool = True
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    map_key: str
+    map_source: str
+    n_agents: int
+    run: int
+    settings: EvalSettings
+
+    @property
+    def key(self) -> tuple[str, int, int]:
+        return (self.map_key, self.n_agents, self.run)
+
+
+def episode_seed(seed: int, map_key: str, n_agents: int, run: int) -> int:
+    ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, zlib.crc32(map_key.encode()), int(n_agents), int(run)])
+    return int(ss.generate_state(1)[0])
+
+
+_PLANNER_CACHE: dict[str, object] = {}
+
+
+def _planner(spec: str):
+    from viper_sim.planners import make_planner
+
+    if spec not in _PLANNER_CACHE:  # a policy checkpoint is loaded once per process
+        _PLANNER_CACHE[spec] = make_planner(spec)
+    return _PLANNER_CACHE[spec]
+
+
+def build_world(occ, n_agents: int, settings: EvalSettings, ep_seed: int):
+    """The world of one run (with its failing agent, if any) and that agent's index (-1: none)."""
+    from viper_sim.pursuit import AgentFailure, World, WorldConfig
+
+    max_length = settings.max_length if settings.max_length is not None else default_max_length(occ)
+    failures = ()
+    failed_agent = -1
+    if settings.fail_at_explored is not None:
+        failed_agent = int(np.random.default_rng([ep_seed, 7]).integers(n_agents))
+        failures = (AgentFailure(failed_agent, at_explored=float(settings.fail_at_explored)),)
+    cfg = WorldConfig(
+        n_agents=int(n_agents),
+        evader_speed=settings.speed,
+        known_map=bool(settings.known_map),
+        max_length=float(max_length),
+        max_steps=int(settings.max_steps),
+        failures=failures,
+    )
+    return World(occ, cfg, seed=ep_seed), failed_agent, float(max_length)
+
+
+def run_episode(task: EpisodeTask, on_step: Callable | None = None) -> dict:
+    """Play one run to the end; return {'row': CSV row dict, 'trace': {...}}. Top-level, so workers can pickle it.
+
+    on_step(world, observations, actions) is called before every step (for pictures).
+    """
+    from viper_sim.planners import BeliefView
+
+    t0 = time.perf_counter()
+    s = task.settings
+    occ = load_map_source(task.map_source)
+    ep_seed = episode_seed(s.seed, task.map_key, task.n_agents, task.run)
+    world, failed_agent, max_length = build_world(occ, task.n_agents, s, ep_seed)
+    planner = _planner(s.planner)
+    planner.reset(ep_seed)
+    obs = world.reset(seed=ep_seed)
+    view = BeliefView(world)
+    lengths = [0.0]
+    cleared = [float(world.metrics["cleared_rate"])]
+    done = bool(world.done)
+    while not done:
+        actions = planner.plan(obs, view)
+        if on_step is not None:
+            on_step(world, obs, actions)
+        res = world.step(actions)
+        obs = res.observations
+        done = bool(res.done)
+        lengths.append(float(world.metrics["trajectory_length"]))
+        cleared.append(float(world.metrics["cleared_rate"]))
+    if on_step is not None:
+        on_step(world, obs, None)
+    m = world.metrics
+    success = bool(world.success)
+    length = float(m["trajectory_length"])
+    steps = int(m["steps"])
+    if success:
+        end = "success"
+    elif length > max_length:
+        end = "length"
+    elif steps >= s.max_steps:
+        end = "steps"
+    else:
+        end = "other"
+    row = {
+        "map": task.map_key,
+        "n": task.n_agents,
+        "run": task.run,
+        "seed": ep_seed,
+        "success": int(success),
+        "trajectory_length": round(length, 4),
+        "steps": steps,
+        "cleared_rate": round(float(m["cleared_rate"]), 6),
+        "explored_rate": round(float(m["explored_rate"]), 6),
+        "end": end,
+        "max_length": max_length,
+        "failed_agent": failed_agent,
+        "planner": s.planner,
+        "speed": speed_label(s.speed),
+        "map_mode": "known" if s.known_map else "unknown",
+        "wall_s": round(time.perf_counter() - t0, 3),
+    }
+    trace = {"map": task.map_key, "n": task.n_agents, "run": task.run, "success": int(success),
+             "length": [round(x, 3) for x in lengths], "cleared_rate": [round(x, 5) for x in cleared]}
+    return {"row": row, "trace": trace if s.trace else None}
+
+
+# ---------------------------------------------------------------- files
+
+
+def _row_key(row: dict) -> tuple[str, int, int]:
+    return (str(row["map"]), int(row["n"]), int(row["run"]))
+
+
+def _parse_row(raw: dict) -> dict | None:
+    """A CSV row with typed values, or None when it is incomplete (a run cut off mid-write)."""
+    if raw is None or any(raw.get(f) in (None, "") for f in CSV_FIELDS if f not in ("failed_agent",)):
+        return None
+    try:
+        row = dict(raw)
+        row["n"] = int(raw["n"])
+        row["run"] = int(raw["run"])
+        row["seed"] = int(raw["seed"])
+        row["success"] = int(raw["success"])
+        row["trajectory_length"] = float(raw["trajectory_length"])
+        row["steps"] = int(raw["steps"])
+        row["cleared_rate"] = float(raw["cleared_rate"])
+        row["explored_rate"] = float(raw["explored_rate"])
+        row["max_length"] = float(raw["max_length"])
+        row["failed_agent"] = int(raw["failed_agent"])
+        row["wall_s"] = float(raw["wall_s"])
+    except (TypeError, ValueError, KeyError):
+        return None
+    return {f: row[f] for f in CSV_FIELDS}
+
+
+def read_runs(csv_path: str | os.PathLike) -> list[dict]:
+    """The complete rows of a runs CSV (first occurrence of each key), [] when there is none."""
+    path = Path(csv_path)
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames is None:
+            return []
+        if list(reader.fieldnames) != CSV_FIELDS:
+            raise ConfigError(f"{path}: unexpected CSV columns {reader.fieldnames}; it was not written by this version of viper-sim eval.")
+        rows, seen = [], set()
+        for raw in reader:
+            row = _parse_row(raw)
+            if row is None or _row_key(row) in seen:
+                continue
+            seen.add(_row_key(row))
+            rows.append(row)
+    return rows
+
+
+def _rows_to_csv(rows: Iterable[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    return buf.getvalue()
+
+
+def read_traces(trace_path: str | os.PathLike) -> list[dict]:
+    path = Path(trace_path)
+    out = []
+    if not path.exists():
+        return out
+    with open(path) as f:
+        for line in f:
+            try:
+                t = json.loads(line)
+                _ = (str(t["map"]), int(t["n"]), int(t["run"]), t["length"], t["cleared_rate"])
+            except (ValueError, KeyError, TypeError):
+                continue  # a line cut off mid-write
+            out.append(t)
+    return out
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Per team size: runs, successes, success rate, mean trajectory length (all runs / successes only)."""
+    by_n: dict[str, dict] = {}
+    for n in sorted({int(r["n"]) for r in rows}):
+        rs = [r for r in rows if int(r["n"]) == n]
+        ok = [r for r in rs if int(r["success"])]
+        lengths = [float(r["trajectory_length"]) for r in rs]
+        by_n[str(n)] = {
+            "runs": len(rs),
+            "successes": len(ok),
+            "success_rate": len(ok) / len(rs),
+            "mean_length": float(np.mean(lengths)),
+            "mean_length_success": float(np.mean([float(r["trajectory_length"]) for r in ok])) if ok else None,
+            "mean_steps": float(np.mean([int(r["steps"]) for r in rs])),
+            "mean_cleared_rate": float(np.mean([float(r["cleared_rate"]) for r in rs])),
+            "ends": {e: sum(1 for r in rs if r["end"] == e) for e in sorted({r["end"] for r in rs})},
+        }
+    return by_n
+
+
+def format_table(summary: dict) -> str:
+    """Table-1 style text: success rate and mean trajectory length (in parentheses) per n."""
+    head = (f"planner {summary['planner']} | {summary['map_mode']} maps | {summary['speed']} evader | "
+            f"{summary['n_maps']} maps x {summary['runs_per_map']} run(s)"
+            + (f" | agent fails at {summary['fail_at_explored']:g} explored" if summary.get("fail_at_explored") is not None else ""))
+    lines = [head, f"{'n':>3}  {'success (mean length m)':>26}  {'mean length, successes':>22}  {'runs':>9}"]
+    for n, s in summary["by_n"].items():
+        mls = f"{s['mean_length_success']:.1f}" if s["mean_length_success"] is not None else "-"
+        lines.append(f"{n:>3}  {100 * s['success_rate']:>10.1f} % ({s['mean_length']:>7.1f})    {mls:>22}  "
+                     f"{s['runs']:>4}/{summary['runs_expected_per_n'].get(n, s['runs']):<4}")
+    if not summary["complete"]:
+        lines.append(f"(incomplete: {summary['runs_done']} of {summary['runs_total']} runs; rerun the same command to resume)")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- dispatch
+
+
+def dispatch_local(tasks: list[EpisodeTask], workers: int, on_result: Callable[[dict], None]) -> None:
+    """Run tasks in this process (workers <= 1) or in a spawn-context process pool."""
+    if workers <= 1:
+        for t in tasks:
+            on_result(run_episode(t))
+        return
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"))
+    try:
+        futures = [ex.submit(run_episode, t) for t in tasks]
+        for fut in as_completed(futures):
+            on_result(fut.result())
+    except BaseException:
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
+
+
+def dispatch_ray(tasks: list[EpisodeTask], address: str, on_result: Callable[[dict], None], ray_module=None) -> None:
+    """Run the same per-episode function as Ray tasks on the cluster at ``address``."""
+    if ray_module is None:
+        try:
+            import ray as ray_module  # noqa: PLC0415
+        except ImportError:
+            raise ConfigError("--ray-address needs the 'ray' package (pip install 'ray[default]').") from None
+    ray = ray_module
+    try:
+        ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=False)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise ConfigError(f"--ray-address {address}: cannot connect to a Ray cluster there ({exc}).") from None
+    remote = ray.remote(run_episode)
+    pending = [remote.remote(t) for t in tasks]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        for ref in done:
+            on_result(ray.get(ref))
+
+
+# ---------------------------------------------------------------- the evaluation
+
+
+@dataclass
+class Evaluation:
+    """An evaluation over maps x team sizes x runs, writing into ``out``."""
+
+    maps: list[MapRef]
+    agents: list[int]
+    runs_per_map: int
+    settings: EvalSettings
+    out: Path
+    workers: int = 1
+    ray_address: str | None = None
+    maps_spec: str = ""
+    progress: bool = True
+    log: Callable[[str], None] = field(default=lambda s: print(s, file=sys.stderr, flush=True))
+
+    def tasks(self) -> list[EpisodeTask]:
+        # map-major order: an interrupted evaluation has the same maps done for every n
+        return [EpisodeTask(m.key, m.source, n, r, self.settings)
+                for m in self.maps for r in range(self.runs_per_map) for n in self.agents]
+
+    def _config_record(self) -> dict:
+        s = asdict(self.settings)
+        s.pop("trace")
+        return s
+
+    def _check_config(self) -> None:
+        path = self.out / CONFIG_NAME
+        mine = self._config_record()
+        if path.exists():
+            try:
+                theirs = json.loads(path.read_text())
+            except ValueError:
+                raise ConfigError(f"{path}: unreadable evaluation config; remove it or use another --out.") from None
+            diff = [k for k in mine if theirs.get(k) != mine[k]]
+            if diff:
+                k = diff[0]
+                raise ConfigError(f"{self.out}: holds an evaluation with {k}={theirs.get(k)!r}, not {mine[k]!r}; "
+                                  f"use another --out or the same settings to resume it.")
+        else:
+            write_text_atomic(path, json.dumps(mine, indent=2) + "\n")
+
+    def summary(self, rows: list[dict], wall_s: float | None = None) -> dict:
+        wanted = {t.key for t in self.tasks()}
+        mine = [r for r in rows if _row_key(r) in wanted]
+        s = self.settings
+        return {
+            "planner": s.planner,
+            "speed": speed_label(s.speed),
+            "map_mode": "known" if s.known_map else "unknown",
+            "maps": self.maps_spec,
+            "n_maps": len(self.maps),
+            "runs_per_map": self.runs_per_map,
+            "agents": list(self.agents),
+            "seed": s.seed,
+            "max_length": s.max_length,
+            "max_steps": s.max_steps,
+            "fail_at_explored": s.fail_at_explored,
+            "runs_total": len(wanted),
+            "runs_done": len(mine),
+            "runs_expected_per_n": {str(n): len(self.maps) * self.runs_per_map for n in self.agents},
+            "complete": len(mine) == len(wanted),
+            "mean_length_is": "mean over all runs (failed runs count with the length they reached)",
+            "by_n": summarize(mine),
+            "csv": CSV_NAME,
+            "trace": TRACE_NAME if s.trace else None,
+            "wall_s": wall_s,
+        }
+
+    def run(self) -> dict:
+        self.out.mkdir(parents=True, exist_ok=True)
+        self._check_config()
+        csv_path, trace_path, summary_path = self.out / CSV_NAME, self.out / TRACE_NAME, self.out / SUMMARY_NAME
+        rows = read_runs(csv_path)
+        # rewrite both files with only complete, unique records (drops a line cut off by a crash)
+        finished = {_row_key(r) for r in rows}
+        write_text_atomic(csv_path, _rows_to_csv(rows))
+        traces, seen = [], set()
+        for t in read_traces(trace_path):
+            k = (str(t["map"]), int(t["n"]), int(t["run"]))
+            if k in finished and k not in seen:
+                seen.add(k)
+                traces.append(t)
+        write_text_atomic(trace_path, "".join(json.dumps(t) + "\n" for t in traces))
+
+        todo = [t for t in self.tasks() if t.key not in finished]
+        total = len(self.tasks())
+        if finished:
+            self.log(f"[eval] resuming: {total - len(todo)} of {total} runs already in {csv_path}")
+        t0 = time.perf_counter()
+        done_here = 0
+        write_text_atomic(summary_path, json.dumps(self.summary(rows), indent=2) + "\n")
+
+        csv_f = open(csv_path, "a", newline="")
+        trace_f = open(trace_path, "a")
+        writer = csv.DictWriter(csv_f, fieldnames=CSV_FIELDS, lineterminator="\n")
+        last_summary = time.perf_counter()
+
+        def on_result(result: dict) -> None:
+            nonlocal done_here, last_summary
+            row = result["row"]
+            if _row_key(row) in finished:
+                return  # never a key twice (a duplicate delivery from a pool)
+            if result.get("trace") is not None:
+                trace_f.write(json.dumps(result["trace"]) + "\n")
+                trace_f.flush()
+            writer.writerow(row)
+            csv_f.flush()
+            finished.add(_row_key(row))
+            rows.append(row)
+            done_here += 1
+            if self.progress:
+                el = time.perf_counter() - t0
+                left = len(todo) - done_here
+                eta = el / done_here * left
+                self.log(f"[eval] {total - len(todo) + done_here}/{total} runs | {60 * done_here / max(el, 1e-9):.1f} runs/min | "
+                         f"ETA {_fmt_s(eta)} | {row['map']} n={row['n']} run={row['run']}: "
+                         f"{'success' if row['success'] else 'fail (' + row['end'] + ')'} {row['trajectory_length']:.1f} m")
+            if time.perf_counter() - last_summary > 10.0:
+                write_text_atomic(summary_path, json.dumps(self.summary(rows), indent=2) + "\n")
+                last_summary = time.perf_counter()
+
+        try:
+            if todo:
+                if self.ray_address:
+                    dispatch_ray(todo, self.ray_address, on_result)
+                else:
+                    dispatch_local(todo, self.workers, on_result)
+        finally:
+            csv_f.close()
+            trace_f.close()
+            summary = self.summary(rows, wall_s=round(time.perf_counter() - t0, 2))
+            write_text_atomic(summary_path, json.dumps(summary, indent=2) + "\n")
+        return summary
+
+
+def _fmt_s(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}h{(s % 3600) // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"

@@ -1,0 +1,93 @@
+"""Which maps an evaluation runs on: a folder of map files, one file, or generated dungeons.
+
+``--maps`` accepts a directory (every ``.png`` / ``.npy`` in it, numeric names in
+numeric order, then the rest by name), a single map file, or ``generated:N`` (the
+dungeons ``generate_dungeon(seed)`` for seeds 0..N-1). ``map_range`` ("A-B") keeps
+only files whose numeric name lies in A..B (e.g. the held-out ViPER maps
+3901-4000); ``limit`` keeps the first M maps.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+from viper_sim.errors import ConfigError
+from viper_sim.maps import OccupancyMap, load_map
+
+MAP_SUFFIXES = (".png", ".npy")
+LARGE_MAP_EXTENT = 100.0  # m: maps wider or taller than this get the 3000 m length limit
+DEFAULT_MAX_LENGTH = 1000.0
+LARGE_MAX_LENGTH = 3000.0
+
+
+@dataclass(frozen=True)
+class MapRef:
+    key: str  # short unique name used in CSV rows (file stem or generated:SEED)
+    source: str  # file path or generated:SEED
+
+
+def _sort_key(p: Path):
+    return (0, int(p.stem), "") if p.stem.isdigit() else (1, 0, p.name)
+
+
+def _parse_range(map_range: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[-:]\s*(\d+)\s*", str(map_range))
+    if not m or int(m.group(1)) > int(m.group(2)):
+        raise ConfigError(f"--map-range {map_range!r}: expected FIRST-LAST with FIRST <= LAST, e.g. 3901-4000.")
+    return int(m.group(1)), int(m.group(2))
+
+
+def resolve_maps(spec: str, *, limit: int | None = None, map_range: str | None = None) -> list[MapRef]:
+    """The maps named by ``spec`` (see module docstring); ConfigError when there are none."""
+    spec = str(spec)
+    if spec.startswith("generated:"):
+        count = spec[len("generated:"):]
+        if not count.isdigit() or int(count) < 1:
+            raise ConfigError(f"--maps {spec!r}: expected generated:N with N a positive integer.")
+        if map_range is not None:
+            raise ConfigError("--map-range applies to a folder of numbered map files, not to generated:N.")
+        refs = [MapRef(f"generated:{s}", f"generated:{s}") for s in range(int(count))]
+    else:
+        path = Path(spec)
+        if path.is_dir():
+            files = sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in MAP_SUFFIXES), key=_sort_key)
+            if map_range is not None:
+                lo, hi = _parse_range(map_range)
+                files = [p for p in files if p.stem.isdigit() and lo <= int(p.stem) <= hi]
+            if not files:
+                what = f" numbered {map_range}" if map_range is not None else ""
+                raise ConfigError(f"--maps {spec}: the folder holds no{what} map files (.png or .npy).")
+            refs = [MapRef(p.stem, str(p)) for p in files]
+        elif path.is_file():
+            if path.suffix.lower() not in MAP_SUFFIXES:
+                raise ConfigError(f"--maps {spec}: expected a folder, a .png/.npy map file or generated:N.")
+            refs = [MapRef(path.stem, str(path))]
+        else:
+            raise ConfigError(f"--maps {spec}: no such folder or map file (or use generated:N).")
+    if limit is not None:
+        if limit < 1:
+            raise ConfigError(f"--limit-maps {limit}: expected a positive number of maps.")
+        refs = refs[:limit]
+    return refs
+
+
+@lru_cache(maxsize=8)
+def load_map_source(source: str) -> OccupancyMap:
+    """Load one map by its source string (cached per process: workers reuse it across runs)."""
+    if source.startswith("generated:"):
+        from viper_sim.maps.dungeon import generate_dungeon
+
+        seed = source[len("generated:"):]
+        if not seed.lstrip("-").isdigit():
+            raise ConfigError(f"map {source!r}: expected generated:SEED with an integer seed.")
+        return generate_dungeon(int(seed))
+    return load_map(source)
+
+
+def default_max_length(occ: OccupancyMap) -> float:
+    """1000 m for maps up to 100 m x 100 m, 3000 m for larger ones (as in the paper)."""
+    w, h = occ.size_m
+    return LARGE_MAX_LENGTH if max(w, h) > LARGE_MAP_EXTENT + 1e-6 else DEFAULT_MAX_LENGTH

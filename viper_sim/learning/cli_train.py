@@ -1,0 +1,46 @@
+"""``viper-sim train --config FILE [--resume]`` and ``viper-sim export-onnx POLICY OUT``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("train", help="train the graph-attention policy (imitation warm start + discrete SAC)",
+                              description="Train the policy; every setting lives in the YAML config (see configs/train/).")
+    p.add_argument("--config", required=True, help="training config YAML (e.g. configs/train/cpu_small.yaml)")
+    p.add_argument("--resume", action="store_true", help="continue the run in the config's run_dir from its checkpoint")
+    p.add_argument("--ray-address", default=None, help="join this Ray cluster for the rollout workers (default: a local one)")
+    p.add_argument("--max-rounds", type=int, default=None, help="stop after this many rounds in this session (a checkpoint is written)")
+    p.set_defaults(func=_train)
+
+    e = subparsers.add_parser("export-onnx", help="export a policy file to ONNX (onnxruntime-ready)")
+    e.add_argument("policy", help="policies/NAME or a policy.pt file")
+    e.add_argument("out", help="output .onnx path")
+    e.set_defaults(func=_export)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from viper_sim.learning.config import load_train_config
+    from viper_sim.learning.trainer import Trainer
+
+    cfg = load_train_config(args.config)
+    if args.ray_address:
+        cfg["rollout"]["ray_address"] = args.ray_address
+    trainer = Trainer(cfg, resume=args.resume, log=lambda s: print(s, flush=True))
+    trainer.run(max_rounds=args.max_rounds)
+    if args.max_rounds is not None:
+        trainer.save()
+    print(f"checkpoint: {trainer.ckpt_path}  policies: {trainer.run_dir / 'policy_latest.pt'}, {trainer.run_dir / 'policy_best.pt'}", file=sys.stderr)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from viper_sim.planners.onnx_export import export_onnx
+    from viper_sim.planners.policy_planner import load_policy_file
+
+    net, _ = load_policy_file(args.policy)
+    path = export_onnx(net, args.out)
+    print(f"wrote {path}")
+    return 0

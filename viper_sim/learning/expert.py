@@ -1,0 +1,138 @@
+"""A privileged lookahead expert for imitation: it sees the ground-truth map.
+
+At each team step it searches joint moves by coordinate ascent (one agent at a time,
+every neighbour slot, the others held at their best so far) and scores each candidate
+by *simulating the world's clearing rule on the true map*: cells newly cleared minus
+cells recontaminated (unbounded evader), minus the team's longest step, exactly the
+reward's terms, plus a small pull toward the nearest contaminated space (graph
+distance on the ground-truth graph) so the team does not stall when no single move
+clears anything.
+
+It reads the world's state (``cleared``, the cells seen at the last step, the footprints
+of the map cache) and never changes it; it exists only for training (DAgger labels),
+where privileged information is allowed, and is not a planner for missions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from viper_sim.pursuit.clearing import spread_unbounded
+
+
+class LookaheadExpert:
+    name = "lookahead"
+    needs_belief = False
+
+    def __init__(self, world, passes: int = 1, pull_per_metre: float = 0.3):
+        self.world = world
+        self.passes = int(passes)
+        self.pull = float(pull_per_metre)
+        cfg = world.config
+        self.per_cell = cfg.reward_per_cell
+        self.per_metre = cfg.reward_per_metre
+        self.sense_spacing = cfg.sense_spacing
+        self._truth_edges = None
+        self.reset(None)
+
+    def reset(self, seed=None) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    # ----------------------------------------------------------------- simulation
+    def _footprint_union(self, cells: np.ndarray, out: np.ndarray) -> None:
+        for fp in self.world._cache.footprint_list(cells):
+            out[fp] = True
+
+    def _sense_cells(self, start_xy: np.ndarray, end_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cells sensed along every move (every sense_spacing m, end included) and at the ends."""
+        c = self.world._cache
+        pts, ends = [], []
+        for a, b in zip(start_xy, end_xy):
+            length = float(np.linalg.norm(b - a))
+            k = max(1, int(np.ceil(length / self.sense_spacing - 1e-9)))
+            f = np.arange(1, k + 1) / k
+            pts.append(a[None, :] + f[:, None] * (b - a)[None, :])
+            e = np.zeros(k, bool)
+            e[-1] = True
+            ends.append(e)
+        pts = np.concatenate(pts)
+        rc = c.map.world_to_cell(pts)
+        rc[:, 0] = np.clip(rc[:, 0], 0, c.rows - 1)
+        rc[:, 1] = np.clip(rc[:, 1], 0, c.cols - 1)
+        cells = c.nearest_free[rc[:, 0] * c.cols + rc[:, 1]]
+        ends = np.concatenate(ends)
+        return cells, cells[ends]
+
+    def simulate(self, targets: np.ndarray) -> tuple[int, int, float]:
+        """(newly cleared, recontaminated, longest step) if the agents moved to these lattice nodes."""
+        w = self.world
+        c = w._cache
+        start = w.agent_xy
+        end = c.layout.xy[targets]
+        sweep_cells, end_cells = self._sense_cells(start, end)
+        sweep = np.zeros(c.rows * c.cols, bool)
+        f_new = np.zeros(c.rows * c.cols, bool)
+        self._footprint_union(sweep_cells, sweep)
+        self._footprint_union(end_cells, f_new)
+        guard = w._seen_now.ravel() & f_new
+        passable = (c.free_flat & ~guard).reshape(c.rows, c.cols)
+        old = w.cleared
+        cont = spread_unbounded(c.free & ~old, passable)
+        cleared = c.free & ~cont
+        cleared.ravel()[sweep & c.free_flat] = True
+        newly = int((cleared & ~old).sum())
+        lost = int((old & ~cleared).sum())
+        return newly, lost, float(np.linalg.norm(end - start, axis=1).max())
+
+    # ----------------------------------------------------------------- pull
+    def _distance_to_contamination(self) -> np.ndarray:
+        """Graph distance (m, ground-truth graph) from every lattice node to the nearest node in contaminated space."""
+        w = self.world
+        g = w.truth_graph
+        lay = w.layout
+        ids = g.node_ids
+        if self._truth_edges is None:
+            a, b, d = g.edge_list()
+            n = len(ids)
+            self._truth_edges = csr_matrix((np.concatenate([d, d]), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(n, n))
+        cont = ~w.cleared.ravel()[lay.cell_flat[ids]]
+        out = np.full(lay.n_lattice, np.inf)
+        if not cont.any():
+            out[ids] = 0.0
+            return out
+        dist = dijkstra(self._truth_edges, directed=False, indices=np.flatnonzero(cont), min_only=True)
+        out[ids] = dist * 1.0
+        return out
+
+    # ----------------------------------------------------------------- plan
+    def plan(self, observations, belief=None) -> np.ndarray:
+        w = self.world
+        n = len(observations)
+        nb_ids = [o.node_ids[o.neighbors[o.current]] for o in observations]  # lattice ids per slot (garbage where -1)
+        masks = [o.neighbors[o.current] >= 0 for o in observations]
+        dist = self._distance_to_contamination()
+        targets = np.asarray(w.agent_nodes, np.int64).copy()
+        slots = np.full(n, 12, np.int64)
+
+        def score(t: np.ndarray) -> float:
+            if len(np.unique(t)) < n:
+                return -np.inf  # two agents on one node: the world would re-route one
+            newly, lost, longest = self.simulate(t)
+            d = dist[t]
+            pull = -self.pull * float(np.mean(d[np.isfinite(d)])) if np.isfinite(d).any() else 0.0
+            return self.per_cell * (newly - lost) - self.per_metre * longest + pull
+
+        best = score(targets)
+        for _ in range(self.passes):
+            for i in self.rng.permutation(n):
+                for k in np.flatnonzero(masks[i]):
+                    if k == slots[i]:
+                        continue
+                    cand = targets.copy()
+                    cand[i] = nb_ids[i][k]
+                    s = score(cand)
+                    if s > best + 1e-9:
+                        best, targets, slots[i] = s, cand, k
+        return slots

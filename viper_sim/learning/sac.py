@@ -1,0 +1,193 @@
+"""Discrete soft actor-critic with twin privileged critics, target networks and a learned
+temperature, plus the behaviour-cloning update used for the imitation warm start.
+
+Read top to bottom: :class:`SACConfig` (every knob), :class:`SACLearner` (networks,
+optimisers, temperature) and its two updates, :meth:`SACLearner.sac_update` and
+:meth:`SACLearner.bc_update`. Everything a resumed run needs is in
+:meth:`SACLearner.state_dict`.
+
+Discrete SAC (Christodoulou 2019), per agent transition (o, s, a, r, o', s'):
+
+    V(s')  = sum_a' pi(a'|o') [ min_k Qtarg_k(s', a') - alpha log pi(a'|o') ]
+    y      = r + gamma (1 - done) V(s')
+    L_Q    = sum_k (Q_k(s, a) - y)^2                          (twin critics)
+    L_pi   = sum_a pi(a|o) [ alpha log pi(a|o) - min_k Q_k(s, a) ]  (+ optional BC term)
+    L_alpha = log_alpha * (H(pi(.|o)) - H_target)             (H_target = scale * log(k))
+
+The critics see the privileged graph s and the other agents' moves (MAAC style); the
+policy sees only the agent's own observation o. Invalid slots never get probability,
+so they drop out of every sum.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass, fields
+
+import torch
+import torch.nn.functional as F
+
+from viper_sim.errors import ConfigError
+from viper_sim.learning.critic import CriticNet, critic_inputs
+from viper_sim.learning.replay import policy_inputs
+from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    gamma: float = 1.0
+    tau: float = 0.005  # Polyak factor of the target critics
+    lr_actor: float = 2e-5
+    lr_critic: float = 2e-5
+    lr_alpha: float = 2e-5
+    init_alpha: float = 0.1
+    target_entropy_scale: float = 0.01  # H_target = scale * log(number of valid actions), per state
+    bc_weight: float = 0.0  # keep a behaviour-cloning term in the actor loss (0 = pure SAC)
+    grad_clip: float = 10.0
+    lr_bc: float = 1e-3  # imitation warm start
+    attention: str = "auto"  # attention form for training updates (same outputs, see policy_net.resolve_form)
+
+    @classmethod
+    def from_dict(cls, d: dict | None, section: str = "sac") -> "SACConfig":
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"{section}: unknown field(s) {unknown}; expected some of {sorted(known)}.")
+        return cls(**{k: (v if k == "attention" else float(v)) for k, v in d.items()})
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def masked_log_softmax(logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(probabilities, log-probabilities); masked slots have probability exactly 0."""
+    logp = torch.log_softmax(logits, dim=-1)
+    return logp.exp(), logp
+
+
+class SACLearner:
+    def __init__(self, policy_cfg: PolicyNetConfig, critic_cfg: PolicyNetConfig, cfg: SACConfig, seed: int = 0):
+        torch.manual_seed(seed)
+        self.cfg = cfg
+        self.policy = PolicyNet(policy_cfg)
+        self.critics = torch.nn.ModuleList([CriticNet(critic_cfg), CriticNet(critic_cfg)])
+        self.target_critics = copy.deepcopy(self.critics).requires_grad_(False)
+        self.log_alpha = torch.tensor(math.log(cfg.init_alpha), requires_grad=True)
+        self.actor_opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr_actor)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr_critic)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr_alpha)
+        self.bc_opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr_bc)
+        self.updates = 0
+
+    @property
+    def alpha(self) -> float:
+        return float(self.log_alpha.detach().exp())
+
+    # ------------------------------------------------------------------ SAC
+    def sac_update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        cfg = self.cfg
+        alpha = self.log_alpha.exp().detach()
+        action = batch["action"].unsqueeze(1)
+
+        # 1. Critic targets from the next step, with the target critics and the current policy.
+        with torch.no_grad():
+            next_p, next_logp = masked_log_softmax(self.policy(*policy_inputs(batch, "next_obs"), form=cfg.attention))
+            q_next = torch.min(*(qt(*critic_inputs(batch, "next_priv"), form=cfg.attention) for qt in self.target_critics))
+            v_next = (next_p * (q_next - alpha * next_logp)).sum(-1)
+            y = batch["reward"] + cfg.gamma * (1.0 - batch["done"]) * v_next
+
+        # 2. Twin critic regression on the action taken.
+        q_all = [q(*critic_inputs(batch, "priv"), form=cfg.attention) for q in self.critics]
+        q_taken = [qa.gather(1, action).squeeze(1) for qa in q_all]
+        critic_loss = sum(F.mse_loss(qt, y) for qt in q_taken)
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.critics.parameters(), cfg.grad_clip)
+        self.critic_opt.step()
+
+        # 3. Actor: minimise the expected (alpha log pi - Q) under its own distribution.
+        logits = self.policy(*policy_inputs(batch, "obs"), form=cfg.attention)
+        p, logp = masked_log_softmax(logits)
+        q_min = torch.min(q_all[0], q_all[1]).detach()
+        actor_loss = (p * (alpha * logp - q_min)).sum(-1).mean()
+        bc_loss = self._bc_loss(logits, batch["expert_action"]) if cfg.bc_weight > 0 else torch.zeros(())
+        self.actor_opt.zero_grad()
+        (actor_loss + cfg.bc_weight * bc_loss).backward()
+        torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.grad_clip)
+        self.actor_opt.step()
+
+        # 4. Temperature: push the policy entropy towards the target (per state: scale * log k).
+        entropy = -(p * logp).sum(-1).detach()
+        n_valid = (logits > -1e8).sum(-1).clamp(min=2).to(entropy.dtype)
+        target_entropy = cfg.target_entropy_scale * torch.log(n_valid)
+        alpha_loss = (self.log_alpha * (entropy - target_entropy)).mean()
+        self.alpha_opt.zero_grad()
+        alpha_loss.backward()
+        self.alpha_opt.step()
+
+        # 5. Target critics follow slowly.
+        with torch.no_grad():
+            for pt, pc in zip(self.target_critics.parameters(), self.critics.parameters()):
+                pt.mul_(1.0 - cfg.tau).add_(pc, alpha=cfg.tau)
+
+        self.updates += 1
+        return {
+            "loss/critic": critic_loss.item(),
+            "loss/actor": actor_loss.item(),
+            "loss/alpha": alpha_loss.item(),
+            "loss/bc": bc_loss.item(),
+            "policy/entropy": float(entropy.mean()),
+            "policy/alpha": self.alpha,
+            "critic/q_mean": q_taken[0].mean().item(),
+            "critic/target_mean": float(y.mean()),
+        }
+
+    # ------------------------------------------------------------------ imitation
+    @staticmethod
+    def _bc_loss(logits: torch.Tensor, expert_action: torch.Tensor) -> torch.Tensor:
+        labelled = expert_action >= 0
+        if not bool(labelled.any()):
+            return torch.zeros(())
+        return F.cross_entropy(logits[labelled], expert_action[labelled])
+
+    def bc_update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One cross-entropy step towards the expert's actions (DAgger labels)."""
+        logits = self.policy(*policy_inputs(batch, "obs"), form=self.cfg.attention)
+        loss = self._bc_loss(logits, batch["expert_action"])
+        self.bc_opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.grad_clip)
+        self.bc_opt.step()
+        self.updates += 1
+        labelled = batch["expert_action"] >= 0
+        acc = (logits.argmax(-1)[labelled] == batch["expert_action"][labelled]).float().mean() if bool(labelled.any()) else torch.zeros(())
+        p, logp = masked_log_softmax(logits.detach())
+        return {"loss/bc": loss.item(), "bc/accuracy": float(acc), "policy/entropy": float(-(p * logp).sum(-1).mean())}
+
+    # ------------------------------------------------------------------ checkpoint state
+    def state_dict(self) -> dict:
+        return {
+            "policy": self.policy.state_dict(),
+            "critics": self.critics.state_dict(),
+            "target_critics": self.target_critics.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(),
+            "bc_opt": self.bc_opt.state_dict(),
+            "updates": self.updates,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.critics.load_state_dict(state["critics"])
+        self.target_critics.load_state_dict(state["target_critics"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.alpha_opt.load_state_dict(state["alpha_opt"])
+        self.bc_opt.load_state_dict(state["bc_opt"])
+        self.updates = int(state["updates"])

@@ -1,0 +1,311 @@
+"""The training loop: DAgger imitation warm start, then discrete SAC, in rounds.
+
+One round:
+1. the next ``rollout.episodes_per_round`` episodes are specified (map, team size and
+   seed drawn from ``[seed, episode]``, so an episode is the same whenever it runs);
+2. the rollout pool plays them with the current policy weights (in-process or Ray);
+3. the transitions go to the imitation dataset (expert labels) and, in the SAC phase,
+   the replay buffer (privileged graphs for the critic);
+4. the learner makes ``updates_per_round`` updates, batches drawn with the trainer's
+   own numpy Generator;
+5. every ``validation.every_rounds`` rounds the greedy policy plays the validation maps
+   and the best one so far is kept as ``policy_best.pt``;
+6. a checkpoint is written when ``checkpoint.every_seconds`` have passed (and at the
+   end). Checkpoints are only written between rounds, so a resumed run continues
+   exactly as the uninterrupted one would have.
+
+Files in ``run_dir``: ``checkpoint.pt`` (+ ``.prev``), ``policy_latest.pt``,
+``policy_best.pt``, ``progress.log``, ``config.yaml``, ``tb/`` (TensorBoard).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from viper_sim.errors import CheckpointError
+from viper_sim.io_atomic import write_text_atomic
+from viper_sim.learning.checkpoint import load_training_checkpoint, restore_rng_states, rng_states, save_training_checkpoint
+from viper_sim.learning.replay import ReplayBuffer, collate_transitions
+from viper_sim.learning.rollout import EpisodeSpec, RolloutPool
+from viper_sim.learning.sac import SACConfig, SACLearner
+from viper_sim.planners.policy_net import PolicyNetConfig
+from viper_sim.planners.policy_planner import save_policy_file
+
+SAC_KEYS = ("gamma", "tau", "lr_actor", "lr_critic", "lr_alpha", "init_alpha", "target_entropy_scale", "bc_weight", "grad_clip")
+IMITATION_ONLY = ("obs",)  # graph fields an imitation batch needs
+
+
+class Trainer:
+    def __init__(self, cfg: dict, resume: bool = False, log=print):
+        self.cfg = cfg
+        self.log = log
+        torch.set_num_threads(int(cfg["torch_threads"]))
+        self.run_dir = Path(cfg["run_dir"])
+        self.ckpt_path = self.run_dir / "checkpoint.pt"
+        sac_cfg = SACConfig.from_dict({k: cfg["sac"][k] for k in SAC_KEYS} | {"lr_bc": cfg["imitation"]["lr"], "attention": cfg["train_attention"]})
+        self.policy_cfg = PolicyNetConfig.from_dict(cfg["network"])
+        self.learner = SACLearner(self.policy_cfg, PolicyNetConfig.from_dict(cfg["critic_network"]), sac_cfg, seed=int(cfg["seed"]))
+        self.rng = np.random.default_rng([int(cfg["seed"]), 99])
+        self.dataset = ReplayBuffer(max(1, int(cfg["imitation"]["dataset_size"])))
+        self.replay = ReplayBuffer(max(1, int(cfg["sac"]["replay_size"])))
+        self.episodes_done = 0
+        self.rounds_done = 0
+        self.wall_seconds = 0.0  # training time summed over all sessions
+        self.best_score: tuple | None = None
+        self.recent: deque = deque(maxlen=20)
+        self.history: list[dict] = []  # one row per round, also in progress.log
+        self.validations: list[dict] = []
+        if resume:
+            self._load()
+        elif self.ckpt_path.exists():
+            raise CheckpointError(f"{self.ckpt_path} already exists; pass --resume to continue that run or choose another run_dir.")
+        self.pool = None
+        self.writer = None
+
+    # ------------------------------------------------------------------ episodes
+    @property
+    def total_episodes(self) -> int:
+        return int(self.cfg["imitation"]["episodes"]) + int(self.cfg["sac"]["episodes"])
+
+    def phase(self, episode: int) -> str:
+        return "imitation" if episode < int(self.cfg["imitation"]["episodes"]) else "sac"
+
+    def episode_spec(self, episode: int) -> EpisodeSpec:
+        cfg = self.cfg
+        rng = np.random.default_rng([int(cfg["seed"]), episode])  # an episode's draws depend on its index only
+        stage = next((s for s in cfg["curriculum"] if episode < int(s["until_episode"])), cfg["curriculum"][-1])
+        lo, hi = stage.get("n_agents", [4, 4])
+        n_agents = int(rng.integers(int(lo), int(hi) + 1))
+        if stage["maps"] == "viper":
+            a, b = stage.get("ids", [1, 3900])
+            map_spec = f"viper:{int(rng.integers(int(a), int(b) + 1))}"
+        else:
+            tiles = stage.get("tiles", [20])  # choices of map size, in 5 m tiles
+            map_spec = f"generated:{int(rng.integers(1, 2**31 - 1))}:{int(tiles[int(rng.integers(len(tiles)))])}"
+        phase = self.phase(episode)
+        im = cfg["imitation"]
+        if phase == "imitation":
+            frac = episode / max(1, int(im["episodes"]) - 1)
+            beta = float(im["beta_start"]) + (float(im["beta_end"]) - float(im["beta_start"])) * min(1.0, frac)
+            expert = im["expert"]
+        else:
+            beta = 0.0
+            expert = im["expert"] if float(cfg["sac"]["bc_weight"]) > 0 else None
+        return EpisodeSpec(
+            episode=episode,
+            map_spec=map_spec,
+            n_agents=n_agents,
+            seed=int(rng.integers(0, 2**31 - 1)),
+            beta=beta,
+            expert=expert,
+            privileged=phase == "sac",
+        )
+
+    def _pool(self) -> RolloutPool:
+        if self.pool is None:
+            r = self.cfg["rollout"]
+            self.pool = RolloutPool(int(r["num_workers"]), self.policy_cfg.to_dict(), self.cfg["world"], self.cfg["maps"]["viper_dir"], r.get("ray_address"))
+        return self.pool
+
+    # ------------------------------------------------------------------ one round
+    def train_round(self) -> dict:
+        t0 = time.perf_counter()
+        first = self.episodes_done
+        count = min(int(self.cfg["rollout"]["episodes_per_round"]), self.total_episodes - first)
+        specs = [self.episode_spec(e) for e in range(first, first + count)]
+        results = self._pool().run(self.learner.policy.state_dict(), specs)
+        for res in results:
+            for tr in res["transitions"]:
+                if tr["expert_action"] >= 0:
+                    self.dataset.add(tr)
+                if "priv_features" in tr:
+                    self.replay.add(tr)
+            self.recent.append(res["stats"])
+        self.episodes_done += count
+        stats: dict[str, float] = {}
+        if self.phase(first) == "imitation":
+            stats = self._updates("imitation")
+        elif len(self.replay) >= int(self.cfg["sac"]["learning_starts"]):
+            stats = self._updates("sac")
+        self.rounds_done += 1
+        dt = time.perf_counter() - t0
+        self.wall_seconds += dt
+        row = self._round_row(results, stats, dt)
+        self.history.append(row)
+        return row
+
+    def _updates(self, kind: str) -> dict[str, float]:
+        if kind == "imitation":
+            n, bs, buf, fn, prefixes = int(self.cfg["imitation"]["updates_per_round"]), int(self.cfg["imitation"]["batch_size"]), self.dataset, self.learner.bc_update, IMITATION_ONLY
+        else:
+            n, bs, buf, fn, prefixes = int(self.cfg["sac"]["updates_per_round"]), int(self.cfg["sac"]["batch_size"]), self.replay, self.learner.sac_update, None
+        if len(buf) == 0 or n == 0:
+            return {}
+        acc: dict[str, list[float]] = {}
+        self.learner.policy.train()
+        for _ in range(n):
+            items = [buf.items[i] for i in buf.sample_indices(bs, self.rng)]
+            batch = collate_transitions(items, prefixes) if prefixes else collate_transitions(items)
+            for k, v in fn(batch).items():
+                acc.setdefault(k, []).append(v)
+        self.learner.policy.eval()
+        return {k: float(np.mean(v)) for k, v in acc.items()}
+
+    def _round_row(self, results, stats, dt) -> dict:
+        rec = list(self.recent)
+        return {
+            "round": self.rounds_done,
+            "episodes": self.episodes_done,
+            "phase": self.phase(self.episodes_done - 1),
+            "updates": self.learner.updates,
+            "success_recent": float(np.mean([r["success"] for r in rec])),
+            "length_recent": float(np.mean([r["length"] for r in rec])),
+            "cleared_recent": float(np.mean([r["cleared_rate"] for r in rec])),
+            "reward_recent": float(np.mean([r["reward"] for r in rec])),
+            "expert_share": float(np.mean([r["stats"]["expert_share"] for r in results])),
+            "dataset": len(self.dataset),
+            "replay": len(self.replay),
+            "round_seconds": dt,
+            "wall_seconds": self.wall_seconds,
+            **stats,
+        }
+
+    # ------------------------------------------------------------------ validation
+    def validate(self) -> dict | None:
+        v = self.cfg["validation"]
+        if not v["maps"]:
+            return None
+        specs = [
+            EpisodeSpec(episode=10_000_000 + 100 * i + k, map_spec=str(m), n_agents=int(n), seed=1000 + i, greedy=True, privileged=False, record=False)
+            for i, m in enumerate(v["maps"])
+            for k, n in enumerate(v["n_agents"])
+        ]
+        results = self._pool().run(self.learner.policy.state_dict(), specs)
+        st = [r["stats"] for r in results]
+        summary = {
+            "round": self.rounds_done,
+            "episodes": self.episodes_done,
+            "success_rate": float(np.mean([s["success"] for s in st])),
+            "mean_length": float(np.mean([s["length"] for s in st])),
+            "cleared_rate": float(np.mean([s["cleared_rate"] for s in st])),
+        }
+        self.validations.append(summary)
+        score = (summary["success_rate"], summary["cleared_rate"], -summary["mean_length"])
+        if self.best_score is None or score > tuple(self.best_score):
+            self.best_score = score
+            save_policy_file(self.run_dir / "policy_best.pt", self.learner.policy, self._policy_meta(summary))
+            summary["best"] = True
+        return summary
+
+    def _policy_meta(self, validation: dict | None = None) -> dict:
+        return {
+            "config_name": self.cfg["name"],
+            "episodes": self.episodes_done,
+            "updates": self.learner.updates,
+            "rounds": self.rounds_done,
+            "wall_seconds": round(self.wall_seconds, 1),
+            "validation": validation,
+            "network": self.policy_cfg.to_dict(),
+        }
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict:
+        return {
+            "config": self.cfg,
+            "learner": self.learner.state_dict(),
+            "dataset": self.dataset.state_dict(),
+            "replay": self.replay.state_dict(),
+            "episodes_done": self.episodes_done,
+            "rounds_done": self.rounds_done,
+            "wall_seconds": self.wall_seconds,
+            "best_score": self.best_score,
+            "recent": list(self.recent),
+            "history": self.history,
+            "validations": self.validations,
+            "rng": rng_states(self.rng),
+        }
+
+    def save(self) -> None:
+        save_training_checkpoint(self.ckpt_path, self.state())
+        save_policy_file(self.run_dir / "policy_latest.pt", self.learner.policy, self._policy_meta(self.validations[-1] if self.validations else None))
+
+    def _load(self) -> None:
+        st = load_training_checkpoint(self.ckpt_path)
+        old = st["config"]
+        for key in ("network", "critic_network", "seed"):
+            if old[key] != self.cfg[key]:
+                raise CheckpointError(f"{self.ckpt_path}: its {key} {old[key]!r} differs from the config's {self.cfg[key]!r}; a run resumes only with the same network and seed.")
+        self.learner.load_state_dict(st["learner"])
+        self.dataset.load_state_dict(st["dataset"])
+        self.replay.load_state_dict(st["replay"])
+        self.episodes_done = int(st["episodes_done"])
+        self.rounds_done = int(st["rounds_done"])
+        self.wall_seconds = float(st["wall_seconds"])
+        self.best_score = st["best_score"]
+        self.recent = deque(st["recent"], maxlen=20)
+        self.history = list(st["history"])
+        self.validations = list(st["validations"])
+        restore_rng_states(st["rng"], self.rng)
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, max_rounds: int | None = None) -> None:
+        cfg = self.cfg
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(self.run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
+        if cfg["logging"]["tensorboard"]:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.rounds_done or None)
+        last_save = time.monotonic()
+        every_s = float(cfg["checkpoint"]["every_seconds"])
+        every_r = int(cfg["checkpoint"]["every_rounds"])
+        rounds = 0
+        self.log(f"training {cfg['name']}: {self.episodes_done}/{self.total_episodes} episodes done, run_dir {self.run_dir}")
+        try:
+            while self.episodes_done < self.total_episodes and (max_rounds is None or rounds < max_rounds):
+                row = self.train_round()
+                rounds += 1
+                val = None
+                if int(cfg["validation"]["every_rounds"]) > 0 and self.rounds_done % int(cfg["validation"]["every_rounds"]) == 0:
+                    val = self.validate()
+                self._report(row, val)
+                due = (every_r > 0 and self.rounds_done % every_r == 0) or time.monotonic() - last_save >= every_s
+                if due or self.episodes_done >= self.total_episodes:
+                    self.save()
+                    last_save = time.monotonic()
+        finally:
+            if self.writer is not None:
+                self.writer.close()
+            if self.pool is not None:
+                self.pool.close()
+
+    def _report(self, row: dict, val: dict | None) -> None:
+        eta = (self.total_episodes - self.episodes_done) * row["round_seconds"] / max(1, int(self.cfg["rollout"]["episodes_per_round"]))
+        parts = [f"[{time.strftime('%H:%M:%S')}] round {row['round']} ep {row['episodes']}/{self.total_episodes} {row['phase']}",
+                 f"success {row['success_recent']:.2f} len {row['length_recent']:.0f} m cleared {row['cleared_recent']:.2f}"]
+        for k in ("loss/bc", "bc/accuracy", "loss/critic", "loss/actor", "policy/alpha", "policy/entropy"):
+            if k in row:
+                parts.append(f"{k.split('/')[-1]} {row[k]:.3g}")
+        parts.append(f"{row['round_seconds']:.0f} s/round, eta {eta / 60:.0f} min")
+        line = " | ".join(parts)
+        if val is not None:
+            line += f"\n    validation: success {val['success_rate']:.2f} len {val['mean_length']:.0f} m cleared {val['cleared_rate']:.2f}{' (best)' if val.get('best') else ''}"
+        self.log(line)
+        write_text_atomic(self.run_dir / "progress.log", "\n".join(json.dumps(h) for h in self.history) + "\n")
+        if self.writer is not None:
+            step = self.rounds_done
+            for k, v in row.items():
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and k not in ("round",):
+                    name = k if "/" in k else f"train/{k}"
+                    self.writer.add_scalar(name, v, step)
+            if val is not None:
+                for k in ("success_rate", "mean_length", "cleared_rate"):
+                    self.writer.add_scalar(f"validation/{k}", val[k], step)

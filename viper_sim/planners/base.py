@@ -1,0 +1,158 @@
+"""The planner interface, the read-only belief view handed to planners, and the registry.
+
+A planner turns the team's observations (one ``Observation`` per agent, see
+``viper_sim/pursuit/README.md``) into one action slot per agent (0..24, slot 12 =
+stay). Baselines that reason about frontiers and visibility (Durham, greedy) also
+receive a :class:`BeliefView`: the shared map *belief* of the team, never the
+ground truth. See ``viper_sim/planners/README.md``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Sequence
+
+import numpy as np
+
+from viper_sim.errors import ConfigError
+from viper_sim.maps.occupancy import OccupancyMap
+
+STAY = 12  # neighbour slot of the lattice offset (0, 0)
+N_SLOTS = 25
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    v = np.asarray(a).view()
+    v.flags.writeable = False
+    return v
+
+
+class BeliefView:
+    """What the team knows, read live from a ``World`` (read-only numpy views).
+
+    Exposes the belief grid, the cleared area, the frontiers, the agents, the
+    viewpoint graph and the sensing parameters; it deliberately has no access to
+    the ground-truth map (``world.map`` stays hidden). ``grid`` is an
+    ``OccupancyMap`` of the *belief's* occupied cells, for the cell <-> world
+    conversions of ``viper_sim.maps.occupancy``.
+    """
+
+    def __init__(self, world) -> None:
+        self._world = world
+        occ = world.map
+        # Conversion helper only: same cell size and origin, cells are not the truth.
+        self._grid = OccupancyMap(np.zeros(occ.shape, dtype=np.uint8), occ.cell_size, occ.origin, None, occ.name, occ.sensor_range)
+        cfg = world.config
+        self.sensor_range = float(world.sensor_range)
+        self.utility_range = float(cfg.utility_range)
+        self.node_spacing = float(cfg.node_spacing)
+        self.evader_speed = cfg.evader_speed
+        self.n_agents = int(cfg.n_agents)
+        self.frontier_block = int(getattr(cfg, "frontier_block", 1))
+
+    @property
+    def grid(self) -> OccupancyMap:
+        return self._grid
+
+    @property
+    def belief(self) -> np.ndarray:
+        return _read_only(self._world.belief)
+
+    @property
+    def cleared(self) -> np.ndarray:
+        return _read_only(self._world.cleared)
+
+    @property
+    def frontier(self) -> np.ndarray:
+        return _read_only(self._world.frontier)
+
+    @property
+    def uncovered_frontier(self) -> np.ndarray:
+        return _read_only(self._world.uncovered_frontier)
+
+    @property
+    def agent_xy(self) -> np.ndarray:
+        return _read_only(self._world.agent_xy)
+
+    @property
+    def agent_nodes(self) -> np.ndarray:
+        return _read_only(self._world.agent_nodes)
+
+    @property
+    def failed_agents(self) -> frozenset[int]:
+        return frozenset(int(i) for i in np.flatnonzero(np.asarray(self._world.failed_agents, dtype=bool)))
+
+    @property
+    def step_count(self) -> int:
+        return int(self._world.step_count)
+
+    @property
+    def agent_footprints(self) -> list[np.ndarray] | None:
+        """Each agent's current footprint (flat cells) when the world publishes it, else None."""
+        fps = getattr(self._world, "agent_footprints", None)
+        return None if fps is None else [_read_only(f) for f in fps]
+
+    def node_cells(self, node_ids) -> np.ndarray:
+        """(k, 2) (row, col) of the given node ids (the cell an agent at that node senses from)."""
+        return self._world.graph.node_cell(node_ids)
+
+    def point_cells(self, xy) -> np.ndarray:
+        """(k, 2) (row, col) of world points, clipped to the map."""
+        rc = self._grid.world_to_cell(np.asarray(xy, dtype=float).reshape(-1, 2))
+        rc[:, 0] = np.clip(rc[:, 0], 0, self._grid.rows - 1)
+        rc[:, 1] = np.clip(rc[:, 1], 0, self._grid.cols - 1)
+        return rc
+
+
+class Planner:
+    """Base class. Subclasses implement :meth:`plan`; :meth:`reset` re-seeds them.
+
+    ``needs_belief``: True when :meth:`plan` requires a :class:`BeliefView`.
+    """
+
+    name = "planner"
+    needs_belief = False
+
+    def reset(self, seed: int | None = None) -> None:
+        self.rng = np.random.default_rng(seed)
+        self._sight = None  # footprint memory of baselines that use viper_sim.planners.belief_sight
+
+    def plan(self, observations: Sequence, belief: BeliefView | None = None) -> np.ndarray:
+        """Return int64 (n,) action slots, one per agent (index i = agent i)."""
+        raise NotImplementedError
+
+    def _require_belief(self, belief: BeliefView | None) -> BeliefView:
+        if belief is None:
+            raise ConfigError(f"the {self.name} planner needs the team's belief view; call plan(observations, BeliefView(world)).")
+        return belief
+
+
+def make_planner(spec: str, **kw) -> Planner:
+    """Build a planner from 'durham' | 'greedy' | 'random' | 'policy:PATH'."""
+    spec = str(spec).strip()
+    if spec == "durham":
+        from viper_sim.planners.durham import DurhamPlanner
+
+        return DurhamPlanner(**kw)
+    if spec == "greedy":
+        from viper_sim.planners.greedy import GreedyPlanner
+
+        return GreedyPlanner(**kw)
+    if spec == "random":
+        from viper_sim.planners.random_planner import RandomPlanner
+
+        return RandomPlanner(**kw)
+    if spec.startswith("policy:"):
+        path = spec[len("policy:"):]
+        if not path:
+            raise ConfigError("planner 'policy:' needs a checkpoint path, e.g. policy:policies/NAME.")
+        try:
+            module = importlib.import_module("viper_sim.planners.policy_planner")
+        except ModuleNotFoundError as exc:
+            if exc.name and exc.name.startswith("viper_sim"):
+                raise ConfigError(f"planner {spec!r}: the policy planner (viper_sim.planners.policy_planner) is not available in this install.") from None
+            raise
+        if hasattr(module, "load_policy_planner"):
+            return module.load_policy_planner(path, **kw)
+        return module.PolicyPlanner(path, **kw)
+    raise ConfigError(f"unknown planner {spec!r}; expected durham, greedy, random or policy:PATH.")

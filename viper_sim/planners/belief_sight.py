@@ -1,0 +1,105 @@
+"""Sensor footprints on the team's belief, with the world's own ray fan and gap sealing.
+
+Two transparency grids:
+
+- *certain*: only known-free cells let sight through (unknown and occupied block),
+  the world's rule for belief line of sight. A frontier cell in such a footprint
+  is seen from there (up to the rare diagonal-gap case described in README.md).
+- *optimistic*: only known-occupied cells block. Used to estimate how much area a
+  view would newly clear, counting unknown space as if it were free.
+
+Footprints are remembered across planning steps: a footprint only depends on the
+belief within ``R + 2`` cells of its origin (R = sensor range in cells; +2 for the
+gap sealing), so after each belief update only origins near a changed cell are
+recomputed. In known maps the belief never changes and nothing is recomputed.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy import ndimage
+
+from viper_sim.pursuit.visibility import VisibilityFan, seal_diagonal_gaps
+
+KINDS = ("certain", "optimistic")
+
+
+@lru_cache(maxsize=8)
+def _fan(radius_cells: float, shape: tuple[int, int]) -> VisibilityFan:
+    return VisibilityFan(radius_cells, shape)
+
+
+class BeliefSight:
+    """Footprints from map cells on the latest belief given to :meth:`update`."""
+
+    def __init__(self) -> None:
+        self._belief: np.ndarray | None = None
+        self._radius = None
+        self._cache: dict[tuple[str, int, int], np.ndarray] = {}
+        self._padded: dict[str, np.ndarray] = {}
+
+    def update(self, belief: np.ndarray, sensor_range_cells: float, free_value, occupied_value) -> "BeliefSight":
+        belief = np.asarray(belief)
+        key = (float(sensor_range_cells), belief.shape)
+        if self._belief is None or self._radius != key:
+            self._cache.clear()
+            self._radius = key
+            self.fan = _fan(key[0], belief.shape)
+        else:
+            changed = belief != self._belief
+            if changed.any():
+                size = 2 * (self.fan.R + 2) + 1
+                dirty = ndimage.maximum_filter(changed.view(np.uint8), size=size, mode="constant") > 0
+                for k in [k for k in self._cache if dirty[k[1], k[2]]]:
+                    del self._cache[k]
+        if self._belief is None or self._belief.shape != belief.shape or (belief != self._belief).any():
+            self._padded.clear()
+        self._belief = belief.copy()
+        self._free_value, self._occupied_value = free_value, occupied_value
+        return self
+
+    def _grid(self, kind: str) -> np.ndarray:
+        if kind not in self._padded:
+            if kind == "certain":
+                transparent = self._belief == self._free_value
+            else:
+                transparent = self._belief != self._occupied_value
+            self._padded[kind] = self.fan.padded(seal_diagonal_gaps(transparent))
+        return self._padded[kind]
+
+    def footprints(self, kind: str, cells_rc) -> list[np.ndarray]:
+        """Flat cell indices seen from each (row, col); kind 'certain' or 'optimistic'."""
+        rc = np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2)
+        out: list[np.ndarray | None] = [None] * len(rc)
+        todo = []
+        for i, (r, c) in enumerate(rc.tolist()):
+            hit = self._cache.get((kind, r, c))
+            if hit is None:
+                todo.append(i)
+            else:
+                out[i] = hit
+        if todo:
+            uniq, inv = np.unique(rc[todo], axis=0, return_inverse=True)
+            fps = self.fan.footprints(self._grid(kind), uniq)
+            for (r, c), fp in zip(uniq.tolist(), fps):
+                fp.setflags(write=False)
+                self._cache[(kind, r, c)] = fp
+            for i, u in zip(todo, np.asarray(inv).reshape(-1).tolist()):
+                out[i] = fps[u]
+        return out  # type: ignore[return-value]
+
+    def certain(self, cells_rc) -> list[np.ndarray]:
+        return self.footprints("certain", cells_rc)
+
+    def optimistic(self, cells_rc) -> list[np.ndarray]:
+        return self.footprints("optimistic", cells_rc)
+
+
+def sight_for(view, sight: BeliefSight | None = None) -> BeliefSight:
+    """``sight`` (or a new BeliefSight) updated to the current belief of a BeliefView."""
+    from viper_sim.pursuit import BELIEF_FREE, BELIEF_OCCUPIED
+
+    sight = sight if sight is not None else BeliefSight()
+    return sight.update(view.belief, view.sensor_range / view.grid.cell_size, BELIEF_FREE, BELIEF_OCCUPIED)

@@ -1,0 +1,259 @@
+"""Durham et al. (2012) frontier-guarding planner, adapted to the viewpoint graph.
+
+As the ViPER authors compared against it (see planners/README.md for every choice):
+
+1. Next-best views: among the nodes with utility (they see cleared frontier
+   points), pick views greedily, each the one that adds the most newly cleared
+   area (cells not yet cleared that the view may see, unknown space counted as
+   free) beyond the views already picked; at most one view per free agent.
+2. Guards: for each view in that order, the nearest free agent by graph
+   distance becomes its guard and moves one hop along its shortest path.
+3. Followers: every other agent moves one hop toward the nearest guard.
+4. An agent that alone keeps more than one frontier point in view, and would
+   lose sight of them with its move, stays put (it guards them).
+5. Never a move known to recontaminate: the joint move is checked against the
+   world's rule (every frontier point covered now must stay in some agent's
+   footprint after the move, sight through known-free cells only); agents are
+   held back one at a time until it passes.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from viper_sim.planners.base import STAY, BeliefView, Planner
+from viper_sim.planners.belief_sight import sight_for
+from viper_sim.planners.graph_paths import GraphPaths, slot_to
+from viper_sim.pursuit import BELIEF_FREE, BELIEF_OCCUPIED
+from viper_sim.pursuit.clearing import frontier_mask, frontier_points
+
+
+def greedy_views(candidates: np.ndarray, gain_sets: list[np.ndarray], n_cells: int, max_views: int) -> list[int]:
+    """Greedy max-coverage: repeatedly the candidate adding the most cells not yet counted.
+
+    Returns indices into ``candidates`` (ties: the earlier candidate). Stops at
+    ``max_views`` or when nothing adds a cell.
+    """
+    counted = np.zeros(n_cells, dtype=bool)
+    chosen: list[int] = []
+    remaining = list(range(len(candidates)))
+    while len(chosen) < max_views and remaining:
+        gains = np.array([int((~counted[gain_sets[j]]).sum()) for j in remaining])
+        k = int(np.argmax(gains))
+        if gains[k] <= 0:
+            break
+        j = remaining.pop(k)
+        chosen.append(j)
+        counted[gain_sets[j]] = True
+    return chosen
+
+
+class DurhamPlanner(Planner):
+    name = "durham"
+    needs_belief = True
+
+    def __init__(self, pin_threshold: int = 1) -> None:
+        # "stays put when it alone keeps MORE THAN ONE frontier point in view" (issue text)
+        self.pin_threshold = int(pin_threshold)
+        self.last_info: dict = {}
+        self.reset(None)
+
+    def plan(self, observations: Sequence, belief: BeliefView | None = None) -> np.ndarray:
+        view = self._require_belief(belief)
+        n = len(observations)
+        actions = np.full(n, STAY, dtype=np.int64)
+        o = observations[0]
+        cur = np.array([int(ob.current) for ob in observations], dtype=np.int64)
+        failed = view.failed_agents
+        active = [i for i in range(n) if i not in failed]
+        frontier = view.frontier
+        self.last_info = {"views": [], "guards": {}, "pinned": [], "held": []}
+        if not active or not frontier.any():
+            return actions
+
+        self._sight = sight = sight_for(view, getattr(self, "_sight", None))
+        bel = view.belief
+        n_cells = frontier.size
+        # frontier cells some agent sees now: the ones a move could expose
+        covered_now = frontier.ravel() & ~view.uncovered_frontier.ravel()
+        node_cells = view.node_cells(o.node_ids)
+        agent_cells = view.point_cells(view.agent_xy)
+        now_sets = self._now_sets(view, sight, agent_cells, covered_now, failed, n)
+        in_view = np.zeros(n_cells, dtype=bool)
+        for i in active:
+            in_view[now_sets[i]] = True
+        # Rule 5 acts on frontier cells next to free space the team KNOWS is contaminated
+        # (the belief's copy of the world's recontamination rule: unknown cells are not known free).
+        required = frontier_mask(view.cleared, bel == BELIEF_FREE).ravel() & in_view
+        # Rule 4 counts the world's frontier points (one per frontier_block tile, as utility does).
+        pts_rc, pts_unc = frontier_points(frontier, view.uncovered_frontier, view.frontier_block)
+        is_point = np.zeros(n_cells, dtype=bool)
+        is_point[(pts_rc[:, 0] * frontier.shape[1] + pts_rc[:, 1])[~pts_unc]] = True
+        now_pts = [s_[is_point[s_]] for s_ in now_sets]
+
+        def coverage(plan: np.ndarray, exclude: int | None = None) -> np.ndarray:
+            """Cells the working agents (but ``exclude``) would keep in view after ``plan``."""
+            cov = np.zeros(n_cells, dtype=bool)
+            movers = [j for j in active if j != exclude and plan[j] != cur[j]]
+            for j in active:
+                if j != exclude and plan[j] == cur[j]:
+                    cov[now_sets[j]] = True
+            if movers:
+                for fp in sight.certain(node_cells[plan[movers]]):
+                    cov[fp] = True
+            return cov
+
+        def lost_alone(i: int, to: int, plan: np.ndarray) -> int:
+            """Frontier points agent i sees now that, after its move to ``to`` and the others'
+            planned moves, no agent would keep in view (it alone keeps them)."""
+            pts = now_pts[i]
+            if len(pts) == 0:
+                return 0
+            keep = coverage(plan, exclude=i)
+            keep[sight.certain(node_cells[to])[0]] = True
+            return int((~keep[pts]).sum())
+
+        def exposed(plan: np.ndarray) -> np.ndarray:
+            """Rule-5 cells no agent would keep in view after ``plan`` (bool, flat)."""
+            return required & ~coverage(plan)
+
+        # 1. greedy next-best views among nodes with utility
+        candidates = np.flatnonzero(o.features[:, 2] > 0)
+        gain_mask = ~view.cleared.ravel() & (bel.ravel() != BELIEF_OCCUPIED)
+        views: list[int] = []
+        if len(candidates):
+            fps = sight.optimistic(node_cells[candidates])
+            gain_sets = [fp[gain_mask[fp]] for fp in fps]
+            views = [int(candidates[j]) for j in greedy_views(candidates, gain_sets, n_cells, len(active))]
+
+        paths = GraphPaths(o.node_xy, o.neighbors, cur)
+        nxt = cur.copy()
+        role: dict[int, str] = {}  # agent -> "guard" | "follower" | "pinned"
+        guard_of: dict[int, int] = {}
+        free = set(active)
+        refusals = {"taken": 0, "alone_guards": 0, "exposes": 0}
+
+        def may_move(i: int, hop: int) -> bool:
+            """Rules 4 and 5 for one more move on top of the moves planned so far."""
+            if hop == cur[i]:
+                return True
+            if any(int(nxt[j]) == hop for j in range(n) if j != i):
+                refusals["taken"] += 1
+                return False  # another agent is at or heading for that node
+            if lost_alone(i, hop, nxt) > self.pin_threshold:
+                refusals["alone_guards"] += 1
+                return False
+            trial = nxt.copy()
+            trial[i] = hop
+            if exposed(trial).any():
+                refusals["exposes"] += 1
+                return False
+            return True
+
+        def first_allowed_hop(i: int, target: int) -> int | None:
+            """One hop toward ``target``: the first hop of a shortest path, or else the best detour
+            that still gets closer, that the rules allow (None: none does)."""
+            for hop in paths.hops_toward(int(cur[i]), int(target)):
+                if may_move(i, hop):
+                    return hop
+            return None
+
+        # 2. guards: the nearest free agent (graph distance) that may move goes one hop toward each view
+        for v in views:
+            for i in sorted(free, key=lambda a: (paths.dist[a, v], a)):
+                if not np.isfinite(paths.dist[i, v]):
+                    break
+                hop = first_allowed_hop(i, v)
+                if hop is None:
+                    role[i] = "pinned"  # for this view; it may still guard another one
+                    continue
+                free.discard(i)
+                role[i] = "guard"
+                guard_of[i] = v
+                nxt[i] = hop
+                break
+
+        # 3. followers: one hop toward the nearest guard (toward the node that guard is going to)
+        guards = [i for i, r in role.items() if r == "guard"]
+        for i in sorted(free):
+            role[i] = "follower"
+            if not guards:
+                continue
+            g = min(guards, key=lambda a: (paths.dist[i, cur[a]], a))
+            goal = int(nxt[g])
+            if goal in set(o.neighbors[cur[i]].tolist()):
+                continue  # already next to where the guard goes: do not crowd onto its node
+            hop = first_allowed_hop(i, goal)
+            if hop is None:
+                role[i] = "pinned"
+                continue
+            nxt[i] = hop
+
+        # 5. safety net: the joint move must expose nothing (and no two agents may share a node)
+        held: list[int] = []
+        while True:
+            self._resolve_conflicts(nxt, cur, n)
+            movers = [i for i in active if nxt[i] != cur[i]]
+            if not movers:
+                break
+            lost = exposed(nxt)
+            if not lost.any():
+                break
+            scores = [int(lost[now_sets[i]].sum()) for i in movers]
+            worst = movers[int(np.argmax(scores))]
+            nxt[worst] = cur[worst]
+            held.append(worst)
+
+        for i in range(n):
+            actions[i] = slot_to(o.neighbors, int(cur[i]), int(nxt[i]))
+        self.last_info = {"views": views, "guards": guard_of, "pinned": [i for i, r in role.items() if r == "pinned"], "held": held,
+                          "required_cells": int(required.sum()), "refusals": refusals}
+        return actions
+
+    @staticmethod
+    def _now_sets(view: BeliefView, sight, agent_cells, covered_now, failed, n) -> list[np.ndarray]:
+        """Covered frontier cells each agent keeps in view now (flat indices).
+
+        The world's own per-agent footprints when it publishes them; otherwise sight
+        on the belief (known-free cells only). Covered cells that no such belief
+        footprint explains are attributed to every agent whose optimistic footprint
+        reaches them, so moving any of those agents away counts as exposing them.
+        """
+        empty = np.zeros(0, dtype=np.int64)
+        published = view.agent_footprints
+        if published is not None:
+            return [empty if i in failed else np.asarray(fp, dtype=np.int64)[covered_now[fp]] for i, fp in enumerate(published)]
+        fps = sight.certain(agent_cells)
+        sets = [empty if i in failed else fps[i][covered_now[fps[i]]] for i in range(n)]
+        explained = np.zeros(covered_now.size, dtype=bool)
+        for s_ in sets:
+            explained[s_] = True
+        unexplained = covered_now & ~explained
+        if unexplained.any():
+            opt = sight.optimistic(agent_cells)
+            for i in range(n):
+                if i not in failed:
+                    extra = opt[i][unexplained[opt[i]]]
+                    if len(extra):
+                        sets[i] = np.union1d(sets[i], extra)
+        return sets
+
+    @staticmethod
+    def _resolve_conflicts(nxt: np.ndarray, cur: np.ndarray, n: int) -> None:
+        """Hold back (in place) any mover whose target another agent holds or also targets."""
+        changed = True
+        while changed:
+            changed = False
+            for i in range(n):
+                if nxt[i] == cur[i]:
+                    continue
+                for j in range(n):
+                    if j == i:
+                        continue
+                    # j stays on (or heads for) i's target; the lower index keeps a shared target
+                    if (nxt[j] == nxt[i] and (nxt[j] == cur[j] or j < i)) or (cur[j] == nxt[i] and nxt[j] == cur[j]):
+                        nxt[i] = cur[i]
+                        changed = True
+                        break

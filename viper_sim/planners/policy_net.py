@@ -1,0 +1,319 @@
+"""The graph-attention policy network (ViPER-style), shared by all agents.
+
+Inputs are padded batches of graphs (see :func:`collate_observations`):
+
+- ``features``  float32 (B, N, 8): node features of the world contract
+- ``neighbors`` int64 (B, N, 25): neighbour slots (indices into N), -1 where there is no edge
+- ``node_mask`` bool (B, N): True for real nodes, False for padding (graphs of different N)
+- ``current``   int64 (B,): index of the agent's node
+
+Architecture: node embedding (8 -> d); an encoder of pre-LayerNorm masked
+self-attention layers in which each node attends only to its graph neighbours (the
+25 slots, itself included); a decoder in which the agent's current node attends to
+all nodes; and a single-head pointer over the current node's neighbour slots whose
+scores are the policy logits. Padding slots get ``MASKED_LOGIT`` so they receive
+exactly zero probability, and a node with k neighbours gets exactly k actions.
+
+Neighbour attention is computed by *gathering* the (N, 25) neighbour lists
+(O(N * 25)); the dense masked form (O(N^2)) gives the same outputs and is kept as the
+reference (``attention: dense``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from viper_sim.errors import ConfigError
+
+N_SLOTS = 25
+STAY_SLOT = 12
+N_FEATURES = 8
+# Finite instead of -inf: softmax still gives exactly 0.0, and 0 * log(0)-style terms stay finite.
+MASKED_LOGIT = -1e9
+POINTER_CLIP = 10.0  # logits = C * tanh(score), as in attention-model pointers: keeps early training sane
+
+
+@dataclass(frozen=True)
+class PolicyNetConfig:
+    """Sizes of the policy (and critic) network. Defaults are the paper's (about 1.45 M parameters)."""
+
+    embed_dim: int = 128
+    n_layers: int = 6
+    n_heads: int = 4
+    ff_dim: int = 512
+    n_features: int = N_FEATURES
+    attention: str = "gather"  # "gather" (O(N*25)), "dense" (O(N^2) reference) or "auto" (see resolve_form)
+
+    def __post_init__(self) -> None:
+        if self.embed_dim % self.n_heads:
+            raise ConfigError(f"network.embed_dim ({self.embed_dim}) must be divisible by network.n_heads ({self.n_heads}).")
+        if self.attention not in ("gather", "dense", "auto"):
+            raise ConfigError(f"network.attention must be 'gather', 'dense' or 'auto', got {self.attention!r}.")
+        for name in ("embed_dim", "n_heads", "ff_dim", "n_features"):
+            if int(getattr(self, name)) <= 0:
+                raise ConfigError(f"network.{name} must be positive, got {getattr(self, name)}.")
+        if self.n_layers < 0:
+            raise ConfigError(f"network.n_layers must be >= 0, got {self.n_layers}.")
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "PolicyNetConfig":
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ConfigError(f"network: unknown field(s) {unknown}; expected some of {sorted(known)}.")
+        return cls(**d)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# ----------------------------------------------------------------------------- attention
+
+
+def _split_heads(x: torch.Tensor, n_heads: int) -> torch.Tensor:
+    return x.reshape(*x.shape[:-1], n_heads, x.shape[-1] // n_heads)
+
+
+def gather_nodes(h: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """h (B, N, D), index (B, ...) of node indices in [0, N) -> (B, ..., D)."""
+    B, N, D = h.shape
+    offset = (torch.arange(B, device=index.device) * N).view(B, *([1] * (index.dim() - 1)))
+    # index_select on the flattened batch is several times faster than torch.gather here.
+    out = h.reshape(B * N, D).index_select(0, (index + offset).reshape(-1))
+    return out.reshape(*index.shape, D)
+
+
+def neighbour_attention_gather(q, k, v, neighbors, n_heads: int, scale: float):
+    """Each node attends to its neighbour slots. q, k, v (B, N, d); neighbors (B, N, S)."""
+    B, N, d = q.shape
+    valid = neighbors >= 0
+    idx = neighbors.clamp(min=0)
+    kg = _split_heads(gather_nodes(k, idx), n_heads)  # (B, N, S, H, dh)
+    vg = _split_heads(gather_nodes(v, idx), n_heads)
+    qh = _split_heads(q, n_heads).unsqueeze(2)  # (B, N, 1, H, dh)
+    # Broadcast multiply + sum: much faster on CPU than einsum's tiny batched matmuls.
+    scores = (qh * kg).sum(-1) * scale  # (B, N, S, H)
+    scores = scores.masked_fill(~valid.unsqueeze(-1), MASKED_LOGIT)
+    w = torch.softmax(scores, dim=2)
+    out = (w.unsqueeze(-1) * vg).sum(2)  # (B, N, H, dh)
+    return out.reshape(B, N, d)
+
+
+def compact_neighbors(neighbors: torch.Tensor) -> torch.Tensor:
+    """Move valid slots first and drop the columns that are padding in every row.
+
+    Attention over a node's neighbours does not depend on slot order, so the encoder
+    may use this shorter list (corridor nodes have far fewer than 25 edges).
+    """
+    valid = neighbors >= 0
+    order = torch.argsort((~valid).to(torch.int8), dim=-1, stable=True)
+    k_max = max(int(valid.sum(-1).max()), 1)
+    return torch.gather(neighbors, -1, order[..., :k_max])
+
+
+def adjacency_from_neighbors(neighbors: torch.Tensor, n_nodes: int) -> torch.Tensor:
+    """(B, N, S) neighbour slots -> (B, N, N) bool adjacency (row attends to column)."""
+    B, N, S = neighbors.shape
+    adj = torch.zeros(B, N, n_nodes + 1, dtype=torch.bool, device=neighbors.device)
+    idx = torch.where(neighbors >= 0, neighbors, torch.full_like(neighbors, n_nodes))  # -1 -> dump column
+    adj.scatter_(2, idx, True)
+    return adj[..., :n_nodes]
+
+
+def neighbour_attention_dense(q, k, v, neighbors, n_heads: int, scale: float):
+    """Reference form: full (N x N) attention with the adjacency as mask."""
+    B, N, d = q.shape
+    adj = adjacency_from_neighbors(neighbors, N)  # (B, N, N)
+    qh = _split_heads(q, n_heads).transpose(1, 2)  # (B, H, N, dh)
+    kh = _split_heads(k, n_heads).transpose(1, 2)
+    vh = _split_heads(v, n_heads).transpose(1, 2)
+    scores = qh @ kh.transpose(-1, -2) * scale
+    scores = scores.masked_fill(~adj.unsqueeze(1), MASKED_LOGIT)
+    w = torch.softmax(scores, dim=-1)
+    return (w @ vh).transpose(1, 2).reshape(B, N, d)
+
+
+DENSE_AUTO_MAX_NODES = 512
+
+
+def resolve_form(form: str, n_nodes: int) -> str:
+    """'auto': dense masked attention for small padded graphs (its backward is plain matrix
+    products, about 2x faster to train on CPU), gathering beyond DENSE_AUTO_MAX_NODES
+    nodes where N^2 memory would dominate. Both forms give the same outputs."""
+    if form == "auto":
+        return "dense" if n_nodes <= DENSE_AUTO_MAX_NODES else "gather"
+    return form
+
+
+class MultiHeadAttention(nn.Module):
+    """Projections around the two neighbour-attention forms, plus a masked cross-attention."""
+
+    def __init__(self, d: int, n_heads: int):
+        super().__init__()
+        self.n_heads = n_heads
+        self.scale = 1.0 / math.sqrt(d // n_heads)
+        self.wq = nn.Linear(d, d, bias=False)
+        self.wk = nn.Linear(d, d, bias=False)
+        self.wv = nn.Linear(d, d, bias=False)
+        self.wo = nn.Linear(d, d)
+
+    def neighbours(self, h: torch.Tensor, neighbors: torch.Tensor, form: str) -> torch.Tensor:
+        fn = neighbour_attention_gather if form == "gather" else neighbour_attention_dense
+        return self.wo(fn(self.wq(h), self.wk(h), self.wv(h), neighbors, self.n_heads, self.scale))
+
+    def cross(self, query: torch.Tensor, keys: torch.Tensor, key_mask: torch.Tensor) -> torch.Tensor:
+        """query (B, d) attends to keys (B, M, d) where key_mask (B, M) is True. Rows with no key give 0."""
+        B, M, d = keys.shape
+        qh = _split_heads(self.wq(query), self.n_heads)  # (B, H, dh)
+        kh = _split_heads(self.wk(keys), self.n_heads)  # (B, M, H, dh)
+        vh = _split_heads(self.wv(keys), self.n_heads)
+        scores = torch.einsum("bhd,bmhd->bhm", qh, kh) * self.scale
+        scores = scores.masked_fill(~key_mask.unsqueeze(1), MASKED_LOGIT)
+        w = torch.softmax(scores, dim=-1) * key_mask.unsqueeze(1).to(scores.dtype)
+        out = torch.einsum("bhm,bmhd->bhd", w, vh).reshape(B, d)
+        return self.wo(out)
+
+
+class FeedForward(nn.Sequential):
+    def __init__(self, d: int, ff: int):
+        super().__init__(nn.Linear(d, ff), nn.ReLU(), nn.Linear(ff, d))
+
+
+class EncoderLayer(nn.Module):
+    """Pre-LayerNorm ("identity map reordering") masked self-attention + feed-forward."""
+
+    def __init__(self, cfg: PolicyNetConfig):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(cfg.embed_dim)
+        self.attn = MultiHeadAttention(cfg.embed_dim, cfg.n_heads)
+        self.norm2 = nn.LayerNorm(cfg.embed_dim)
+        self.ff = FeedForward(cfg.embed_dim, cfg.ff_dim)
+
+    def forward(self, h, neighbors, form):
+        h = h + self.attn.neighbours(self.norm1(h), neighbors, form)
+        return h + self.ff(self.norm2(h))
+
+
+class GraphEncoder(nn.Module):
+    """Node embedding + stacked neighbour-attention layers; shared design of policy and critic."""
+
+    def __init__(self, cfg: PolicyNetConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.embed = nn.Linear(cfg.n_features, cfg.embed_dim)
+        self.layers = nn.ModuleList([EncoderLayer(cfg) for _ in range(cfg.n_layers)])
+        self.norm = nn.LayerNorm(cfg.embed_dim)
+
+    def forward(self, features, neighbors, node_mask, form: str | None = None):
+        form = resolve_form(form or self.cfg.attention, features.shape[1])
+        if form == "gather" and not (torch.jit.is_tracing() or torch.onnx.is_in_onnx_export()):
+            neighbors = compact_neighbors(neighbors)  # data-dependent width: skipped when exporting
+        h = self.embed(features)
+        for layer in self.layers:
+            h = layer(h, neighbors, form)
+        # Padding nodes carry garbage-free zeros so nothing downstream can depend on them.
+        return self.norm(h) * node_mask.unsqueeze(-1).to(h.dtype)
+
+
+class CurrentNodeDecoder(nn.Module):
+    """The agent's current node attends to all (real) nodes, then a feed-forward (pre-LN)."""
+
+    def __init__(self, cfg: PolicyNetConfig):
+        super().__init__()
+        d = cfg.embed_dim
+        self.norm_q = nn.LayerNorm(d)
+        self.attn = MultiHeadAttention(d, cfg.n_heads)
+        self.norm_ff = nn.LayerNorm(d)
+        self.ff = FeedForward(d, cfg.ff_dim)
+
+    def forward(self, hc, enc, node_mask):
+        hc = hc + self.attn.cross(self.norm_q(hc), enc, node_mask)
+        return hc + self.ff(self.norm_ff(hc))
+
+
+class Pointer(nn.Module):
+    """Single-head attention whose (clipped) scores over the neighbour slots are the logits."""
+
+    def __init__(self, d: int):
+        super().__init__()
+        self.wq = nn.Linear(d, d, bias=False)
+        self.wk = nn.Linear(d, d, bias=False)
+        self.scale = 1.0 / math.sqrt(d)
+
+    def forward(self, hc, h_slots, slot_mask):
+        score = torch.einsum("bd,bsd->bs", self.wq(hc), self.wk(h_slots)) * self.scale
+        logits = POINTER_CLIP * torch.tanh(score)
+        return logits.masked_fill(~slot_mask, MASKED_LOGIT)
+
+
+class PolicyNet(nn.Module):
+    """Observation graph -> logits over the 25 neighbour slots of the agent's current node."""
+
+    def __init__(self, cfg: PolicyNetConfig | None = None):
+        super().__init__()
+        self.cfg = cfg or PolicyNetConfig()
+        self.encoder = GraphEncoder(self.cfg)
+        self.decoder = CurrentNodeDecoder(self.cfg)
+        self.pointer = Pointer(self.cfg.embed_dim)
+
+    def forward(self, features, neighbors, node_mask, current, form: str | None = None):
+        enc = self.encoder(features, neighbors, node_mask, form)
+        B = enc.shape[0]
+        hc = gather_nodes(enc, current.view(B, 1)).squeeze(1)  # (B, d)
+        hc = self.decoder(hc, enc, node_mask)
+        slots = gather_nodes(neighbors, current.view(B, 1)).squeeze(1)  # (B, S) neighbour slots of the current node
+        slot_mask = slots >= 0
+        h_slots = gather_nodes(enc, slots.clamp(min=0))
+        return self.pointer(hc, h_slots, slot_mask)
+
+    def probs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return torch.softmax(self(batch["features"], batch["neighbors"], batch["node_mask"], batch["current"]), dim=-1)
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+# ----------------------------------------------------------------------------- batching
+
+
+def pad_graphs(graphs: Sequence[tuple[np.ndarray, np.ndarray]], n_pad: int | None = None):
+    """Pad (features (N_i, F), neighbors (N_i, S)) graphs to one (B, N, .) batch.
+
+    Padding nodes get zero features, node_mask False, and a self-loop in the stay slot so
+    their (ignored) attention rows stay well defined.
+    """
+    n_max = max(int(f.shape[0]) for f, _ in graphs)
+    N = n_max if n_pad is None else int(n_pad)
+    if N < n_max:
+        raise ValueError(f"n_pad={N} is smaller than the largest graph ({n_max} nodes).")
+    B = len(graphs)
+    F = graphs[0][0].shape[1]
+    feats = np.zeros((B, N, F), np.float32)
+    nbrs = np.full((B, N, N_SLOTS), -1, np.int64)
+    nbrs[:, :, STAY_SLOT] = np.arange(N)
+    mask = np.zeros((B, N), bool)
+    for b, (f, nb) in enumerate(graphs):
+        n = f.shape[0]
+        feats[b, :n] = f
+        nbrs[b, :n] = nb
+        mask[b, :n] = True
+    return feats, nbrs, mask
+
+
+def collate_observations(observations: Sequence, n_pad: int | None = None) -> dict[str, torch.Tensor]:
+    """World-contract ``Observation`` objects -> the network's padded tensor batch."""
+    feats, nbrs, mask = pad_graphs([(np.asarray(o.features), np.asarray(o.neighbors)) for o in observations], n_pad)
+    return {
+        "features": torch.from_numpy(feats),
+        "neighbors": torch.from_numpy(nbrs),
+        "node_mask": torch.from_numpy(mask),
+        "current": torch.tensor([int(o.current) for o in observations], dtype=torch.int64),
+    }

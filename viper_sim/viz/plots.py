@@ -1,0 +1,141 @@
+"""Plots over evaluations: the paper's Fig. 4 (cleared rate vs trajectory length) and Fig. 7 (agent failure).
+
+Both read what ``viper-sim eval`` wrote (``trace.jsonl``, ``summary.json``) and
+draw with matplotlib's Agg backend (no display needed).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from viper_sim.errors import ConfigError
+from viper_sim.io_atomic import atomic_path
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _summary(eval_dir: Path) -> dict:
+    path = Path(eval_dir) / "summary.json"
+    if not path.exists():
+        raise ConfigError(f"{eval_dir}: no summary.json; expected the output folder of viper-sim eval.")
+    return json.loads(path.read_text())
+
+
+def cleared_curves(traces: list[dict], grid: np.ndarray) -> np.ndarray:
+    """(runs, len(grid)) cleared rate of each run as a step function of trajectory length.
+
+    Past the end of a run its final cleared rate holds (1.0 after a success).
+    """
+    out = np.empty((len(traces), len(grid)))
+    for k, t in enumerate(traces):
+        L = np.asarray(t["length"], dtype=float)
+        c = np.asarray(t["cleared_rate"], dtype=float)
+        idx = np.searchsorted(L, grid, side="right") - 1
+        out[k] = c[np.clip(idx, 0, len(c) - 1)]
+    return out
+
+
+def plot_cleared_vs_length(eval_dirs: list[Path], out_png: str | Path, max_length: float | None = None, title: str | None = None) -> Path:
+    """Fig. 4: mean cleared rate (band: +-1 std over runs) versus trajectory length, per planner and team size."""
+    from viper_sim.evaluation.harness import read_runs, read_traces
+
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    styles = ["-", "--", ":", "-."]
+    drew = False
+    top = 0.0
+    series = []
+    for d_i, d in enumerate(eval_dirs):
+        d = Path(d)
+        s = _summary(d)
+        rows = read_runs(d / "runs.csv")
+        keys = {(r["map"], int(r["n"]), int(r["run"])) for r in rows}
+        traces = [t for t in read_traces(d / "trace.jsonl") if (str(t["map"]), int(t["n"]), int(t["run"])) in keys]
+        if max_length is not None:
+            limit = float(max_length)
+        else:
+            limit = max((float(r["max_length"]) for r in rows), default=1000.0)
+        longest = max((float(t["length"][-1]) for t in traces), default=0.0)
+        top = max(top, min(limit, longest * 1.05))
+        series.append((d_i, s, traces))
+    grid = np.linspace(0.0, top or 1000.0, 401)
+    for d_i, s, traces in series:
+        for j, n in enumerate(sorted({int(t["n"]) for t in traces})):
+            tr = [t for t in traces if int(t["n"]) == n]
+            curves = cleared_curves(tr, grid)
+            mean, std = curves.mean(axis=0), curves.std(axis=0)
+            rate = s["by_n"].get(str(n), {}).get("success_rate")
+            label = f"{s['planner']} n={n}" + (f" ({100 * rate:.0f} % success, {len(tr)} runs)" if rate is not None else "")
+            line, = ax.plot(grid, 100 * mean, styles[d_i % len(styles)], label=label, lw=1.8)
+            ax.fill_between(grid, 100 * np.clip(mean - std, 0, 1), 100 * np.clip(mean + std, 0, 1), color=line.get_color(), alpha=0.12)
+            drew = True
+    if not drew:
+        plt.close(fig)
+        raise ConfigError(f"{', '.join(str(d) for d in eval_dirs)}: no per-step traces to plot (trace.jsonl is empty).")
+    ax.set_xlabel("trajectory length (m)")
+    ax.set_ylabel("cleared rate (%)")
+    ax.set_ylim(0, 101)
+    ax.set_xlim(0, grid[-1])
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(title or f"Cleared rate vs trajectory length ({series[0][1]['map_mode']} maps, {series[0][1]['speed']} evader)", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, out_png)
+
+
+def plot_robustness(failure_dir: Path, baseline_dir: Path, out_png: str | Path, title: str | None = None) -> Path:
+    """Fig. 7: for each n of the failure evaluation, bars for n -> n-1 (one agent fails), n-1 and n agents."""
+    plt = _plt()
+    fail = _summary(failure_dir)
+    base = _summary(baseline_dir)
+    if fail.get("fail_at_explored") is None:
+        raise ConfigError(f"{failure_dir}: this evaluation has no agent failure; run viper-sim eval with --fail-at-explored.")
+    ns = [int(n) for n in fail["by_n"]]
+    groups = []
+    for n in ns:
+        f = fail["by_n"].get(str(n))
+        b_lo = base["by_n"].get(str(n - 1))
+        b_n = base["by_n"].get(str(n))
+        groups.append((n, f, b_lo, b_n))
+    if not any(g[2] or g[3] for g in groups):
+        raise ConfigError(f"{baseline_dir}: holds no runs for team sizes {', '.join(str(n - 1) + '/' + str(n) for n in ns)}.")
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4), dpi=110)
+    width = 0.26
+    labels = ["n → n−1 (one fails)", "n − 1", "n"]
+    colours = ["#d62728", "#7f7f7f", "#1f77b4"]
+    x = np.arange(len(groups))
+    for k in range(3):
+        sr = [100 * g[1 + k]["success_rate"] if g[1 + k] else np.nan for g in groups]
+        ln = [g[1 + k]["mean_length"] if g[1 + k] else np.nan for g in groups]
+        axes[0].bar(x + (k - 1) * width, sr, width, label=labels[k], color=colours[k])
+        axes[1].bar(x + (k - 1) * width, ln, width, label=labels[k], color=colours[k])
+    for ax, yl in zip(axes, ["success rate (%)", "mean trajectory length (m)"]):
+        ax.set_xticks(x)
+        ax.set_xticklabels([f"n = {g[0]}" for g in groups])
+        ax.set_ylabel(yl)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylim(0, 105)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title or f"{fail['planner']}: an agent fails at {100 * fail['fail_at_explored']:.0f} % explored "
+                 f"({fail['map_mode']} maps, {fail['speed']} evader)", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, out_png)
+
+
+def _save(fig, out_png) -> Path:
+    plt = _plt()
+    out = Path(out_png)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return out

@@ -62,17 +62,23 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     planner = PolicyPlanner(args.policy) if args.policy else default_policy()
     obs = observations_with_about(args.nodes)
-    for _ in range(5):
-        planner.plan(obs)
-    times = []
-    for _ in range(args.runs):
-        t0 = time.perf_counter()
-        planner.plan(obs)
-        times.append((time.perf_counter() - t0) * 1000.0)
     cfg = planner.policy.cfg
     print(f"graph nodes: {len(obs[0].node_ids)}, agents: {len(obs)}, network d={cfg.embed_dim} layers={cfg.n_layers} heads={cfg.n_heads} ff={cfg.ff_dim}, torch threads {args.threads}")
-    print(f"min {min(times):.2f} ms, p90 {sorted(times)[int(0.9 * len(times))]:.2f} ms over {args.runs} runs")
-    print(f"policy_team_decision_n4: {statistics.median(times):.1f} ms")
+    # Every attention form, interleaved so machine noise hits them alike; the headline is the policy's own form.
+    forms = ["gather", "dense", "auto"]
+    times: dict[str, list[float]] = {f: [] for f in forms}
+    for rep in range(args.runs + 5):
+        for form in forms:
+            planner.attention = form
+            t0 = time.perf_counter()
+            planner.plan(obs)
+            if rep >= 5:
+                times[form].append((time.perf_counter() - t0) * 1000.0)
+    planner.attention = None
+    for form in forms:
+        t = sorted(times[form])
+        print(f"  attention {form:6s}: median {statistics.median(t):.2f} ms, min {t[0]:.2f}, p90 {t[int(0.9 * len(t))]:.2f} over {len(t)} runs")
+    print(f"policy_team_decision_n4: {statistics.median(times[cfg.attention]):.1f} ms")
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 # PX4-class x500 (1.3 kg), the same cascaded PID structure in SI units.
-# Position/velocity gains from PX4 multicopter defaults (MPC_XY_P 0.95, MPC_Z_P 1.0,
+# Position/velocity gains from PX4 multicopter defaults (v1.12+ parameter reference: MPC_XY_P 0.95, MPC_Z_P 1.0,
 # MPC_XY_VEL_P_ACC 1.8, MPC_XY_VEL_I_ACC 0.4, MPC_Z_VEL_P_ACC 4.0, MPC_Z_VEL_I_ACC 2.0,
 # MC_ROLL_P / MC_PITCH_P 6.5, MC_YAW_P 2.8); the xy velocity output is tilt in rad,
 # so PX4's acceleration gains are divided by g. Rate gains are per rad/s in angular

@@ -13,10 +13,10 @@ from viper_sim.estimation.kinematic_truth import min_jerk_path
 from viper_sim.estimation.odometry import SensorSuite, drift_report, run_kinematic
 
 
-def _square(side, h, speed, origin=(0.0, 0.0)):
+def _square(side, h, speed, origin=(0.0, 0.0), imu_dt=0.002):
     x0, y0 = origin
     wp = np.array([[0, 0], [side, 0], [side, side], [0, side], [0, 0]], float) + [x0, y0]
-    return min_jerk_path(np.c_[wp, np.full(5, h)], speed, 0.002, 0.5)
+    return min_jerk_path(np.c_[wp, np.full(5, h)], speed, imu_dt, 0.5)
 
 
 def test_noise_off_estimate_is_exact_and_in_the_global_frame():
@@ -53,8 +53,9 @@ def test_white_noise_filter_is_consistent_nees_in_chi2_band():
 def test_full_drift_grows_with_distance_on_a_line_and_cancels_on_a_loop():
     h, scale = 0.5, 0.05
     suite = SensorSuite(flow=FlowNoise(scale_error=scale))  # full drift model, this flight's scale error fixed
-    line = min_jerk_path(np.array([[0, 0, h], [8, 0, h]]), 1.0, 0.002, 0.5)
-    loop = _square(2.0, h, 1.0)
+    # a 200 Hz IMU keeps 10 flights quick; the EKF still predicts at 100 Hz
+    line = min_jerk_path(np.array([[0, 0, h], [8, 0, h]]), 1.0, 0.005, 0.5)
+    loop = _square(2.0, h, 1.0, imu_dt=0.005)
     along, line_final, loop_final = [], [], []
     for seed in range(5):
         _, log = run_kinematic(line, suite, seed)

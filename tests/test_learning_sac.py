@@ -125,3 +125,15 @@ def test_checkpoint_is_atomic_and_keeps_previous(tmp_path):
         load_training_checkpoint(p)
     with pytest.raises(CheckpointError, match="no training checkpoint"):
         load_training_checkpoint(tmp_path / "missing.pt")
+
+
+def test_critic_gather_and_dense_attention_agree():
+    torch.manual_seed(5)
+    critic = CriticNet(TINY).eval()
+    b = collate_transitions(synthetic_transitions(3, seed=6))
+    with torch.no_grad():
+        q_g = critic(*critic_inputs(b, "priv"), form="gather")
+        q_d = critic(*critic_inputs(b, "priv"), form="dense")
+        q_auto = critic(*critic_inputs(b, "priv"), form="auto")
+    torch.testing.assert_close(q_g, q_d, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(q_auto, q_d)

@@ -181,3 +181,26 @@ def test_durham_info_reports_its_roles():
     info = p.last_info
     assert set(info) >= {"views", "guards", "pinned", "held", "refusals"}
     assert len(info["views"]) >= 1 and all(v in info["views"] for v in info["guards"].values())
+
+
+def test_footprint_memory_matches_fresh_footprints_as_the_belief_grows():
+    from viper_sim.planners.belief_sight import BeliefSight, sight_for
+
+    occ = generate_dungeon(6)
+    w = World(occ, WorldConfig(n_agents=3), seed=2)
+    obs = w.reset(seed=2)
+    p = make_planner("greedy")
+    p.reset(2)
+    view = BeliefView(w)
+    kept = BeliefSight()
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        sight_for(view, kept)
+        cells = view.node_cells(obs[0].node_ids)[rng.choice(obs[0].n_nodes, size=8, replace=False)]
+        kept.certain(cells), kept.optimistic(cells)  # fill the memory
+        obs = w.step(p.plan(obs, view)).observations
+        sight_for(view, kept)
+        fresh = sight_for(view)
+        for kind in ("certain", "optimistic"):
+            for a, b in zip(kept.footprints(kind, cells), fresh.footprints(kind, cells)):
+                assert np.array_equal(np.sort(a), np.sort(b))

@@ -86,6 +86,14 @@ def test_gather_attention_equals_dense_masked_attention():
     assert enc_g[0].abs().sum() > 0  # not trivially zero
 
 
+def test_auto_form_is_dense_for_small_graphs_and_gather_for_large():
+    from viper_sim.planners.policy_net import DENSE_AUTO_MAX_NODES, resolve_form
+
+    assert resolve_form("auto", DENSE_AUTO_MAX_NODES) == "dense"
+    assert resolve_form("auto", DENSE_AUTO_MAX_NODES + 1) == "gather"
+    assert resolve_form("gather", 3) == "gather"
+
+
 def test_compaction_keeps_every_edge():
     _, nb, _ = lattice_graph(5, 5, seed=3, keep=0.5)
     nbt = torch.from_numpy(nb)[None]

@@ -109,7 +109,7 @@ def test_rendered_flow_measures_known_image_shifts(shift):
     assert not sample.valid and sample.reason == "first frame"
     sample = s.measure(_shifted(big, *shift), np.zeros(3), DT, 1.0)
     # deck convention: ground moving +x in the body frame (image right) is negative x flow
-    np.testing.assert_allclose(sample.raw, [-shift[0] / s.focal / DT, shift[1] / s.focal / DT], rtol=0.03, atol=0.3)
+    np.testing.assert_allclose(sample.raw, [-shift[0] / s.focal / DT, shift[1] / s.focal / DT], rtol=0.02, atol=0.05)
 
 
 def test_rendered_flow_rejects_a_blank_image():

@@ -143,3 +143,17 @@ def test_ground_effect_adds_lift_near_the_floor():
     assert climb(0.02, False) == pytest.approx(0.0, abs=1e-6)
     low, high = climb(0.02, True), climb(1.0, True)
     assert low > 0.05 and high == pytest.approx(0.0, abs=1e-3)
+
+
+def test_axisymmetric_drag_shortcut_matches_the_full_rotation():
+    """The drag force for equal x/y coefficients equals the body-frame formula, tilted."""
+    out = []
+    for coeffs in ((0.28, 0.28, 0.32), (0.28, 0.28 + 1e-12, 0.32)):   # shortcut, full path
+        sim = MultiDroneSim(build_scene(None, 1, starts=[[0, 0, 1.0]]),
+                            physics=PhysicsOptions(drag=True, drag_per_kg=coeffs, wind_mean=(0.3, -0.2, 0.1)))
+        sim.reset(yaw=0.4)
+        sim.data.qpos[3:7] = np.array([0.95, 0.2, -0.15, 0.1]) / np.linalg.norm([0.95, 0.2, -0.15, 0.1])
+        sim.data.qvel[:3] = [1.0, 0.5, -0.3]
+        sim._apply_aero()
+        out.append(sim.data.xfrc_applied[sim.scene.body_ids[0], :3].copy())
+    assert np.allclose(out[0], out[1], atol=1e-9) and np.linalg.norm(out[0]) > 0.005

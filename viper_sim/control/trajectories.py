@@ -5,7 +5,9 @@ own centre), with velocity and acceleration feed-forward. The square is flown as
 waypoint follower flies it: each side with a trapezoidal speed profile (cruise at
 ``speed``, ``accel`` up and down), stopping at the corners, since a constant-speed
 square turns its velocity by 90 degrees in no time, which no vehicle can follow. The
-figure-eight (x = a sin wt, y = a sin 2wt / 2) is smooth and keeps ``speed`` on average.
+figure-eight (x = a sin th, y = a sin 2th / 2) is smooth and keeps ``speed`` on
+average; it starts from hover with its phase rate ramped up over ``lead_in`` seconds
+(speed / accel), so the reference never asks for a jump in velocity.
 """
 
 from __future__ import annotations
@@ -33,10 +35,12 @@ class PathReference:
         if not accel > 0:
             raise ConfigError(f"path accel must be positive, got {accel}.")
         self.accel = float(accel)
+        self.lead_in = 0.0
         if path == "square":
             self._side_T = float(trapezoid(np.array([size]), np.array([0.0]), speed, accel)[3][0])
             self.period = 4 * self._side_T
         else:
+            self.lead_in = self.speed / self.accel
             # lemniscate of Gerono x = a sin(2u)/2... use x = a sin(w t), y = a sin(2 w t)/2 with arc-length ~ speed
             self._w = self._figure8_rate()
             self.period = 2 * np.pi / self._w
@@ -62,10 +66,15 @@ class PathReference:
             d = (corners[k + 1] - corners[k]) / self.size
             p = corners[k] + d * s[0]
             return np.array([p[0], p[1], 0.0]), np.array([d[0], d[1], 0.0]) * sd[0], np.array([d[0], d[1], 0.0]) * sdd[0]
-        a, w = self.size / 2, self._w
-        p = np.array([a * np.sin(w * t), a * np.sin(2 * w * t) / 2, 0.0])
-        vel = np.array([a * w * np.cos(w * t), a * w * np.cos(2 * w * t), 0.0])
-        acc = np.array([-a * w * w * np.sin(w * t), -2 * a * w * w * np.sin(2 * w * t), 0.0])
+        a, w, T = self.size / 2, self._w, self.lead_in
+        if t < T:                      # phase rate ramps linearly from 0 to w
+            th, thd, thdd = 0.5 * w * t * t / T, w * t / T, w / T
+        else:
+            th, thd, thdd = w * (t - 0.5 * T), w, 0.0
+        s1, c1, s2, c2 = np.sin(th), np.cos(th), np.sin(2 * th), np.cos(2 * th)
+        p = np.array([a * s1, a * s2 / 2, 0.0])
+        vel = np.array([a * c1 * thd, a * c2 * thd, 0.0])
+        acc = np.array([-a * s1 * thd**2 + a * c1 * thdd, -2 * a * s2 * thd**2 + a * c2 * thdd, 0.0])
         return p, vel, acc
 
     def __call__(self, t: float) -> Setpoint:

@@ -115,12 +115,13 @@ def track_test(airframe: str = "crazyflie2", controller: str = "pid", path: str 
     sim.reset(positions=start, hover=True)
     flight.run(settle, Setpoint.hold(start))
     t0 = sim.time
-    log = flight.run(laps * ref.period, lambda t: ref(t - t0), reset_controller=False)
+    duration = ref.lead_in + laps * ref.period
+    log = flight.run(duration, lambda t: ref(t - t0), reset_controller=False)
     err = log.position[:, 0] - log.setpoint[:, 0]
     rmse = np.sqrt(np.mean(err**2, axis=0))
     m = {"rmse_x_m": float(rmse[0]), "rmse_y_m": float(rmse[1]), "rmse_z_m": float(rmse[2]),
          "rmse_m": float(np.sqrt(np.mean(np.sum(err**2, axis=1)))), "max_error_m": float(np.linalg.norm(err, axis=1).max()),
-         "duration_s": float(laps * ref.period), "crashed": bool(log.crashed.any())}
+         "duration_s": float(duration), "crashed": bool(log.crashed.any())}
     return TrackResult(airframe, controller, path, float(speed), log.t - t0, log.setpoint[:, 0], log.position[:, 0], m)
 
 

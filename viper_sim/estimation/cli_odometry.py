@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from viper_sim.errors import ConfigError
 
@@ -20,7 +21,7 @@ def register(subparsers) -> None:
                         "CSV rows x,y or JSON [[x, y], ...], metres from the take-off point (default square)")
     p.add_argument("--length", type=float, default=4.0, help="path length in metres for square/line (default 4)")
     p.add_argument("--height", type=float, default=1.0, help="flight height in metres (default 1)")
-    p.add_argument("--speed", type=float, default=0.5, help="peak speed on each segment, m/s (default 0.5)")
+    p.add_argument("--speed", type=float, default=0.5, help="cruise speed of the waypoint follower, m/s (default 0.5)")
     p.add_argument("--flow", choices=("analytic", "rendered"), default="analytic",
                    help="analytic: flow from the true motion; rendered: OpenCV Lucas-Kanade on 64x64 camera frames")
     p.add_argument("--noise", choices=("full", "white", "off"), default="full",
@@ -40,6 +41,8 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.seed < 0:
         raise ConfigError(f"--seed must be non-negative, got {args.seed}.")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ConfigError(f"--out {args.out} exists and is not a folder.")
     wp = path_waypoints(args.path, args.length)
 
     def progress(done: float, total: float) -> None:

@@ -1,4 +1,5 @@
-"""``viper-sim train --config FILE [--resume]`` and ``viper-sim export-onnx POLICY OUT``."""
+"""``viper-sim train --config FILE [--resume]``, ``viper-sim ship-policy RUN OUT`` and
+``viper-sim export-onnx POLICY OUT``."""
 
 from __future__ import annotations
 
@@ -14,6 +15,13 @@ def register(subparsers) -> None:
     p.add_argument("--ray-address", default=None, help="join this Ray cluster for the rollout workers (default: a local one)")
     p.add_argument("--max-rounds", type=int, default=None, help="stop after this many rounds in this session (a checkpoint is written)")
     p.set_defaults(func=_train)
+
+    s = subparsers.add_parser("ship-policy", help="copy a run's best (or latest) policy into policies/NAME/policy.pt (no replay, no optimiser)")
+    s.add_argument("run_dir", help="training run folder (runs/NAME)")
+    s.add_argument("out_dir", help="destination folder, e.g. policies/NAME")
+    s.add_argument("--which", choices=["best", "latest"], default="best")
+    s.add_argument("--attention", choices=["gather", "dense", "auto"], default=None, help="attention form stored for inference (same outputs; default: as trained)")
+    s.set_defaults(func=_ship)
 
     e = subparsers.add_parser("export-onnx", help="export a policy file to ONNX (onnxruntime-ready)")
     e.add_argument("policy", help="policies/NAME or a policy.pt file")
@@ -33,6 +41,21 @@ def _train(args: argparse.Namespace) -> int:
     if args.max_rounds is not None:
         trainer.save()
     print(f"checkpoint: {trainer.ckpt_path}  policies: {trainer.run_dir / 'policy_latest.pt'}, {trainer.run_dir / 'policy_best.pt'}", file=sys.stderr)
+    return 0
+
+
+def _ship(args: argparse.Namespace) -> int:
+    import dataclasses
+    from pathlib import Path
+
+    from viper_sim.planners.policy_planner import load_policy_file, save_policy_file
+
+    net, meta = load_policy_file(Path(args.run_dir) / f"policy_{args.which}.pt")
+    if args.attention:
+        net.cfg = dataclasses.replace(net.cfg, attention=args.attention)
+    meta = dict(meta, network=net.cfg.to_dict(), shipped_from=f"{args.run_dir}/policy_{args.which}.pt")
+    path = save_policy_file(Path(args.out_dir) / "policy.pt", net, meta)
+    print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KiB)")
     return 0
 
 

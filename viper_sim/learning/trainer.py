@@ -173,9 +173,10 @@ class Trainer:
             "expert_share": float(np.mean([r["stats"]["expert_share"] for r in results])),
             "dataset": len(self.dataset),
             "replay": len(self.replay),
+            "policy/alpha": self.learner.alpha,
             "round_seconds": dt,
             "wall_seconds": self.wall_seconds,
-            **stats,
+            **stats,  # the updates' own entries (loss/*, policy/entropy, policy/alpha in SAC) win
         }
 
     # ------------------------------------------------------------------ validation

@@ -1,20 +1,21 @@
 """Durham et al. (2012) frontier-guarding planner, adapted to the viewpoint graph.
 
-As the ViPER authors compared against it (see planners/README.md for every choice):
+As the ViPER authors compared against it (planners/README.md documents every choice):
 
-1. Next-best views: among the nodes with utility (they see cleared frontier
-   points), pick views greedily, each the one that adds the most newly cleared
-   area (cells not yet cleared that the view may see, unknown space counted as
-   free) beyond the views already picked; at most one view per free agent.
+1. Next-best views: among the reachable nodes with utility (they see cleared
+   frontier points), pick views greedily, each the one that adds the most newly
+   cleared area (cells not yet cleared that the view may see, unknown space
+   counted as free) beyond the views already picked; at most one per agent.
 2. Guards: for each view in that order, the nearest free agent by graph
-   distance becomes its guard and moves one hop along its shortest path.
+   distance that may move becomes its guard and moves one hop toward it.
 3. Followers: every other agent moves one hop toward the nearest guard.
-4. An agent that alone keeps more than one frontier point in view, and would
-   lose sight of them with its move, stays put (it guards them).
-5. Never a move known to recontaminate: the joint move is checked against the
-   world's rule (every frontier point covered now must stay in some agent's
-   footprint after the move, sight through known-free cells only); agents are
-   held back one at a time until it passes.
+4. An agent does not make a move after which more than one frontier point that
+   it keeps in view would be seen by nobody (it alone guards them: it stays put).
+5. Never a move known to recontaminate: every frontier cell next to free space
+   known to be contaminated that is in view now must stay in some agent's
+   footprint (sight through known-free cells only) after the joint move; checked
+   for every planned move, and again for the joint move (agents held back one at
+   a time until it passes).
 """
 
 from __future__ import annotations
@@ -119,8 +120,10 @@ class DurhamPlanner(Planner):
             """Rule-5 cells no agent would keep in view after ``plan`` (bool, flat)."""
             return required & ~coverage(plan)
 
-        # 1. greedy next-best views among nodes with utility
-        candidates = np.flatnonzero(o.features[:, 2] > 0)
+        paths = GraphPaths(o.node_xy, o.neighbors, cur)
+        # 1. greedy next-best views among nodes with utility that some working agent can reach
+        reachable = np.isfinite(paths.dist[active]).any(axis=0)
+        candidates = np.flatnonzero((o.features[:, 2] > 0) & reachable)
         gain_mask = ~view.cleared.ravel() & (bel.ravel() != BELIEF_OCCUPIED)
         views: list[int] = []
         if len(candidates):
@@ -128,7 +131,6 @@ class DurhamPlanner(Planner):
             gain_sets = [fp[gain_mask[fp]] for fp in fps]
             views = [int(candidates[j]) for j in greedy_views(candidates, gain_sets, n_cells, len(active))]
 
-        paths = GraphPaths(o.node_xy, o.neighbors, cur)
         nxt = cur.copy()
         role: dict[int, str] = {}  # agent -> "guard" | "follower" | "pinned"
         guard_of: dict[int, int] = {}

@@ -44,9 +44,9 @@ class GreedyPlanner(Planner):
         claimed_cells = np.zeros(gain_mask.size, dtype=bool)
         claimed_nodes = {int(cur[i]) for i in failed}
         # Nodes worth going to: those with utility (they see frontier points).
+        paths = GraphPaths(o.node_xy, o.neighbors, cur)
         candidates = np.flatnonzero(o.features[:, 2] > 0)
         cand_sets = {int(c): fp[gain_mask[fp]] for c, fp in zip(candidates, sight.optimistic(node_cells[candidates]))}
-        paths = GraphPaths(o.node_xy, o.neighbors, cur)
         for i in range(n):
             if i in failed:
                 continue

@@ -76,7 +76,7 @@ class PolicyPlanner(Planner):
     name = "policy"
     needs_belief = False
 
-    def __init__(self, path: str | os.PathLike | None = None, *, policy: PolicyNet | None = None, sample: bool = False, seed: int | None = None, **_ignored):
+    def __init__(self, path: str | os.PathLike | None = None, *, policy: PolicyNet | None = None, sample: bool = False, seed: int | None = None, attention: str | None = None, **_ignored):
         if policy is None:
             if path is None:
                 raise CheckpointError("PolicyPlanner needs a policy path (policies/NAME) or a policy network.")
@@ -85,14 +85,16 @@ class PolicyPlanner(Planner):
             self.meta = {}
         self.policy = policy.eval()
         self.sample = bool(sample)
+        self.attention = attention  # None: the network's own form (gather | dense | auto give the same probabilities)
         self.path = None if path is None else str(path)
         self.reset(seed)
 
     def action_probabilities(self, observations: Sequence) -> np.ndarray:
         """(n, 25) probabilities per agent; exactly 0 on slots without an edge."""
-        batch = collate_observations(observations)
+        b = collate_observations(observations)
         with torch.inference_mode():
-            return self.policy.probs(batch).numpy()
+            logits = self.policy(b["features"], b["neighbors"], b["node_mask"], b["current"], form=self.attention)
+            return torch.softmax(logits, dim=-1).numpy()
 
     def plan(self, observations: Sequence, belief=None) -> np.ndarray:
         probs = self.action_probabilities(observations)

@@ -97,20 +97,17 @@ def guideposts(graph: ViewpointGraph, start_idx: np.ndarray, has_utility: np.nda
     targets = np.flatnonzero(has_utility)
     if len(targets) == 0 or n_nodes == 0:
         return out
-    m = graph.adjacency()
-    uniq, inv = np.unique(start_idx, return_inverse=True)
-    dist, pred = dijkstra(m, directed=True, indices=uniq, return_predecessors=True)
-    for u, s in enumerate(uniq):
-        dt = dist[u, targets]
-        j = int(np.argmin(dt))
-        if not np.isfinite(dt[j]):
+    # one multi-source search from all targets (edges are symmetric): every node learns
+    # its distance to, and the first step towards, its nearest target
+    dist, pred, _ = dijkstra(graph.adjacency(), directed=False, indices=targets, return_predecessors=True, min_only=True)
+    for i, s in enumerate(np.asarray(start_idx).tolist()):
+        if not np.isfinite(dist[s]):
             continue
-        path = [int(targets[j])]
-        while path[-1] != s:
-            path.append(int(pred[u, path[-1]]))
-        row = np.zeros(n_nodes, dtype=bool)
-        row[path] = True
-        out[inv == u] = row
+        node = s
+        out[i, node] = True
+        while pred[node] >= 0:
+            node = int(pred[node])
+            out[i, node] = True
     return out
 
 
@@ -127,6 +124,7 @@ def build_observations(
     ids = graph.node_ids
     xy = layout.xy[ids]
     node_xy = xy.astype(np.float32)
+    node_xy.setflags(write=False)  # shared by every agent's observation
     neighbors = graph.neighbors
     idx = graph.index_of[agent_nodes]
     has_util = shared[:, 2] > 0

@@ -34,7 +34,7 @@ from viper_sim.errors import ViperError
 from viper_sim.maps.occupancy import OccupancyMap
 from viper_sim.pursuit.clearing import frontier_mask, frontier_points, spread_bounded, spread_steps, spread_unbounded
 from viper_sim.pursuit.config import WorldConfig
-from viper_sim.pursuit.graph import N_SLOTS, SELF_SLOT, NodeLayout, ViewpointGraph
+from viper_sim.pursuit.graph import N_SLOTS, NodeLayout, ViewpointGraph
 from viper_sim.pursuit.observation import N_FEATURES, Observation, build_observations, node_utilities
 from viper_sim.pursuit.visibility import LineTable, VisibilityFan, seal_diagonal_gaps
 
@@ -62,7 +62,7 @@ class _MapCache:
         self.free = occ_map.free.copy()
         self.free.setflags(write=False)
         self.free_flat = self.free.ravel()
-        self.n_free = int(self.free.sum())
+        self.n_free = np.count_nonzero(self.free)
         if self.n_free == 0:
             raise ViperError(f"{occ_map.name}: the map has no free cell, so there is nothing to clear.")
         self.truth_belief = np.where(self.free, BELIEF_FREE, BELIEF_OCCUPIED).astype(np.uint8).ravel()
@@ -193,7 +193,7 @@ class World:
         if not cfg.known_map:
             self.belief.ravel()[seen] = c.truth_belief[seen]
         self.cleared.ravel()[seen & c.free_flat] = True
-        self._finish_update(newly=int(self.cleared.sum()), lost=0, step_length=0.0, end_nodes=nodes)
+        self._finish_update(newly=np.count_nonzero(self.cleared), lost=0, step_length=0.0, end_nodes=nodes)
         self._ready = True
         return self._observations
 
@@ -348,8 +348,8 @@ class World:
             "footprints": footprints,
             "cleared": cleared,
             "lengths": lengths,
-            "newly": int((cleared & ~old_cleared).sum()),
-            "lost": int((old_cleared & ~cleared).sum()),
+            "newly": np.count_nonzero(cleared & ~old_cleared),
+            "lost": np.count_nonzero(old_cleared & ~cleared),
         }
 
     def preview(self, target_nodes) -> dict:
@@ -366,7 +366,7 @@ class World:
         tr = self._transition(end_xy)
         cfg = self.config
         step_length = float(tr["lengths"].max())
-        n_cleared = int(tr["cleared"].sum())
+        n_cleared = np.count_nonzero(tr["cleared"])
         success = n_cleared == self._cache.n_free
         reward = cfg.reward_per_cell * (tr["newly"] - tr["lost"]) - cfg.reward_per_metre * step_length + (cfg.reward_success if success else 0.0)
         return {
@@ -416,11 +416,11 @@ class World:
             # arrived at arbitrary points: snap to the nearest node
             end_nodes = np.array([self.graph.nearest_node(p) for p in self.agent_xy], dtype=np.int64)
         self.agent_nodes = np.asarray(end_nodes, dtype=np.int64).copy()
-        n_cleared = int(self.cleared.sum())
+        n_cleared = np.count_nonzero(self.cleared)
         self.success = n_cleared == c.n_free
         self.metrics = {
             "cleared_rate": n_cleared / c.n_free,
-            "explored_rate": int(belief_free.sum()) / c.n_free,
+            "explored_rate": np.count_nonzero(belief_free) / c.n_free,
             "trajectory_length": float(self._trajectory_length),
             "agent_lengths": self._agent_lengths.copy(),
             "step_length": float(step_length),
@@ -428,8 +428,8 @@ class World:
             "newly_cleared": int(newly),
             "recontaminated": int(lost),
             "success": bool(self.success),
-            "frontier_cells": int(self.frontier.sum()),
-            "uncovered_frontier_cells": int(self.uncovered_frontier.sum()),
+            "frontier_cells": np.count_nonzero(self.frontier),
+            "uncovered_frontier_cells": np.count_nonzero(self.uncovered_frontier),
         }
         self._counterfactual = None
         self._observations = self._build(self.graph, belief_free)

@@ -91,6 +91,8 @@ class MultiDroneSim:
         self._zero4 = np.zeros((n, 4))
         p = self.physics
         self._aero = p.drag or p.ground_effect or p.gust_std > 0 or any(v != 0 for v in p.wind_mean)
+        self._drag_on = p.drag or p.gust_std > 0 or any(v != 0 for v in p.wind_mean)   # wind acts through drag
+        self._wind_mean = np.asarray(p.wind_mean, dtype=float)
         # geom id -> drone index (-1 otherwise), and which geoms are walls
         self._geom_drone = np.full(m.ngeom, -1)
         self._geom_drone[scene.hull_geom_ids] = np.arange(n)
@@ -194,20 +196,27 @@ class MultiDroneSim:
         if p.gust_std > 0:
             a = np.exp(-dt / p.gust_tau)
             self.gust = a * self.gust + p.gust_std * np.sqrt(1 - a * a) * self._wind_rng.standard_normal(3)
-        wind = np.asarray(p.wind_mean) + self.gust
         s = self.truth()
-        R = quat_to_matrix(s.quaternion)                         # (n, 3, 3) body -> world
+        q = s.quaternion
+        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        b3 = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)  # body z, world
         force = np.zeros((self.n, 3))
-        mass = self.model.body_mass[b][:, None]
         # drag (also the way wind pushes the drone): body-axis linear drag on air-relative velocity
-        if p.drag or p.gust_std > 0 or any(p.wind_mean):
-            v_rel_b = np.einsum("nji,nj->ni", R, s.velocity - wind)
-            force -= np.einsum("nij,nj->ni", R, mass * np.asarray(p.drag_per_kg) * v_rel_b)
+        if self._drag_on:
+            v_rel = s.velocity - (self._wind_mean + self.gust)
+            mass = self.model.body_mass[b][:, None]
+            cx, cy, cz = p.drag_per_kg
+            if cx == cy:     # axisymmetric: c_xy v + (c_z - c_xy) (b3 . v) b3, no rotation matrix needed
+                force -= mass * (cx * v_rel + (cz - cx) * (v_rel * b3).sum(1, keepdims=True) * b3)
+            else:
+                R = quat_to_matrix(q)
+                v_b = np.einsum("nji,nj->ni", R, v_rel)
+                force -= np.einsum("nij,nj->ni", R, mass * np.asarray(p.drag_per_kg) * v_b)
         if p.ground_effect and self._rotor_r > 0:
-            z = np.maximum(s.position[:, 2], 1e-3)
-            gain = np.minimum(1.0 / np.maximum(1 - (self._rotor_r / (4 * z)) ** 2, 1e-6), 1.5)
+            zc = np.maximum(s.position[:, 2], 1e-3)
+            gain = np.minimum(1.0 / np.maximum(1 - (self._rotor_r / (4 * zc)) ** 2, 1e-6), 1.5)
             thrust = self.motor_forces().sum(1)
-            force += ((gain - 1) * thrust)[:, None] * R[:, :, 2]
+            force += ((gain - 1) * thrust)[:, None] * b3
         d.xfrc_applied[b, :3] = force
 
     def _check_contacts(self) -> None:

@@ -36,6 +36,7 @@ def register(subparsers) -> None:
     q = subparsers.add_parser("plot-cleared", help="Fig. 4: cleared rate vs trajectory length over one or more evaluations")
     q.add_argument("evals", nargs="+", help="output folders of viper-sim eval")
     q.add_argument("--max-length", type=float, default=None, help="x-axis limit in m")
+    q.add_argument("--agents", type=int, nargs="+", default=None, help="only these team sizes")
     q.add_argument("--out", required=True, help="PNG file to write")
     q.set_defaults(func=run_plot_cleared)
 
@@ -89,7 +90,7 @@ def run_render(args: argparse.Namespace) -> int:
 def run_plot_cleared(args: argparse.Namespace) -> int:
     from viper_sim.viz.plots import plot_cleared_vs_length
 
-    out = plot_cleared_vs_length([Path(d) for d in args.evals], args.out, max_length=args.max_length)
+    out = plot_cleared_vs_length([Path(d) for d in args.evals], args.out, max_length=args.max_length, agents=args.agents)
     print(f"wrote {out}")
     return 0
 

@@ -45,8 +45,10 @@ def cleared_curves(traces: list[dict], grid: np.ndarray) -> np.ndarray:
     return out
 
 
-def plot_cleared_vs_length(eval_dirs: list[Path], out_png: str | Path, max_length: float | None = None, title: str | None = None) -> Path:
-    """Fig. 4: mean cleared rate (band: +-1 std over runs) versus trajectory length, per planner and team size."""
+def plot_cleared_vs_length(eval_dirs: list[Path], out_png: str | Path, max_length: float | None = None, title: str | None = None,
+                           agents: list[int] | None = None) -> Path:
+    """Fig. 4: mean cleared rate (band: +-1 std over runs) versus trajectory length, per planner and team size
+    (only the team sizes in ``agents`` when given)."""
     from viper_sim.evaluation.harness import read_runs, read_traces
 
     plt = _plt()
@@ -60,7 +62,8 @@ def plot_cleared_vs_length(eval_dirs: list[Path], out_png: str | Path, max_lengt
         s = _summary(d)
         rows = read_runs(d / "runs.csv")
         keys = {(r["map"], int(r["n"]), int(r["run"])) for r in rows}
-        traces = [t for t in read_traces(d / "trace.jsonl") if (str(t["map"]), int(t["n"]), int(t["run"])) in keys]
+        traces = [t for t in read_traces(d / "trace.jsonl") if (str(t["map"]), int(t["n"]), int(t["run"])) in keys
+                  and (agents is None or int(t["n"]) in agents)]
         if max_length is not None:
             limit = float(max_length)
         else:

@@ -60,3 +60,10 @@ def test_grid_from_yaml_file_and_errors(tmp_path, capsys):
     assert main(["tune", "sweep", "--grid", "rate.kp=a,b", "--out", str(tmp_path)]) == 2
     assert main(["tune", "step", "--dt", "0.003", "--out", str(tmp_path)]) == 2
     assert "divide" in capsys.readouterr().err
+
+
+def test_unsettled_step_is_reported_not_faked(tmp_path):
+    # 0.8 s is too short for a 0.5 m step to settle within 1 %: the settling time is unknown
+    assert main(["tune", "step", "--duration", "0.8", "--band", "1", "--out", str(tmp_path)]) == 0
+    m = json.loads((tmp_path / "step_crazyflie2_pid_x.json").read_text())
+    assert m["settling_time_s"] is None

@@ -285,8 +285,23 @@ def plot_track(r: TrackResult, path: str | os.PathLike) -> Path:
     return out
 
 
+def _plain(v):
+    """JSON-safe: numpy scalars to Python, NaN/inf (e.g. 'never settled') to None."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, (np.floating, float)):
+        return float(v) if np.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
 def write_json(path: str | os.PathLike, obj) -> Path:
-    write_text_atomic(path, json.dumps(obj, indent=2, default=float) + "\n")
+    write_text_atomic(path, json.dumps(_plain(obj), indent=2, allow_nan=False) + "\n")
     return Path(path)
 
 

@@ -17,7 +17,6 @@ import torch
 from torch import nn
 
 from viper_sim.planners.policy_net import (
-    MASKED_LOGIT,
     CurrentNodeDecoder,
     GraphEncoder,
     MultiHeadAttention,
@@ -59,4 +58,4 @@ def critic_inputs(batch: dict[str, torch.Tensor], prefix: str = "priv") -> tuple
     return tuple(batch[f"{prefix}_{k}"] for k in keys)
 
 
-__all__ = ["CriticNet", "critic_inputs", "MASKED_LOGIT"]
+__all__ = ["CriticNet", "critic_inputs"]

@@ -76,7 +76,7 @@ class PolicyPlanner(Planner):
     name = "policy"
     needs_belief = False
 
-    def __init__(self, path: str | os.PathLike | None = None, *, policy: PolicyNet | None = None, sample: bool = False, seed: int | None = None, attention: str | None = None, **_ignored):
+    def __init__(self, path: str | os.PathLike | None = None, *, policy: PolicyNet | None = None, sample: bool = False, seed: int | None = None, attention: str | None = None, threads: int | None = 1, **_ignored):
         if policy is None:
             if path is None:
                 raise CheckpointError("PolicyPlanner needs a policy path (policies/NAME) or a policy network.")
@@ -85,6 +85,10 @@ class PolicyPlanner(Planner):
             self.meta = {}
         self.policy = policy.eval()
         self.sample = bool(sample)
+        if threads:
+            # One team decision is a few small graphs: one thread is as fast on a quiet CPU and
+            # avoids OpenMP spin contention (10x slowdowns seen) on a busy or shared one.
+            torch.set_num_threads(int(threads))
         self.attention = attention  # None: the network's own form (gather | dense | auto give the same probabilities)
         self.path = None if path is None else str(path)
         self.reset(seed)

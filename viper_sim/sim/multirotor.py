@@ -98,6 +98,8 @@ class MultiDroneSim:
         self._geom_drone[scene.hull_geom_ids] = np.arange(n)
         self._geom_wall = np.zeros(m.ngeom, dtype=bool)
         self._geom_wall[scene.wall_geom_ids] = True
+        # a contact between two of these (hull-wall or hull-hull) is a crash; floor contacts are not
+        self._crashable = self._geom_wall | (self._geom_drone >= 0)
         self._nominal = dict(mass=m.body_mass[scene.body_ids].copy(), inertia=m.body_inertia[scene.body_ids].copy(),
                              gain=m.actuator_gainprm[self._act, 0].copy(), yaw=m.actuator_gear[self._act, 5].copy(),
                              lag=m.actuator_dynprm[self._act, 0].copy())
@@ -221,8 +223,11 @@ class MultiDroneSim:
 
     def _check_contacts(self) -> None:
         c = self.data.contact
-        g1, g2 = self._geom_drone[c.geom1], self._geom_drone[c.geom2]
-        hit = (g1 >= 0) | (g2 >= 0)
+        c1, c2 = c.geom1, c.geom2
+        hit = self._crashable[c1] & self._crashable[c2]     # cheap filter: drones resting on the floor
+        if not hit.any():
+            return
+        g1, g2 = self._geom_drone[c1], self._geom_drone[c2]
         for k in np.flatnonzero(hit):
             pair = ((g1[k], c.geom2[k]), (g2[k], c.geom1[k]))
             for drone, other in pair:

@@ -30,9 +30,9 @@ imitation:
   beta_start: 1.0           # DAgger: share of steps the expert drives, falling linearly
   beta_end: 0.2
   dataset_size: 30000
-  batch_size: 32
-  updates_per_round: 16
-  lr: 0.001
+  batch_size: 48
+  updates_per_round: 20
+  lr: 0.0003                # was 0.001 for the first 62 episodes (resumed with this; see the card)
 sac:
   episodes: 1000            # after imitation; time usually runs out first (see the card)
   gamma: 0.99

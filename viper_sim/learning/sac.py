@@ -191,3 +191,7 @@ class SACLearner:
         self.alpha_opt.load_state_dict(state["alpha_opt"])
         self.bc_opt.load_state_dict(state["bc_opt"])
         self.updates = int(state["updates"])
+        # The config is the source of truth for learning rates (a resumed run may lower them).
+        for opt, lr in ((self.actor_opt, self.cfg.lr_actor), (self.critic_opt, self.cfg.lr_critic), (self.alpha_opt, self.cfg.lr_alpha), (self.bc_opt, self.cfg.lr_bc)):
+            for group in opt.param_groups:
+                group["lr"] = lr

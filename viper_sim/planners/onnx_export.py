@@ -30,7 +30,8 @@ class _ProbsWrapper(nn.Module):
         self.policy = policy
 
     def forward(self, features, neighbors, node_mask, current):
-        return torch.softmax(self.policy(features, neighbors, node_mask, current), dim=-1)
+        # Always the gathering form: its cost stays O(N * 25) for any graph the file will see.
+        return torch.softmax(self.policy(features, neighbors, node_mask, current, form="gather"), dim=-1)
 
 
 def _example_inputs(batch: int = 2, nodes: int = 12):

@@ -107,7 +107,8 @@ def test_an_interrupted_evaluation_resumes_without_redoing_or_duplicating(tmp_pa
         make_eval(tmp_path).run()
     first = csv_rows(tmp_path / "runs.csv")
     assert len(first) == 2
-    assert not json.loads((tmp_path / "summary.json").read_text())["complete"]
+    interrupted = json.loads((tmp_path / "summary.json").read_text())
+    assert not interrupted["complete"] and interrupted["wall_s"] > 0
 
     # a crash mid-write leaves a torn last line; it must be dropped, not duplicated or kept
     with open(tmp_path / "runs.csv", "a") as f:
@@ -120,6 +121,7 @@ def test_an_interrupted_evaluation_resumes_without_redoing_or_duplicating(tmp_pa
     assert len(keys) == len(set(keys)) == 4
     assert rows[:2] == first  # finished runs untouched
     assert summary["complete"] and summary["runs_done"] == 4
+    assert summary["wall_s"] > interrupted["wall_s"]  # wall time adds up over sessions
     assert len((tmp_path / "trace.jsonl").read_text().splitlines()) == 4
 
     # nothing left to do: a third call runs nothing and changes nothing

@@ -10,7 +10,8 @@ Files in the output folder:
 - ``trace.jsonl``: per run, the (trajectory length, cleared rate) after every step
   (for the Fig. 4 plot). Written before the CSV row, so every CSV row has its trace.
 - ``summary.json``: success rate and mean trajectory length per team size, from the
-  CSV rows of the requested runs (rewritten atomically as runs finish).
+  CSV rows of the requested runs (rewritten atomically as runs finish); ``wall_s`` is
+  the wall time summed over all sessions of a resumed evaluation.
 
 Seeds: run (map, n, run) uses ``SeedSequence([seed, crc32(map key), n, run])`` for
 the start nodes (the world's own draw near the start marker), the planner and the
@@ -439,9 +440,20 @@ class Evaluation:
         total = len(self.tasks())
         if finished:
             self.log(f"[eval] resuming: {total - len(todo)} of {total} runs already in {csv_path}")
+        # wall time adds up over the sessions of a resumed evaluation
+        earlier_s = 0.0
+        if finished and summary_path.exists():
+            try:
+                earlier_s = float(json.loads(summary_path.read_text()).get("wall_s") or 0.0)
+            except (ValueError, TypeError, AttributeError):
+                earlier_s = 0.0
         t0 = time.perf_counter()
+
+        def elapsed() -> float:
+            return round(earlier_s + time.perf_counter() - t0, 2)
+
         done_here = 0
-        write_text_atomic(summary_path, json.dumps(self.summary(rows), indent=2) + "\n")
+        write_text_atomic(summary_path, json.dumps(self.summary(rows, wall_s=elapsed()), indent=2) + "\n")
 
         csv_f = open(csv_path, "a", newline="")
         trace_f = open(trace_path, "a")
@@ -469,7 +481,7 @@ class Evaluation:
                          f"ETA {_fmt_s(eta)} | {row['map']} n={row['n']} run={row['run']}: "
                          f"{'success' if row['success'] else 'fail (' + row['end'] + ')'} {row['trajectory_length']:.1f} m")
             if time.perf_counter() - last_summary > 10.0:
-                write_text_atomic(summary_path, json.dumps(self.summary(rows), indent=2) + "\n")
+                write_text_atomic(summary_path, json.dumps(self.summary(rows, wall_s=elapsed()), indent=2) + "\n")
                 last_summary = time.perf_counter()
 
         try:
@@ -481,7 +493,7 @@ class Evaluation:
         finally:
             csv_f.close()
             trace_f.close()
-            summary = self.summary(rows, wall_s=round(time.perf_counter() - t0, 2))
+            summary = self.summary(rows, wall_s=elapsed())
             write_text_atomic(summary_path, json.dumps(summary, indent=2) + "\n")
         return summary
 

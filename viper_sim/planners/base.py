@@ -87,10 +87,9 @@ class BeliefView:
         return int(self._world.step_count)
 
     @property
-    def agent_footprints(self) -> list[np.ndarray] | None:
-        """Each agent's current footprint (flat cells) when the world publishes it, else None."""
-        fps = getattr(self._world, "agent_footprints", None)
-        return None if fps is None else [_read_only(f) for f in fps]
+    def agent_footprints(self) -> list[np.ndarray]:
+        """Each agent's end-point footprint F_i(t) (flat cells; empty for a failed agent): what it sensed."""
+        return [_read_only(f) for f in self._world.agent_footprints]
 
     def node_cells(self, node_ids) -> np.ndarray:
         """(k, 2) (row, col) of the given node ids (the cell an agent at that node senses from)."""

@@ -80,8 +80,7 @@ class DurhamPlanner(Planner):
         # frontier cells some agent sees now: the ones a move could expose
         covered_now = frontier.ravel() & ~view.uncovered_frontier.ravel()
         node_cells = view.node_cells(o.node_ids)
-        agent_cells = view.point_cells(view.agent_xy)
-        now_sets = self._now_sets(view, sight, agent_cells, covered_now, failed, n)
+        now_sets = self._now_sets(view, covered_now, failed)
         in_view = np.zeros(n_cells, dtype=bool)
         for i in active:
             in_view[now_sets[i]] = True
@@ -215,32 +214,12 @@ class DurhamPlanner(Planner):
         return actions
 
     @staticmethod
-    def _now_sets(view: BeliefView, sight, agent_cells, covered_now, failed, n) -> list[np.ndarray]:
-        """Covered frontier cells each agent keeps in view now (flat indices).
-
-        The world's own per-agent footprints when it publishes them; otherwise sight
-        on the belief (known-free cells only). Covered cells that no such belief
-        footprint explains are attributed to every agent whose optimistic footprint
-        reaches them, so moving any of those agents away counts as exposing them.
-        """
+    def _now_sets(view: BeliefView, covered_now: np.ndarray, failed) -> list[np.ndarray]:
+        """Covered frontier cells each agent keeps in view now: its own end-point footprint
+        as the world recorded it (what the team sensed), cut to the covered frontier."""
         empty = np.zeros(0, dtype=np.int64)
-        published = view.agent_footprints
-        if published is not None:
-            return [empty if i in failed else np.asarray(fp, dtype=np.int64)[covered_now[fp]] for i, fp in enumerate(published)]
-        fps = sight.certain(agent_cells)
-        sets = [empty if i in failed else fps[i][covered_now[fps[i]]] for i in range(n)]
-        explained = np.zeros(covered_now.size, dtype=bool)
-        for s_ in sets:
-            explained[s_] = True
-        unexplained = covered_now & ~explained
-        if unexplained.any():
-            opt = sight.optimistic(agent_cells)
-            for i in range(n):
-                if i not in failed:
-                    extra = opt[i][unexplained[opt[i]]]
-                    if len(extra):
-                        sets[i] = np.union1d(sets[i], extra)
-        return sets
+        return [empty if i in failed else np.asarray(fp, dtype=np.int64)[covered_now[fp]]
+                for i, fp in enumerate(view.agent_footprints)]
 
     @staticmethod
     def _resolve_conflicts(nxt: np.ndarray, cur: np.ndarray, n: int) -> None:

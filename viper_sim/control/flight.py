@@ -55,6 +55,18 @@ class Flight:
             s.position[i], s.velocity[i], s.quaternion[i], s.body_rates[i] = e.position, e.velocity, e.quaternion, e.body_rates
         return s
 
+    def _states_into(self, buf: DroneState, view: DroneState) -> DroneState:
+        """``states()`` written into the reused ``buf`` (the hot path: no allocation)."""
+        if len(self.sources) < self.sim.n:       # some drones fly on the truth
+            np.copyto(buf.position, view.position)
+            np.copyto(buf.velocity, view.velocity)
+            np.copyto(buf.quaternion, view.quaternion)
+            np.copyto(buf.body_rates, view.body_rates)
+        for i, src in self.sources.items():
+            e = src.state(i)
+            buf.position[i], buf.velocity[i], buf.quaternion[i], buf.body_rates[i] = e.position, e.velocity, e.quaternion, e.body_rates
+        return buf
+
     def run(self, duration: float, target, reset_controller: bool = True) -> FlightLog:
         """Fly for ``duration`` s towards ``target``: a Setpoint, a callable t -> Setpoint,
         or an object with ``update(t, state) -> Setpoint`` (e.g. WaypointFollower)."""
@@ -86,19 +98,26 @@ class Flight:
         # physics steps per call: when nothing needs every step, the steps between inner-loop
         # ticks (1 ms physics, 500 Hz loop) go to MuJoCo in one call
         chunk = ctrl.inner_div if (not steppers and div % ctrl.inner_div == 0) else 1
+        # the truth as views into mjData (no copies): read by the controller within this step
+        # only; the target and the log get copies. truth_view() is asked every step: where
+        # the drones' joints are not contiguous in qpos it is a fresh copy, not a view
+        truth_view = sim.truth_view
+        buf = sim.truth()
+        lpos, lvel, lflown, lsp = log["position"], log["velocity"], log["flown"], log["setpoint"]
         sp = None
         r = k = 0
         while k < n_steps:
             ck = ctrl.steps_done
-            s = sim.truth() if truth_only else self.states()
+            view = truth_view()
+            s = view if truth_only else self._states_into(buf, view)
             if sp is None or ck % div == 0:          # a fresh setpoint for each outer-loop tick
-                sp = get_sp(sim.time, s)
+                sp = get_sp(sim.time, sim.truth() if truth_only else
+                            DroneState(s.position.copy(), s.velocity.copy(), s.quaternion.copy(), s.body_rates.copy()))
             rec = r < n_rec and k >= r * div
             if rec:
-                tr = sim.truth()
                 t_rec[r] = sim.time
-                log["position"][r], log["velocity"][r], quat[r] = tr.position, tr.velocity, tr.quaternion
-                log["flown"][r], log["setpoint"][r] = s.position, sp.position
+                lpos[r], lvel[r], quat[r] = view.position, view.velocity, view.quaternion
+                lflown[r], lsp[r] = s.position, sp.position
                 r += 1
             m = 1 if chunk == 1 else min(chunk - ck % chunk, n_steps - k)
             set_thrusts(update(s, sp, m), clip)

@@ -26,9 +26,17 @@ from viper_sim.control.types import Setpoint
 from viper_sim.sim.airframe import GRAVITY, Airframe
 from viper_sim.sim.state import DroneState, yaw_of
 
+try:  # the clip ufunc itself: one call instead of np.clip's Python wrapper or maximum + minimum
+    from numpy._core.umath import clip as _clip_ufunc
+except ImportError:  # numpy < 2
+    from numpy.core.umath import clip as _clip_ufunc
+
 # q_e = conj(q) (x) q_d = M(q_d) @ q; M = Rmul(q_d) @ diag(1, -1, -1, -1)
 _RIDX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
 _RSGN = np.array([[1, -1, -1, -1], [1, 1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1]], dtype=float) * np.array([1, -1, -1, -1.0])
+
+
+_RSGN2 = 2.0 * _RSGN          # 2 M: the factor of the rotation vector 2 vec(q_e), exact in binary
 
 
 def quat_error_matrix(q_d: np.ndarray) -> np.ndarray:
@@ -37,20 +45,20 @@ def quat_error_matrix(q_d: np.ndarray) -> np.ndarray:
 
 
 def _clamp(x: np.ndarray, lim: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """In-place clamp to (-lim, lim), both pre-shaped like x (np.clip and broadcasting
-    cost several times more on these tiny arrays)."""
-    np.maximum(x, lim[0], out=x)
-    return np.minimum(x, lim[1], out=x)
+    """In-place clamp to (-lim, lim), both pre-shaped like x (np.clip's wrapper and
+    broadcasting cost several times more on these tiny arrays)."""
+    return _clip_ufunc(x, lim[0], lim[1], out=x)
 
 
-def tilt_yaw_quaternion(d: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+def tilt_yaw_quaternion(d: np.ndarray, yaw: np.ndarray, norm: np.ndarray | None = None) -> np.ndarray:
     """Quaternions (n, 4) whose body z points along d (n, 3, any length, d_z > 0), heading yaw.
 
     q = q_tilt (x) q_yaw: q_tilt is the shortest rotation taking world z onto d, q_yaw a
     rotation about body z. Its heading equals ``yaw`` exactly when level; tilted, it
-    differs from the Lee construction by a second-order amount.
+    differs from the Lee construction by a second-order amount. ``norm``: |d| per row
+    when the caller has it already.
     """
-    L = np.sqrt((d * d).sum(1))
+    L = np.sqrt((d * d).sum(1)) if norm is None else norm
     w1 = L + d[:, 2]                       # unnormalised shortest-arc quaternion (L + d_z, -d_y, d_x, 0)
     k = 1.0 / np.sqrt(2.0 * L * w1)        # |(L + d_z, -d_y, d_x)| = sqrt(2 L (L + d_z))
     w1 = w1 * k
@@ -101,24 +109,66 @@ class CascadedPID:
         self.weight = airframe.mass * GRAVITY
         # pre-shape every gain to (n, 3): numpy broadcasting a (3,) against (n, 3) is ~3x slower
         n = n_drones
-        for name in ("p_kp", "p_ki", "v_kp_si", "v_ki_si", "a_kpd", "a_ki", "a_kdd", "r_kpd", "r_ki", "r_kdd"):
+        for name in ("p_kp", "p_ki", "v_kp_si", "v_ki_si"):
             setattr(self, name, np.tile(getattr(self, name), (n, 1)))
         lim = lambda v, k=3: (np.tile(-np.asarray(v, float)[:k], (n, 1)), np.tile(np.asarray(v, float)[:k], (n, 1)))  # noqa: E731
         self.p_il, self.v_il, self.v_max = lim(self.p_il), lim(self.v_il), lim(self.v_max)
-        self.a_il, self.r_il = lim(self.a_il), lim(self.r_il)
         self.tilt_lim = lim([self.tilt_max] * 2, 2)
         self.rate_max = None if self.rate_max is None else lim(self.rate_max)
+        self._build_inner_matrices()
         self.reset()
+
+    def _build_inner_matrices(self) -> None:
+        """The 500 Hz loop as two small matrix products over stacked per-drone buffers (one
+        numpy call instead of five element-wise ones, which dominate at n = 1..8):
+
+        attitude buffer (n, 9): [e slot 0 | sum of e | e slot 1] @ Ka -> body-rate setpoint;
+        rate buffer (n, 10): [T | e_r slot 0 | sum of e_r | e_r slot 1] @ Kr -> motor thrusts
+        (the mixer's inverse allocation folded in). The two error slots alternate between
+        "this tick" and "previous tick" (no copy for the derivative), so Ka / Kr come in two
+        versions, one per parity. Integrators hold the plain sum of errors: dt is folded
+        into the integral gains and limits."""
+        di, n = self.dt_inner, self.n
+        inv_T = self.mixer._inv_T                                   # f = [T, tau] @ inv_T
+        kpd, kdd, rkpd, rkdd = self.a_kpd, self.a_kdd, self.r_kpd, self.r_kdd
+        a_ki, r_ki, a_il, r_il = self.a_ki, self.r_ki, self.a_il, self.r_il
+        self._Ka, self._Kr, self._Ku = [], [], []
+        for par in (0, 1):
+            cur, prev = (slice(0, 3), slice(6, 9)) if par == 0 else (slice(6, 9), slice(0, 3))
+            Ka = np.zeros((9, 3))
+            Ka[cur] = np.diag(kpd)
+            Ka[3:6] = np.diag(a_ki * di)
+            Ka[prev] = -np.diag(kdd)
+            tau = np.zeros((10, 3))                                 # rate buffer -> torques
+            tau[1 + cur.start:1 + cur.stop] = np.diag(rkpd)
+            tau[4:7] = np.diag(r_ki * di)
+            tau[1 + prev.start:1 + prev.stop] = -np.diag(rkdd)
+            Ku = np.zeros((10, 4))                                  # rate buffer -> [T, tau]
+            Ku[0, 0] = 1.0
+            Ku[:, 1:] = tau
+            self._Ka.append(Ka)
+            self._Ku.append(Ku)
+            self._Kr.append(Ku @ inv_T)
+        tile = lambda v: (np.tile(-v, (n, 1)), np.tile(v, (n, 1)))  # noqa: E731
+        self._a_il_sum, self._r_il_sum = tile(a_il / di), tile(r_il / di)
 
     def reset(self) -> None:
         n = self.n
         z = lambda: np.zeros((n, 3))  # noqa: E731
-        self.i_pos, self.i_vel, self.i_att, self.i_rate = z(), z(), z(), z()
-        self.e_att_prev, self.e_rate_prev = z(), z()
+        self.i_pos, self.i_vel = z(), z()
         self.thrust = np.zeros(n)
         self.q_d = np.tile([1.0, 0, 0, 0], (n, 1))
-        self._M = quat_error_matrix(self.q_d)
-        self._u = np.zeros((n, 4))
+        self._M2 = self.q_d[:, _RIDX] * _RSGN2               # 2 (conj(q) (x) q_d) = M2 @ q
+        # inner-loop buffers (see _build_inner_matrices); views are made once
+        self._za, self._zr = np.zeros((n, 9)), np.zeros((n, 10))
+        self._za_i, self._zr_i = self._za[:, 3:6], self._zr[:, 4:7]
+        self._slots = [(self._za[:, 0:3], self._za[:, 6:9], self._zr[:, 1:4], self._zr[:, 7:10]),
+                       (self._za[:, 6:9], self._za[:, 0:3], self._zr[:, 7:10], self._zr[:, 1:4])]
+        self._par = 0
+        self._qe = np.zeros((n, 4, 1))
+        self._qe_w, self._qe_vec = self._qe[:, 0], self._qe[:, 1:, 0]
+        self._sgn = np.zeros((n, 1))
+        self._w_sp = np.zeros((n, 3))
         self._dir = np.zeros((n, 3))
         self._dir[:, 2] = GRAVITY
         self.motors = np.zeros((n, 4))
@@ -155,7 +205,8 @@ class CascadedPID:
         vert = out[:, 2] + self.weight
         if sp.acceleration is not None:
             vert += self.airframe.mass * sp.acceleration[:, 2]
-        cos_tilt = GRAVITY / np.sqrt((d * d).sum(1))
+        d_norm = np.sqrt((d * d).sum(1))
+        cos_tilt = GRAVITY / d_norm
         self.thrust = np.maximum(vert, 0.0) / np.maximum(cos_tilt, 0.5)
         if sp.yaw is not None:
             yaw = sp.yaw
@@ -163,38 +214,38 @@ class CascadedPID:
             if self._yaw_hold is None:
                 self._yaw_hold = yaw_of(s.quaternion)
             yaw = self._yaw_hold
-        self.q_d = tilt_yaw_quaternion(d, yaw)
-        self._M = quat_error_matrix(self.q_d)
+        self.q_d = tilt_yaw_quaternion(d, yaw, d_norm)
+        self._M2 = self.q_d[:, _RIDX] * _RSGN2
+        self._zr[:, 0] = self.thrust
 
     # -------------------------------------------------------------- 500 Hz
     def inner(self, s: DroneState) -> np.ndarray:
-        dt = self.dt_inner
-        qe = np.matmul(self._M, s.quaternion[:, :, None])
-        e = qe[:, 1:, 0] * np.copysign(2.0, qe[:, 0])      # rotation vector to the setpoint, body frame, rad
-        if self._first_inner:                                # no derivative kick on the first tick
-            self.e_att_prev = e
-        self.i_att += e * dt
-        _clamp(self.i_att, self.a_il)
-        w_sp = e * self.a_kpd
-        w_sp += self.i_att * self.a_ki
-        w_sp -= self.e_att_prev * self.a_kdd
-        self.e_att_prev = e
+        par = self._par
+        e, e_prev, e_r, e_r_prev = self._slots[par]
+        # rotation vector to the setpoint, body frame, rad: 2 vec(q_e) sign(w_e)
+        np.matmul(self._M2, s.quaternion[:, :, None], out=self._qe)
+        np.copysign(1.0, self._qe_w, out=self._sgn)
+        np.multiply(self._qe_vec, self._sgn, out=e)
+        first = self._first_inner
+        if first:                                            # no derivative kick on the first tick
+            e_prev[...] = e
+        self._za_i += e
+        _clamp(self._za_i, self._a_il_sum)
+        w_sp = np.matmul(self._za, self._Ka[par], out=self._w_sp)
         if self.rate_max is not None:
             _clamp(w_sp, self.rate_max)
-        e_r = w_sp - s.body_rates
-        if self._first_inner:
-            self.e_rate_prev = e_r
+        np.subtract(w_sp, s.body_rates, out=e_r)
+        if first:
+            e_r_prev[...] = e_r
             self._first_inner = False
-        self.i_rate += e_r * dt
-        _clamp(self.i_rate, self.r_il)
-        tau = e_r * self.r_kpd
-        tau += self.i_rate * self.r_ki
-        tau -= self.e_rate_prev * self.r_kdd
-        self.e_rate_prev = e_r
-        u = self._u
-        u[:, 0] = self.thrust
-        u[:, 1:] = tau
-        return self.mixer.mix(u)
+        self._zr_i += e_r
+        _clamp(self._zr_i, self._r_il_sum)
+        self._par = 1 - par
+        f = self._zr @ self._Kr[par]                         # motor thrusts, before saturation
+        flat = f.ravel().tolist()                            # Python min/max beat numpy on 4n numbers
+        if min(flat) >= 0.0 and max(flat) <= self.mixer.f_max:
+            return f                                         # common case: nothing saturates
+        return self.mixer.mix(self._zr @ self._Ku[par])
 
     @property
     def steps_done(self) -> int:

@@ -24,8 +24,9 @@ from viper_sim.sim.state import DroneState, yaw_of
 YAW_MODES = ("fixed", "heading", "waypoint")
 
 
-def trapezoid(L: np.ndarray, tau: np.ndarray, v: float, a: float):
-    """Distance, speed and acceleration at time tau along segments of length L (arrays)."""
+def trapezoid_profile(L: np.ndarray, v: float, a: float) -> tuple:
+    """The parts of the speed profile that depend on the segment only (computed once per
+    segment): peak speed, acceleration time, end of cruise, duration, distance at ta."""
     t_acc = v / a
     d_acc = 0.5 * a * t_acc**2
     tri = L < 2 * d_acc                                   # never reaches cruise speed
@@ -33,14 +34,25 @@ def trapezoid(L: np.ndarray, tau: np.ndarray, v: float, a: float):
     ta = v_peak / a
     t_cruise = np.where(tri, 0.0, (L - 2 * d_acc) / v)
     T = 2 * ta + t_cruise
-    tau = np.clip(tau, 0.0, T)
-    s = np.where(tau < ta, 0.5 * a * tau**2,
-         np.where(tau < ta + t_cruise, 0.5 * a * ta**2 + v_peak * (tau - ta),
-                  L - 0.5 * a * np.maximum(T - tau, 0) ** 2))
-    sd = np.where(tau < ta, a * tau, np.where(tau < ta + t_cruise, v_peak, a * np.maximum(T - tau, 0)))
-    sdd = np.where(tau < ta, a, np.where(tau < ta + t_cruise, 0.0, -a))
+    return v_peak, ta, ta + t_cruise, T, 0.5 * a * ta**2
+
+
+def trapezoid_at(profile: tuple, L: np.ndarray, tau: np.ndarray, a: float):
+    """Distance, speed and acceleration at time tau along segments with this profile."""
+    v_peak, ta, t_decel, T, s_ta = profile
+    tau = np.minimum(np.maximum(tau, 0.0), T)            # np.clip, without its wrapper's cost
+    acc, cruise = tau < ta, tau < t_decel
+    rem = np.maximum(T - tau, 0)
+    s = np.where(acc, 0.5 * a * tau**2, np.where(cruise, s_ta + v_peak * (tau - ta), L - 0.5 * a * rem ** 2))
+    sd = np.where(acc, a * tau, np.where(cruise, v_peak, a * rem))
+    sdd = np.where(acc, a, np.where(cruise, 0.0, -a))
     sdd = np.where(tau >= T, 0.0, sdd)
     return s, sd, sdd, T
+
+
+def trapezoid(L: np.ndarray, tau: np.ndarray, v: float, a: float):
+    """Distance, speed and acceleration at time tau along segments of length L (arrays)."""
+    return trapezoid_at(trapezoid_profile(L, v, a), L, tau, a)
 
 
 class WaypointFollower:
@@ -78,6 +90,7 @@ class WaypointFollower:
         unit = d / np.maximum(L, 1e-9)[:, None]
         self.dir[mask] = unit[mask]
         self.t0[mask] = t
+        self._profile = trapezoid_profile(self.L, self.speed, self.accel)
         if self.yaw_mode == "heading":
             moving = mask & (np.hypot(d[:, 0], d[:, 1]) > 1e-3)
             self.yaw[moving] = np.arctan2(d[moving, 1], d[moving, 0])
@@ -93,16 +106,18 @@ class WaypointFollower:
             self.yaw = yaw_of(state.quaternion) if self.yaw_fixed is None else np.full(n, float(self.yaw_fixed))
             self._start_segment(np.ones(n, dtype=bool), t, np.asarray(state.position, dtype=float))
             self._started = True
-        s, sd, sdd, T = trapezoid(self.L, t - self.t0, self.speed, self.accel)
-        arrived = (t - self.t0 >= T) & (np.linalg.norm(state.position - self.B, axis=1) < self.radius)
+        tau = t - self.t0
+        s, sd, sdd, T = trapezoid_at(self._profile, self.L, tau, self.accel)
+        off = state.position - self.B
+        arrived = (tau >= T) & (np.sqrt((off * off).sum(1)) < self.radius)
         advance = arrived & (self.idx < self.count - 1)
         if advance.any():
             self.idx[advance] += 1
             self._start_segment(advance, t, self.B.copy())
-            s, sd, sdd, T = trapezoid(self.L, t - self.t0, self.speed, self.accel)
+            s, sd, sdd, T = trapezoid_at(self._profile, self.L, t - self.t0, self.accel)
         self.arrived = arrived & ~advance
-        pos = self.A + self.dir * s[:, None]
-        return Setpoint(pos, self.dir * sd[:, None], self.dir * sdd[:, None], self.yaw.copy(), self._max_speed)
+        d = self.dir
+        return Setpoint(self.A + d * s[:, None], d * sd[:, None], d * sdd[:, None], self.yaw.copy(), self._max_speed)
 
     @property
     def done(self) -> np.ndarray:

@@ -50,6 +50,12 @@ class _DroneSensors:
             self.camera = None
             self.flow = AnalyticFlowSensor(noise=suite.flow, rng=rng)
         self.data = d
+        # views into mjData made once (attribute access on data builds a new array each time)
+        self._gyro_true = d.sensordata[self.imu._gyro]
+        self._accel_true = d.sensordata[self.imu._accel]
+        self._rot_view = d.site_xmat[self.imu.site_id].reshape(3, 3)
+        self._pos_view = d.qpos[self.qpos:self.qpos + 3]
+        self._vel_view = d.qvel[self.qvel:self.qvel + 3]
         self.odo: DroneOdometry | None = None
         self.log = OdometryLog()
 
@@ -77,18 +83,13 @@ class _DroneSensors:
         height = float(d.site_xpos[self.range_site][2] - self.floor_z)
         if self.camera is not None:
             return self.flow.measure(self.camera.render_gray(), gyro, dt, height / max(r22, 1e-6))
-        v_world = d.qvel[self.qvel:self.qvel + 3]
-        return self.flow.measure(rot.T @ v_world, r22, height, self._omega_true, gyro, dt, self.texture_quality)
+        return self.flow.measure(rot.T @ self._vel_view, r22, height, self._omega_true, gyro, dt, self.texture_quality)
 
     def step(self, dt: float, t: float) -> None:
-        sd = self.data.sensordata
-        g_true, a_true = sd[self.imu._gyro], sd[self.imu._accel]
-        self._omega_true = g_true
-        gyro, accel = self.imu.noise_model.sample(g_true, a_true, dt)
-        rot = self.data.site_xmat[self.imu.site_id].reshape(3, 3)
-        if self.odo.tick(dt, gyro, accel, rot, self.read_flow, self.range.read):
-            d = self.data
-            _log(self.log, self.odo, t, d.qpos[self.qpos:self.qpos + 3], d.qvel[self.qvel:self.qvel + 3], False)
+        g_true = self._omega_true = self._gyro_true
+        gyro, accel = self.imu.noise_model.sample(g_true, self._accel_true, dt)
+        if self.odo.tick(dt, gyro, accel, self._rot_view, self.read_flow, self.range.read):
+            _log(self.log, self.odo, t, self._pos_view, self._vel_view, False)
 
 
 class EstimatorSource:
@@ -132,10 +133,11 @@ class EstimatorSource:
     def step(self, sim) -> None:
         # Flight steps each registered source once per physics step; registered for several
         # drones, this object must still advance only once per step
-        if sim.time == self._last_step_time:
+        t = sim.time
+        if t == self._last_step_time:
             return
-        self._last_step_time = sim.time
-        dt, t = sim.dt, sim.time
+        self._last_step_time = t
+        dt = sim.dt
         for s in self.sensors.values():
             s.step(dt, t)
 

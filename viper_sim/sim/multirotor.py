@@ -88,6 +88,12 @@ class MultiDroneSim:
         # the scene's actuators are the motors, in order: assign by slice, not fancy index
         self._ctrl_slice = slice(0, 4 * n) if np.array_equal(self._ctrl_idx, np.arange(4 * n)) else None
         self.max_thrust = m.actuator_ctrlrange[self._act, 1].copy()        # (n, 4) command limits
+        # views into mjData made once: attribute access on data builds a new array each time
+        self._ctrl_view = self.data.ctrl[self._ctrl_slice].reshape(n, 4) if self._ctrl_slice is not None else None
+        self._truth_view = None
+        if self._contiguous:
+            qp, qv = self.data.qpos.reshape(n, 7), self.data.qvel.reshape(n, 6)
+            self._truth_view = DroneState(qp[:, :3], qv[:, :3], qp[:, 3:7], qv[:, 3:6])
         self._zero4 = np.zeros((n, 4))
         p = self.physics
         self._aero = p.drag or p.ground_effect or p.gust_std > 0 or any(v != 0 for v in p.wind_mean)
@@ -160,8 +166,8 @@ class MultiDroneSim:
         if self.crash_events:
             t = t.copy()
             t[self.crashed] = 0.0
-        if self._ctrl_slice is not None:
-            self.data.ctrl[self._ctrl_slice] = t.ravel()
+        if self._ctrl_view is not None:
+            self._ctrl_view[...] = t
         else:
             self.data.ctrl[self._ctrl_idx] = t.ravel()
 
@@ -186,6 +192,11 @@ class MultiDroneSim:
             qp = self.data.qpos[self._qpos_idx]
             qv = self.data.qvel[self._qvel_idx]
         return DroneState(qp[:, :3], qv[:, :3], qp[:, 3:7], qv[:, 3:6])
+
+    def truth_view(self) -> DroneState:
+        """The true state as views into mjData (no copies): valid until the next step, read-only
+        by contract. For the flight loop's hot path; ``truth()`` for anything kept."""
+        return self._truth_view if self._truth_view is not None else self.truth()
 
     def motor_forces(self) -> np.ndarray:
         """Actual (lagged) rotor thrusts (n, 4), N."""

@@ -13,13 +13,7 @@ from viper_sim.learning.sac import SACConfig, SACLearner
 from viper_sim.planners.policy_net import PolicyNetConfig
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    # The machine's 2 cores are shared: one thread avoids OpenMP spin contention (10x faster here).
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 TINY = PolicyNetConfig(embed_dim=16, n_layers=2, n_heads=2, ff_dim=32)
 

@@ -9,13 +9,7 @@ from viper_sim.planners.onnx_export import OnnxPolicy, export_onnx
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    # The machine's 2 cores are shared: one thread avoids OpenMP spin contention (10x faster here).
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_onnxruntime_matches_torch_on_graphs_of_other_sizes(tmp_path):

@@ -18,13 +18,7 @@ from viper_sim.planners.policy_net import (
 from viper_sim.planners.policy_planner import PolicyPlanner, load_policy_file, save_policy_file
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    # The machine's 2 cores are shared: one thread avoids OpenMP spin contention (10x faster here).
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 SMALL = PolicyNetConfig(embed_dim=32, n_layers=3, n_heads=4, ff_dim=64)
 

@@ -8,8 +8,8 @@ reward's terms, plus a small pull toward the nearest contaminated space (graph
 distance on the ground-truth graph) so the team does not stall when no single move
 clears anything.
 
-It reads the world's state (``cleared``, the cells seen at the last step, the footprints
-of the map cache) and never changes it; it exists only for training (DAgger labels),
+It reads the world's state (``cleared``, the ground-truth graph) and simulates moves
+through ``World.preview`` (the same code path as ``World.step``), never changing it; it exists only for training (DAgger labels),
 where privileged information is allowed, and is not a planner for missions.
 """
 
@@ -19,7 +19,6 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from viper_sim.pursuit.clearing import spread_unbounded
 
 
 class LookaheadExpert:
@@ -33,7 +32,6 @@ class LookaheadExpert:
         cfg = world.config
         self.per_cell = cfg.reward_per_cell
         self.per_metre = cfg.reward_per_metre
-        self.sense_spacing = cfg.sense_spacing
         self._truth_edges = None
         self.reset(None)
 
@@ -41,50 +39,11 @@ class LookaheadExpert:
         self.rng = np.random.default_rng(seed)
 
     # ----------------------------------------------------------------- simulation
-    def _footprint_union(self, cells: np.ndarray, out: np.ndarray) -> None:
-        for fp in self.world._cache.footprint_list(cells):
-            out[fp] = True
-
-    def _sense_cells(self, start_xy: np.ndarray, end_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Cells sensed along every move (every sense_spacing m, end included) and at the ends."""
-        c = self.world._cache
-        pts, ends = [], []
-        for a, b in zip(start_xy, end_xy):
-            length = float(np.linalg.norm(b - a))
-            k = max(1, int(np.ceil(length / self.sense_spacing - 1e-9)))
-            f = np.arange(1, k + 1) / k
-            pts.append(a[None, :] + f[:, None] * (b - a)[None, :])
-            e = np.zeros(k, bool)
-            e[-1] = True
-            ends.append(e)
-        pts = np.concatenate(pts)
-        rc = c.map.world_to_cell(pts)
-        rc[:, 0] = np.clip(rc[:, 0], 0, c.rows - 1)
-        rc[:, 1] = np.clip(rc[:, 1], 0, c.cols - 1)
-        cells = c.nearest_free[rc[:, 0] * c.cols + rc[:, 1]]
-        ends = np.concatenate(ends)
-        return cells, cells[ends]
-
     def simulate(self, targets: np.ndarray) -> tuple[int, int, float]:
-        """(newly cleared, recontaminated, longest step) if the agents moved to these lattice nodes."""
-        w = self.world
-        c = w._cache
-        start = w.agent_xy
-        end = c.layout.xy[targets]
-        sweep_cells, end_cells = self._sense_cells(start, end)
-        sweep = np.zeros(c.rows * c.cols, bool)
-        f_new = np.zeros(c.rows * c.cols, bool)
-        self._footprint_union(sweep_cells, sweep)
-        self._footprint_union(end_cells, f_new)
-        guard = w._seen_now.ravel() & f_new
-        passable = (c.free_flat & ~guard).reshape(c.rows, c.cols)
-        old = w.cleared
-        cont = spread_unbounded(c.free & ~old, passable)
-        cleared = c.free & ~cont
-        cleared.ravel()[sweep & c.free_flat] = True
-        newly = int((cleared & ~old).sum())
-        lost = int((old & ~cleared).sum())
-        return newly, lost, float(np.linalg.norm(end - start, axis=1).max())
+        """(newly cleared, recontaminated, longest step) if the agents moved to these lattice
+        nodes: the world's own transition (``World.preview``), state untouched."""
+        p = self.world.preview(targets)
+        return int(p["newly_cleared"]), int(p["recontaminated"]), float(p["step_length"])
 
     # ----------------------------------------------------------------- pull
     def _distance_to_contamination(self) -> np.ndarray:

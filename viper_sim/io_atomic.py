@@ -41,3 +41,28 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
+
+
+def json_ready(value):
+    """A JSON-safe copy: numpy scalars and arrays to Python, NaN/inf (e.g. 'never settled') to None."""
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {k: json_ready(x) for k, x in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [json_ready(x) for x in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def write_json_atomic(path: str | os.PathLike, obj) -> Path:
+    """``obj`` as indented JSON (via :func:`json_ready`), written atomically."""
+    import json
+
+    write_text_atomic(path, json.dumps(json_ready(obj), indent=2, allow_nan=False) + "\n")
+    return Path(path)

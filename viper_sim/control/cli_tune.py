@@ -8,6 +8,7 @@ from pathlib import Path
 from viper_sim.control.config import CONTROLLER_KINDS, load_gains
 from viper_sim.control.trajectories import PATHS
 from viper_sim.control import tuning
+from viper_sim.io_atomic import write_json_atomic
 from viper_sim.errors import ConfigError
 from viper_sim.sim.airframe import AIRFRAMES
 
@@ -66,7 +67,7 @@ def _step(args) -> int:
     r = tuning.step_test(args.airframe, args.controller, args.axis, args.size, duration=args.duration, dt=args.dt,
                          gains=_gains(args), height=args.height, band=args.band / 100)
     stem = f"step_{args.airframe}_{args.controller}_{args.axis}"
-    tuning.write_json(out / f"{stem}.json", {"airframe": args.airframe, "controller": args.controller, "axis": args.axis,
+    write_json_atomic(out / f"{stem}.json", {"airframe": args.airframe, "controller": args.controller, "axis": args.axis,
                                              "size_m": args.size, "dt_s": args.dt, **r.metrics})
     tuning.plot_step(r, out / f"{stem}.png")
     m = r.metrics
@@ -82,7 +83,7 @@ def _track(args) -> int:
     r = tuning.track_test(args.airframe, args.controller, args.path, args.speed, size=args.size, laps=args.laps,
                           dt=args.dt, gains=_gains(args), height=args.height)
     stem = f"track_{args.airframe}_{args.controller}_{args.path}"
-    tuning.write_json(out / f"{stem}.json", {"airframe": args.airframe, "controller": args.controller, "path": args.path,
+    write_json_atomic(out / f"{stem}.json", {"airframe": args.airframe, "controller": args.controller, "path": args.path,
                                              "speed_m_s": args.speed, "size_m": args.size, "dt_s": args.dt, **r.metrics})
     tuning.plot_track(r, out / f"{stem}.png")
     m = r.metrics

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import copy
 import itertools
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +20,7 @@ from viper_sim.control.flight import Flight
 from viper_sim.control.trajectories import PathReference
 from viper_sim.control.types import Setpoint
 from viper_sim.errors import ConfigError
-from viper_sim.io_atomic import atomic_path, write_text_atomic
+from viper_sim.io_atomic import atomic_path, write_json_atomic, write_text_atomic
 from viper_sim.sim.multirotor import MultiDroneSim, PhysicsOptions
 from viper_sim.sim.scene import build_scene
 
@@ -283,26 +282,6 @@ def plot_track(r: TrackResult, path: str | os.PathLike) -> Path:
     out = _save_fig(fig, Path(path))
     plt.close(fig)
     return out
-
-
-def _plain(v):
-    """JSON-safe: numpy scalars to Python, NaN/inf (e.g. 'never settled') to None."""
-    if isinstance(v, dict):
-        return {k: _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if isinstance(v, (np.floating, float)):
-        return float(v) if np.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
-
-
-def write_json(path: str | os.PathLike, obj) -> Path:
-    write_text_atomic(path, json.dumps(_plain(obj), indent=2, allow_nan=False) + "\n")
-    return Path(path)
 
 
 def write_table(rows: list[dict], path: str | os.PathLike) -> Path:

@@ -23,7 +23,7 @@ import numpy as np
 from viper_sim.errors import ConfigError
 from viper_sim.estimation.estimator_source import EstimatorSource
 from viper_sim.estimation.odometry import OdometryLog, SensorSuite, drift_report
-from viper_sim.io_atomic import atomic_path, write_text_atomic
+from viper_sim.io_atomic import atomic_path, write_json_atomic, write_text_atomic
 
 PATH_SHAPES = ("square", "line")
 
@@ -153,7 +153,7 @@ def write_outputs(result: OdometryFlightResult, out: str | Path, title: str = ""
     a = result.log.arrays()
     paths = {"summary": out / "odometry_summary.json", "track": out / "odometry_track.csv",
              "plot": out / "odometry_paths.png"}
-    write_text_atomic(paths["summary"], json.dumps(result.summary, indent=2) + "\n")
+    write_json_atomic(paths["summary"], result.summary)
     cols = np.c_[a["t"], a["true_position"], a["est_position"], np.sqrt(a["pos_var"])]
     header = "t,true_x,true_y,true_z,est_x,est_y,est_z,sigma_x,sigma_y,sigma_z"
     with atomic_path(paths["track"]) as tmp:

@@ -38,7 +38,7 @@ import numpy as np
 
 from viper_sim.errors import ConfigError
 from viper_sim.evaluation.map_sources import MapRef, default_max_length, load_map_source
-from viper_sim.io_atomic import write_text_atomic
+from viper_sim.io_atomic import write_json_atomic, write_text_atomic
 
 CSV_NAME = "runs.csv"
 TRACE_NAME = "trace.jsonl"
@@ -391,7 +391,7 @@ class Evaluation:
                 raise ConfigError(f"{self.out}: holds an evaluation with {k}={theirs.get(k)!r}, not {mine[k]!r}; "
                                   f"use another --out or the same settings to resume it.")
         else:
-            write_text_atomic(path, json.dumps(mine, indent=2) + "\n")
+            write_json_atomic(path, mine)
 
     def summary(self, rows: list[dict], wall_s: float | None = None) -> dict:
         wanted = {t.key for t in self.tasks()}
@@ -453,7 +453,7 @@ class Evaluation:
             return round(earlier_s + time.perf_counter() - t0, 2)
 
         done_here = 0
-        write_text_atomic(summary_path, json.dumps(self.summary(rows, wall_s=elapsed()), indent=2) + "\n")
+        write_json_atomic(summary_path, self.summary(rows, wall_s=elapsed()))
 
         csv_f = open(csv_path, "a", newline="")
         trace_f = open(trace_path, "a")
@@ -481,7 +481,7 @@ class Evaluation:
                          f"ETA {_fmt_s(eta)} | {row['map']} n={row['n']} run={row['run']}: "
                          f"{'success' if row['success'] else 'fail (' + row['end'] + ')'} {row['trajectory_length']:.1f} m")
             if time.perf_counter() - last_summary > 10.0:
-                write_text_atomic(summary_path, json.dumps(self.summary(rows, wall_s=elapsed()), indent=2) + "\n")
+                write_json_atomic(summary_path, self.summary(rows, wall_s=elapsed()))
                 last_summary = time.perf_counter()
 
         try:
@@ -494,7 +494,7 @@ class Evaluation:
             csv_f.close()
             trace_f.close()
             summary = self.summary(rows, wall_s=elapsed())
-            write_text_atomic(summary_path, json.dumps(summary, indent=2) + "\n")
+            write_json_atomic(summary_path, summary)
         return summary
 
 

@@ -58,6 +58,7 @@ def test_sac_updates_are_finite_and_critic_loss_falls_on_a_fixed_batch():
     assert learner.updates == 26
     discounted = SACLearner(TINY, TINY, SACConfig(gamma=1.0), seed=0).sac_update(batch)
     assert all(np.isfinite(v) for v in discounted.values())
+    assert discounted["loss/critic"] != pytest.approx(first["loss/critic"])  # gamma reaches the target
     # Targets moved towards the critics but are not equal (Polyak).
     p_c = next(learner.critics.parameters())
     p_t = next(learner.target_critics.parameters())

@@ -151,6 +151,7 @@ def test_policy_file_round_trip_and_planner_any_team_size(tmp_path):
     obs = [FakeObservation(f, nb, c) for c in range(len(f))]
     draws = np.stack([sampler.plan(obs) for _ in range(5)])
     assert all(obs[i].action_mask[a] for row in draws for i, a in enumerate(row))
+    assert (draws != PolicyPlanner(path).plan(obs)).any()  # it samples, not just the most likely slot
     sampler.reset(7)
     np.testing.assert_array_equal(sampler.plan(obs), draws[0])  # seeded: replays exactly
 

@@ -12,7 +12,11 @@ from viper_sim.pursuit import World, WorldConfig
 SHIPPED = sorted((Path(__file__).resolve().parents[1] / "policies").glob("*/policy.pt"))
 
 
-@pytest.mark.skipif(not SHIPPED, reason="no policy shipped in policies/")
+def test_the_documented_policy_is_shipped():
+    # README and policies/README.md name cpu_small; without it the test below would have no case.
+    assert any(p.parent.name == "cpu_small" for p in SHIPPED)
+
+
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.parent.name)
 def test_shipped_policy_is_small_has_a_card_and_plays_any_team_size(path):
     assert path.stat().st_size < 20 * 2**20

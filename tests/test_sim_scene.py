@@ -118,10 +118,7 @@ def test_bad_inputs_raise_config_errors():
 
 
 def _render_down(scene, i=0):
-    try:
-        r = mujoco.Renderer(scene.model, 64, 64)
-    except Exception as exc:  # no GL backend on this machine
-        pytest.skip(f"offscreen rendering unavailable: {exc}")
+    r = mujoco.Renderer(scene.model, 64, 64)  # EGL offscreen (viper_sim sets MUJOCO_GL): required, as in test_sensors
     r.update_scene(scene.data, camera=f"down_cam{i}")
     img = r.render().astype(float).mean(axis=2)
     r.close()

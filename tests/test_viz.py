@@ -8,7 +8,7 @@ from PIL import Image
 
 from viper_sim.cli import main
 from viper_sim.errors import ConfigError
-from viper_sim.evaluation.harness import EvalSettings, Evaluation
+from viper_sim.evaluation.harness import EvalSettings, Evaluation, read_traces
 from viper_sim.evaluation.map_sources import resolve_maps
 from viper_sim.maps.dungeon import generate_dungeon
 from viper_sim.planners import BeliefView, make_planner
@@ -93,11 +93,33 @@ def small_eval(out, agents, fail=None):
     return Evaluation(maps=resolve_maps("generated:2"), agents=agents, runs_per_map=1, settings=s, out=out, progress=False).run()
 
 
-def test_fig4_and_fig7_plots(tmp_path):
+def test_fig4_and_fig7_plots(tmp_path, monkeypatch):
+    import json
+
+    import matplotlib.axes
+
     small_eval(tmp_path / "base", [2, 3])
     small_eval(tmp_path / "fail", [3], fail=0.1)
+    drawn = {"plot": [], "bar": []}
+    for kind in drawn:
+        real = getattr(matplotlib.axes.Axes, kind)
+
+        def spy(self, *a, _real=real, _kind=kind, **kw):
+            drawn[_kind].append(np.asarray(a[1], dtype=float))
+            return _real(self, *a, **kw)
+
+        monkeypatch.setattr(matplotlib.axes.Axes, kind, spy)
     p4 = plot_cleared_vs_length([tmp_path / "base"], tmp_path / "fig4.png")
     p7 = plot_robustness(tmp_path / "fail", tmp_path / "base", tmp_path / "fig7.png")
+    # Fig. 4 draws one mean curve per n, ending at the mean final cleared rate of its runs.
+    traces = read_traces(tmp_path / "base" / "trace.jsonl")
+    want = [100 * np.mean([t["cleared_rate"][-1] for t in traces if int(t["n"]) == n]) for n in (2, 3)]
+    assert [c[-1] for c in drawn["plot"]] == pytest.approx(want)
+    # Fig. 7: success bars are n -> n-1, n-1, n from the two summaries.
+    fail_s = json.loads((tmp_path / "fail" / "summary.json").read_text())["by_n"]
+    base_s = json.loads((tmp_path / "base" / "summary.json").read_text())["by_n"]
+    assert [b[0] for b in drawn["bar"][0::2]] == pytest.approx(
+        [100 * fail_s["3"]["success_rate"], 100 * base_s["2"]["success_rate"], 100 * base_s["3"]["success_rate"]])
     for p in (p4, p7):
         a = np.asarray(Image.open(p).convert("L"))
         assert a.shape[0] > 300 and a.std() > 10

@@ -62,12 +62,14 @@ def test_gymnasium_with_teammates_and_seeded_replay():
         env.action_space.seed(2)
         total, done = 0.0, False
         trace = [obs["features"].copy()]
+        mate_node = int(env.world.agent_nodes[1])
         while not done:
             a = env.action_space.sample(mask=obs["action_mask"])
             obs, r, term, trunc, info = env.step(a)
             total += r
             done = term or trunc
             trace.append(obs["features"].copy())
+            assert int(env.world.agent_nodes[1]) == mate_node  # the teammate callable (always 'stay') drives agent 1
         runs.append((total, trace))
         assert env.observation_space.contains(obs)
     assert runs[0][0] == runs[1][0]

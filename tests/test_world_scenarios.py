@@ -182,7 +182,7 @@ def test_step_to_snaps_to_nearest_node_and_keeps_arrival_point():
     assert r.info["step_length"] == pytest.approx(np.linalg.norm(target - _xy(w, w.layout.cell_rc[_node_at(w, (5, 5))])))
     # a point inside a wall still senses (from the nearest free cell)
     r = w.step_to(np.array([[-1.0, -1.0]]))
-    assert np.isfinite(r.reward)
+    assert np.isfinite(r.reward) and len(w.agent_footprints[0]) > 0
 
 
 def test_episode_limits():

@@ -181,3 +181,66 @@ def test_cli_train_and_export_onnx(tmp_path, capsys):
     out = tmp_path / "p.onnx"
     assert cli_main(["export-onnx", str(tmp_path / "cli" / "policy_latest.pt"), str(out)]) == 0
     assert out.stat().st_size > 1000
+
+
+def _bc_loss_on(trainer: Trainer) -> float:
+    from viper_sim.learning.replay import collate_transitions, policy_inputs, policy_kwargs
+
+    batch = collate_transitions(trainer.dataset.items, ("obs",))
+    with torch.no_grad():
+        logits = trainer.learner.policy(*policy_inputs(batch), **policy_kwargs(batch))
+    return float(torch.nn.functional.cross_entropy(logits, batch["expert_action"]))
+
+
+def test_warm_start_copies_a_runs_labels_into_a_team_encoder_and_resumes_exactly(tmp_path, monkeypatch):
+    monkeypatch.setattr(Trainer, "WARM_CHUNK", 2)
+    source = Trainer(load_train_config(tiny_config(tmp_path, "source", sac={"episodes": 0}, validation={"every_rounds": 0})))
+    source.run()
+    src_ckpt = tmp_path / "source" / "checkpoint.pt"
+    n_labels = len(source.dataset)
+    assert n_labels > 10
+
+    def warm(run: str, updates: int) -> Path:
+        return tiny_config(tmp_path, run, network={"agent_features": "decoder"}, sac={"episodes": 0}, validation={"every_rounds": 0},
+                           imitation={"warm_start_from": str(src_ckpt), "warm_start_updates": updates, "lr": 3e-3}, checkpoint={"every_seconds": 0})
+
+    reference = Trainer(load_train_config(warm("reference", 30)))
+    reference.dataset.extend(source.dataset.items)
+    before = _bc_loss_on(reference)  # the untrained team-encoder network on the source's labels
+    reference.dataset = type(reference.dataset)(reference.dataset.capacity)
+    reference.run(max_rounds=0)
+    assert reference.warm_updates_done == 30 and reference.episodes_done == 0
+    assert len(reference.dataset) == n_labels  # the labels came along, the source run is untouched
+    assert _bc_loss_on(reference) < 0.8 * before
+
+    stopped = Trainer(load_train_config(warm("stopped", 16)))
+    stopped.run(max_rounds=0)
+    assert load_training_checkpoint(tmp_path / "stopped" / "checkpoint.pt")["warm_updates_done"] == 16
+    resumed = Trainer(load_train_config(warm("stopped", 30)), resume=True)
+    resumed.run(max_rounds=0)
+    a, b = _learner_tensors(resumed), _learner_tensors(reference)
+    for name in a:
+        assert torch.equal(a[name], b[name]), name
+    assert resumed.rng.bit_generator.state == reference.rng.bit_generator.state
+
+
+def test_warm_start_needs_a_source(tmp_path):
+    with pytest.raises(ConfigError, match="warm_start_from"):
+        load_train_config(tiny_config(tmp_path, "nosrc", imitation={"warm_start_updates": 5}))
+
+
+def test_team_step_groups_follow_consecutive_equal_encoder_inputs():
+    from policy_synthetic import lattice_graph
+    from viper_sim.learning.replay import team_step_groups
+
+    f, nb, _ = lattice_graph(4, 4, seed=1)
+    g, gnb, _ = lattice_graph(4, 5, seed=2)
+
+    def item(feats, nbrs, dx=0.0):
+        x = feats.copy()
+        x[:, 0] += dx  # agent columns differ between teammates
+        return {"obs_features": x, "obs_neighbors": nbrs.astype(np.int16)}
+
+    items = [item(f, nb, i) for i in range(3)] + [item(g, gnb, i) for i in range(2)] + [item(f, nb)] + [item(g, gnb, i) for i in range(7)]
+    groups = [list(x) for x in team_step_groups(items, max_size=5)]
+    assert groups == [[0, 1, 2], [3, 4], [5], [6, 7, 8, 9, 10], [11, 12]]

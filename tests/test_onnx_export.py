@@ -12,9 +12,13 @@ from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_ob
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def test_onnxruntime_matches_torch_on_graphs_of_other_sizes(tmp_path):
+@pytest.mark.parametrize("agent_features", ["encoder", "decoder"])
+def test_onnxruntime_matches_torch_on_graphs_of_other_sizes(tmp_path, agent_features):
     torch.manual_seed(0)
-    net = PolicyNet(PolicyNetConfig(embed_dim=32, n_layers=2, n_heads=4, ff_dim=64)).eval()
+    net = PolicyNet(PolicyNetConfig(embed_dim=32, n_layers=2, n_heads=4, ff_dim=64, agent_features=agent_features)).eval()
+    if net.encoder.slot_bias is not None:
+        with torch.no_grad():
+            net.encoder.slot_bias.normal_()
     path = export_onnx(net, tmp_path / "policy.onnx")
     assert path.stat().st_size > 10_000
     session = OnnxPolicy(path)

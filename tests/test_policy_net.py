@@ -13,7 +13,9 @@ from viper_sim.planners.policy_net import (
     collate_observations,
     compact_neighbors,
     count_parameters,
+    encoder_groups,
     pad_graphs,
+    same_team_graph,
 )
 from viper_sim.planners.policy_planner import PolicyPlanner, load_policy_file, save_policy_file
 
@@ -21,6 +23,33 @@ from viper_sim.planners.policy_planner import PolicyPlanner, load_policy_file, s
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 SMALL = PolicyNetConfig(embed_dim=32, n_layers=3, n_heads=4, ff_dim=64)
+TEAM = PolicyNetConfig(embed_dim=32, n_layers=3, n_heads=4, ff_dim=64, agent_features="decoder")
+BOTH = pytest.mark.parametrize("cfg", [SMALL, TEAM], ids=["paper_layout", "team_encoder"])
+
+
+def _net(cfg, seed):
+    """A network in eval mode; the team encoder's slot bias starts at zero, so give it
+    values or the tests would not see it."""
+    torch.manual_seed(seed)
+    net = PolicyNet(cfg).eval()
+    if net.encoder.slot_bias is not None:
+        with torch.no_grad():
+            net.encoder.slot_bias.normal_(0.0, 1.0)
+    return net
+
+
+def _team_observations(f, nb, currents):
+    """One team's observations of one graph: team columns shared, agent columns per agent
+    (relative position, guidepost, other agents), as the world builds them."""
+    obs = []
+    for i, c in enumerate(currents):
+        fi = f.copy()
+        fi[:, 0:2] = f[:, 0:2] - f[c, 0:2]
+        fi[:, 4] = (np.arange(len(f)) % (i + 2)) == 0
+        fi[:, 7] = 0.0
+        fi[[o for o in currents if o != c], 7] = 1.0
+        obs.append(FakeObservation(fi, nb, c, i, currents))
+    return obs
 
 
 def _batch(graphs, currents):
@@ -40,9 +69,9 @@ def test_bad_network_config_is_one_clear_error():
         PolicyNetConfig.from_dict({"embed_dim": 32, "layers": 3})
 
 
-def test_padding_slots_get_zero_probability_and_k_neighbours_give_k_actions():
-    torch.manual_seed(0)
-    net = PolicyNet(SMALL).eval()
+@BOTH
+def test_padding_slots_get_zero_probability_and_k_neighbours_give_k_actions(cfg):
+    net = _net(cfg, 0)
     graphs = [lattice_graph(5, 6, seed=s, block=0.3, keep=0.5) for s in range(4)]
     # Pick, per graph, the node with the fewest and with the most edges.
     currents = []
@@ -65,9 +94,9 @@ def test_padding_slots_get_zero_probability_and_k_neighbours_give_k_actions():
     assert len(degrees) > 2  # the test really covers nodes of different degree
 
 
-def test_gather_attention_equals_dense_masked_attention():
-    torch.manual_seed(1)
-    net = PolicyNet(SMALL).eval()
+@BOTH
+def test_gather_attention_equals_dense_masked_attention(cfg):
+    net = _net(cfg, 1)
     graphs = [lattice_graph(6, 7, seed=10), lattice_graph(3, 4, seed=11), lattice_graph(5, 5, seed=12, keep=0.4)]
     batch, _ = _batch(graphs, [3, 1, 7])
     args = (batch["features"], batch["neighbors"], batch["node_mask"], batch["current"])
@@ -97,9 +126,9 @@ def test_compaction_keeps_every_edge():
         assert sorted(row[row >= 0]) == sorted(crow[crow >= 0])
 
 
-def test_padding_nodes_do_not_change_a_graphs_output():
-    torch.manual_seed(2)
-    net = PolicyNet(SMALL).eval()
+@BOTH
+def test_padding_nodes_do_not_change_a_graphs_output(cfg):
+    net = _net(cfg, 2)
     small, big = lattice_graph(3, 4, seed=20), lattice_graph(7, 7, seed=21)
     alone, _ = _batch([small], [2])
     padded, _ = _batch([small, big], [2, 5])
@@ -116,9 +145,10 @@ def test_pad_graphs_rejects_too_small_padding():
         pad_graphs([(f, nb)], n_pad=len(f) - 1)
 
 
-def test_gradient_step_on_tiny_problem_lowers_the_loss():
+@BOTH
+def test_gradient_step_on_tiny_problem_lowers_the_loss(cfg):
     torch.manual_seed(3)
-    net = PolicyNet(SMALL)
+    net = PolicyNet(cfg)
     graphs = [lattice_graph(4, 5, seed=30 + i) for i in range(6)]
     batch, obs = _batch(graphs, [1] * 6)
     target = torch.tensor([int(np.flatnonzero(o.action_mask)[-1]) for o in obs])
@@ -133,9 +163,9 @@ def test_gradient_step_on_tiny_problem_lowers_the_loss():
     assert losses[-1] < 0.5 * losses[0], losses
 
 
-def test_policy_file_round_trip_and_planner_any_team_size(tmp_path):
-    torch.manual_seed(4)
-    net = PolicyNet(SMALL).eval()
+@BOTH
+def test_policy_file_round_trip_and_planner_any_team_size(tmp_path, cfg):
+    net = _net(cfg, 4)
     path = save_policy_file(tmp_path / "p" / "policy.pt", net, meta={"episodes": 3})
     loaded, meta = load_policy_file(tmp_path / "p")
     assert meta == {"episodes": 3}
@@ -162,3 +192,69 @@ def test_missing_or_foreign_policy_file_is_a_checkpoint_error(tmp_path):
     torch.save({"hello": 1}, tmp_path / "policy.pt")
     with pytest.raises(CheckpointError, match="not a viper-sim policy"):
         load_policy_file(tmp_path)
+
+
+def test_team_encoder_shares_one_pass_and_gives_each_agents_own_probabilities():
+    net = _net(TEAM, 5)
+    f, nb, _ = lattice_graph(7, 8, seed=50, keep=0.6)
+    obs = _team_observations(f, nb, [0, 9, 17, 30])
+    assert same_team_graph(obs)
+    batch = collate_observations(obs)
+    args = (batch["features"], batch["neighbors"], batch["node_mask"], batch["current"])
+    with torch.no_grad():
+        each = net(*args)  # every row encoded on its own
+        shared = {form: net(*args, form=form, graph_of=torch.zeros(4, dtype=torch.int64)) for form in ("gather", "dense")}
+    for out in shared.values():
+        torch.testing.assert_close(out, each, atol=1e-5, rtol=1e-5)
+    # The agents' own columns matter: the same node with another agent's features decides differently.
+    assert not torch.allclose(torch.softmax(each[0], -1), torch.softmax(net(*[a[1:2] for a in args[:3]], args[3][:1])[0], -1))
+    # The planner takes the shared path and returns the same probabilities.
+    planner = PolicyPlanner(policy=net)
+    np.testing.assert_allclose(planner.action_probabilities(obs), torch.softmax(each, -1).numpy(), atol=1e-6)
+
+
+def test_team_encoder_sees_no_agent_columns_and_the_paper_layout_does():
+    f, nb, _ = lattice_graph(5, 6, seed=60)
+    obs = _team_observations(f, nb, [0, 7])
+    batch = collate_observations(obs)
+    x = (batch["features"], batch["neighbors"], batch["node_mask"])
+    for cfg, same in ((TEAM, True), (SMALL, False)):
+        enc = _net(cfg, 6).encoder
+        with torch.no_grad():
+            e = enc(*x)
+        assert torch.allclose(e[0], e[1], atol=1e-6) is same
+
+
+def test_slot_bias_gives_the_team_encoder_direction():
+    """Without coordinates only the slot bias tells a node which neighbour lies where:
+    mirroring the graph left-right must change the encoding once the bias is set."""
+    net = _net(TEAM, 7)
+    f, nb, _ = lattice_graph(5, 5, seed=70, block=0.0, keep=1.0)
+    mirrored = np.where(nb >= 0, nb, -1)[:, [5 * (k // 5) + 4 - k % 5 for k in range(25)]]
+    a = collate_observations([FakeObservation(f, nb, 0)])
+    b = collate_observations([FakeObservation(f, mirrored, 0)])
+    with torch.no_grad():
+        ea = net.encoder(a["features"], a["neighbors"], a["node_mask"])
+        eb = net.encoder(b["features"], b["neighbors"], b["node_mask"])
+        net.encoder.slot_bias.zero_()
+        za = net.encoder(a["features"], a["neighbors"], a["node_mask"])
+        zb = net.encoder(b["features"], b["neighbors"], b["node_mask"])
+    assert (ea - eb).abs().max() > 1e-3
+    torch.testing.assert_close(za, zb, atol=1e-5, rtol=1e-5)  # with no bias, slot order is invisible
+
+
+def test_encoder_groups_pairs_rows_by_content():
+    f, nb, _ = lattice_graph(4, 5, seed=80)
+    g, gnb, _ = lattice_graph(4, 5, seed=81)
+    team = _team_observations(f, nb, [0, 3, 6])
+    other = FakeObservation(g, gnb, 1)
+    changed = team[0].features.copy()
+    changed[2, 5] += 1.0  # one team column differs: another belief
+    rows = [(o.features, o.neighbors) for o in team] + [(g, gnb), (changed, nb), (team[1].features, nb.copy())]
+    np.testing.assert_array_equal(encoder_groups(rows), [0, 0, 0, 3, 4, 0])
+    assert not same_team_graph(team + [other])
+
+
+def test_agent_features_setting_is_checked():
+    with pytest.raises(ConfigError, match="agent_features"):
+        PolicyNetConfig(agent_features="both")

@@ -27,7 +27,9 @@ DEFAULTS: dict = {
     # Curriculum stages, in order: a stage applies while episode < until_episode.
     # maps: generated (tiles: map sizes to draw from, in 5 m tiles, even) or viper (ids: [first, last], <= 3900).
     "curriculum": [{"until_episode": 1_000_000_000, "maps": "generated", "tiles": [20], "n_agents": [4, 4]}],
-    "imitation": {"expert": "durham", "episodes": 100, "beta_start": 1.0, "beta_end": 0.2, "dataset_size": 20000, "batch_size": 32, "updates_per_round": 40, "lr": 1e-3},
+    "imitation": {"expert": "durham", "episodes": 100, "beta_start": 1.0, "beta_end": 0.2, "dataset_size": 20000, "batch_size": 32, "updates_per_round": 40, "lr": 1e-3,
+                  # Warm start: behaviour-clone on the labelled dataset of another run's checkpoint first.
+                  "warm_start_from": None, "warm_start_updates": 0},
     "sac": {
         "episodes": 0,
         "gamma": 1.0,
@@ -91,6 +93,7 @@ def load_train_config(path: str | os.PathLike) -> dict:
         raise ConfigError(f"{path}: expected a mapping of settings at the top level.")
     cfg = _merge(DEFAULTS, raw, str(path))
     cfg["maps"]["viper_dir"] = _resolve(cfg["maps"]["viper_dir"], path.parent)
+    cfg["imitation"]["warm_start_from"] = _resolve(cfg["imitation"]["warm_start_from"], path.parent)
     validate_train_config(cfg, str(path))
     return cfg
 
@@ -128,7 +131,10 @@ def validate_train_config(cfg: dict, where: str = "config") -> None:
     for spec in cfg["validation"]["maps"]:
         if str(spec).startswith("viper:") and int(str(spec).split(":")[1]) > 3900:
             raise ConfigError(f"{where}: validation map {spec} is in the held-out test set (3901..4000); validate on 1..3900 or generated maps.")
-    for key in ("episodes", "dataset_size", "batch_size", "updates_per_round"):
+    ws = cfg["imitation"]["warm_start_from"]
+    if int(cfg["imitation"]["warm_start_updates"]) > 0 and not ws:
+        raise ConfigError(f"{where}: imitation.warm_start_updates is {cfg['imitation']['warm_start_updates']} but imitation.warm_start_from (a training checkpoint) is not set.")
+    for key in ("episodes", "dataset_size", "batch_size", "updates_per_round", "warm_start_updates"):
         if int(cfg["imitation"][key]) < 0:
             raise ConfigError(f"{where}: imitation.{key} must be >= 0, got {cfg['imitation'][key]}.")
     if int(cfg["rollout"]["episodes_per_round"]) < 1:

@@ -29,7 +29,8 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from viper_sim.planners.policy_net import pad_graphs
+from viper_sim.pursuit.observation import TEAM_COLUMNS
+from viper_sim.planners.policy_net import encoder_groups, pad_graphs
 
 GRAPH_PREFIXES = ("obs", "next_obs", "priv", "next_priv")
 
@@ -75,13 +76,17 @@ class ReplayBuffer:
 
 
 def _graph_tensors(transitions: Sequence[dict], prefix: str) -> dict[str, torch.Tensor]:
-    feats, nbrs, mask = pad_graphs([(t[f"{prefix}_features"], t[f"{prefix}_neighbors"].astype(np.int64)) for t in transitions])
+    graphs = [(t[f"{prefix}_features"], t[f"{prefix}_neighbors"].astype(np.int64)) for t in transitions]
+    feats, nbrs, mask = pad_graphs(graphs)
     out = {
         f"{prefix}_features": torch.from_numpy(feats),
         f"{prefix}_neighbors": torch.from_numpy(nbrs),
         f"{prefix}_node_mask": torch.from_numpy(mask),
         f"{prefix}_current": torch.tensor([int(t[f"{prefix}_current"]) for t in transitions], dtype=torch.int64),
     }
+    if not prefix.endswith("priv"):
+        # Rows of one team step share a team-shared encoder's pass (PolicyNet graph_of).
+        out[f"{prefix}_graph_of"] = torch.from_numpy(encoder_groups(graphs))
     if prefix.endswith("priv"):
         m = max(len(t[f"{prefix}_others_current"]) for t in transitions)
         cur = np.zeros((len(transitions), m), np.int64)
@@ -112,3 +117,27 @@ def collate_transitions(transitions: Sequence[dict], prefixes: Sequence[str] = G
 
 def policy_inputs(batch: dict[str, torch.Tensor], prefix: str = "obs") -> tuple[torch.Tensor, ...]:
     return tuple(batch[f"{prefix}_{k}"] for k in ("features", "neighbors", "node_mask", "current"))
+
+
+def policy_kwargs(batch: dict[str, torch.Tensor], prefix: str = "obs") -> dict:
+    """The policy's keyword inputs of a batch: which rows share an encoder pass."""
+    return {"graph_of": batch.get(f"{prefix}_graph_of")}
+
+
+def team_step_groups(items: Sequence[dict], max_size: int = 5) -> list[np.ndarray]:
+    """Indices of the buffer's items, grouped into runs of consecutive items that share one
+    encoder input (the agents of one team step are stored one after another): sampling
+    whole groups lets a team-shared encoder run once per team step in a batch. Runs longer
+    than ``max_size`` (a team standing still for several steps) are cut, so no group
+    outweighs a team step."""
+    groups: list[list[int]] = []
+    prev = None
+    for i, t in enumerate(items):
+        nb, f = t["obs_neighbors"], t["obs_features"]
+        same = prev is not None and (nb is prev[0] or np.array_equal(nb, prev[0])) and np.array_equal(f[:, list(TEAM_COLUMNS)], prev[1][:, list(TEAM_COLUMNS)])
+        if same and len(groups[-1]) < max_size:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+        prev = (nb, f)
+    return [np.asarray(g, np.int64) for g in groups]

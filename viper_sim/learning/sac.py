@@ -30,7 +30,7 @@ import torch.nn.functional as F
 
 from viper_sim.errors import ConfigError
 from viper_sim.learning.critic import CriticNet, critic_inputs
-from viper_sim.learning.replay import policy_inputs
+from viper_sim.learning.replay import policy_inputs, policy_kwargs
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig
 
 
@@ -93,7 +93,7 @@ class SACLearner:
 
         # 1. Critic targets from the next step, with the target critics and the current policy.
         with torch.no_grad():
-            next_p, next_logp = masked_log_softmax(self.policy(*policy_inputs(batch, "next_obs"), form=cfg.attention))
+            next_p, next_logp = masked_log_softmax(self.policy(*policy_inputs(batch, "next_obs"), form=cfg.attention, **policy_kwargs(batch, "next_obs")))
             q_next = torch.min(*(qt(*critic_inputs(batch, "next_priv"), form=cfg.attention) for qt in self.target_critics))
             v_next = (next_p * (q_next - alpha * next_logp)).sum(-1)
             y = batch["reward"] + cfg.gamma * (1.0 - batch["done"]) * v_next
@@ -108,7 +108,7 @@ class SACLearner:
         self.critic_opt.step()
 
         # 3. Actor: minimise the expected (alpha log pi - Q) under its own distribution.
-        logits = self.policy(*policy_inputs(batch, "obs"), form=cfg.attention)
+        logits = self.policy(*policy_inputs(batch, "obs"), form=cfg.attention, **policy_kwargs(batch, "obs"))
         p, logp = masked_log_softmax(logits)
         q_min = torch.min(q_all[0], q_all[1]).detach()
         actor_loss = (p * (alpha * logp - q_min)).sum(-1).mean()
@@ -154,7 +154,7 @@ class SACLearner:
 
     def bc_update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         """One cross-entropy step towards the expert's actions (DAgger labels)."""
-        logits = self.policy(*policy_inputs(batch, "obs"), form=self.cfg.attention)
+        logits = self.policy(*policy_inputs(batch, "obs"), form=self.cfg.attention, **policy_kwargs(batch, "obs"))
         loss = self._bc_loss(logits, batch["expert_action"])
         self.bc_opt.zero_grad()
         loss.backward()

@@ -1,5 +1,10 @@
 """The training loop: DAgger imitation warm start, then discrete SAC, in rounds.
 
+First, when ``imitation.warm_start_from`` names another run's checkpoint, its labelled
+dataset is copied in and ``imitation.warm_start_updates`` behaviour-cloning updates are
+made on it (in chunks, checkpointed like rounds), so a new network can start from the
+expert labels an earlier run paid for.
+
 One round:
 1. the next ``rollout.episodes_per_round`` episodes are specified (map, team size and
    seed drawn from ``[seed, episode]``, so an episode is the same whenever it runs);
@@ -33,7 +38,7 @@ import yaml
 from viper_sim.errors import CheckpointError
 from viper_sim.io_atomic import write_text_atomic
 from viper_sim.learning.checkpoint import load_training_checkpoint, restore_rng_states, rng_states, save_training_checkpoint
-from viper_sim.learning.replay import ReplayBuffer, collate_transitions
+from viper_sim.learning.replay import ReplayBuffer, collate_transitions, team_step_groups
 from viper_sim.learning.rollout import EpisodeSpec, RolloutPool
 from viper_sim.learning.sac import SACConfig, SACLearner
 from viper_sim.planners.policy_net import PolicyNetConfig
@@ -57,6 +62,9 @@ class Trainer:
         self.dataset = ReplayBuffer(max(1, int(cfg["imitation"]["dataset_size"])))
         self.replay = ReplayBuffer(max(1, int(cfg["sac"]["replay_size"])))
         self.episodes_done = 0
+        self.warm_updates_done = 0
+        self._groups_key: tuple | None = None
+        self._groups: list[np.ndarray] = []
         self.rounds_done = 0
         self.wall_seconds = 0.0  # training time summed over all sessions
         self.best_score: tuple | None = None
@@ -142,17 +150,30 @@ class Trainer:
         self.history.append(row)
         return row
 
-    def _updates(self, kind: str) -> dict[str, float]:
+    def _batch_indices(self, buf: ReplayBuffer, bs: int, kind: str) -> np.ndarray:
+        """Uniform agent-states, or, for a team-shared encoder's imitation batches, whole team
+        steps (about ``bs`` rows) so the encoder runs once per team step."""
+        if kind != "imitation" or not self.policy_cfg.team_encoder:
+            return buf.sample_indices(bs, self.rng)
+        key = (buf.total_added, len(buf))
+        if key != self._groups_key:
+            self._groups, self._groups_key = team_step_groups(buf.items), key
+        mean_size = len(buf) / len(self._groups)
+        picks = self.rng.integers(0, len(self._groups), size=max(1, round(bs / mean_size)))
+        return np.concatenate([self._groups[g] for g in picks])
+
+    def _updates(self, kind: str, n: int | None = None) -> dict[str, float]:
         if kind == "imitation":
-            n, bs, buf, fn, prefixes = int(self.cfg["imitation"]["updates_per_round"]), int(self.cfg["imitation"]["batch_size"]), self.dataset, self.learner.bc_update, IMITATION_ONLY
+            n0, bs, buf, fn, prefixes = int(self.cfg["imitation"]["updates_per_round"]), int(self.cfg["imitation"]["batch_size"]), self.dataset, self.learner.bc_update, IMITATION_ONLY
         else:
-            n, bs, buf, fn, prefixes = int(self.cfg["sac"]["updates_per_round"]), int(self.cfg["sac"]["batch_size"]), self.replay, self.learner.sac_update, None
+            n0, bs, buf, fn, prefixes = int(self.cfg["sac"]["updates_per_round"]), int(self.cfg["sac"]["batch_size"]), self.replay, self.learner.sac_update, None
+        n = n0 if n is None else n
         if len(buf) == 0 or n == 0:
             return {}
         acc: dict[str, list[float]] = {}
         self.learner.policy.train()
         for _ in range(n):
-            items = [buf.items[i] for i in buf.sample_indices(bs, self.rng)]
+            items = [buf.items[i] for i in self._batch_indices(buf, bs, kind)]
             batch = collate_transitions(items, prefixes) if prefixes else collate_transitions(items)
             for k, v in fn(batch).items():
                 acc.setdefault(k, []).append(v)
@@ -225,6 +246,7 @@ class Trainer:
             "dataset": self.dataset.state_dict(),
             "replay": self.replay.state_dict(),
             "episodes_done": self.episodes_done,
+            "warm_updates_done": self.warm_updates_done,
             "rounds_done": self.rounds_done,
             "wall_seconds": self.wall_seconds,
             "best_score": self.best_score,
@@ -248,6 +270,7 @@ class Trainer:
         self.dataset.load_state_dict(st["dataset"])
         self.replay.load_state_dict(st["replay"])
         self.episodes_done = int(st["episodes_done"])
+        self.warm_updates_done = int(st.get("warm_updates_done", 0))  # checkpoints from before warm starts have none
         self.rounds_done = int(st["rounds_done"])
         self.wall_seconds = float(st["wall_seconds"])
         self.best_score = st["best_score"]
@@ -271,6 +294,7 @@ class Trainer:
         rounds = 0
         self.log(f"training {cfg['name']}: {self.episodes_done}/{self.total_episodes} episodes done, run_dir {self.run_dir}")
         try:
+            last_save = self._warm_start(last_save, every_s)
             while self.episodes_done < self.total_episodes and (max_rounds is None or rounds < max_rounds):
                 row = self.train_round()
                 rounds += 1
@@ -287,6 +311,37 @@ class Trainer:
                 self.writer.close()
             if self.pool is not None:
                 self.pool.close()
+
+    WARM_CHUNK = 20  # updates between progress lines / checkpoint opportunities
+
+    def _warm_start(self, last_save: float, every_s: float) -> float:
+        im = self.cfg["imitation"]
+        total = int(im["warm_start_updates"])
+        if self.warm_updates_done >= total:
+            return last_save
+        if self.warm_updates_done == 0 and len(self.dataset) == 0:
+            src = Path(im["warm_start_from"])
+            items = load_training_checkpoint(src).get("dataset", {}).get("items", [])
+            if not items:
+                raise CheckpointError(f"{src}: imitation.warm_start_from holds no labelled dataset to start from.")
+            self.dataset.extend(items)
+            self.log(f"warm start: {len(items)} labelled agent-states from {src}")
+        while self.warm_updates_done < total:
+            t0 = time.perf_counter()
+            k = min(self.WARM_CHUNK, total - self.warm_updates_done)
+            stats = self._updates("imitation", n=k)
+            self.warm_updates_done += k
+            dt = time.perf_counter() - t0
+            self.wall_seconds += dt
+            eta = (total - self.warm_updates_done) * dt / k
+            self.log(f"[{time.strftime('%H:%M:%S')}] warm start {self.warm_updates_done}/{total} updates | bc {stats.get('loss/bc', float('nan')):.3g} | accuracy {stats.get('bc/accuracy', float('nan')):.3g} | {dt / k:.2f} s/update, eta {eta / 60:.0f} min")
+            if self.writer is not None:
+                for name, v in stats.items():
+                    self.writer.add_scalar(f"warm_start/{name.split('/')[-1]}", v, self.warm_updates_done)
+            if time.monotonic() - last_save >= every_s or self.warm_updates_done >= total:
+                self.save()
+                last_save = time.monotonic()
+        return last_save
 
     def _report(self, row: dict, val: dict | None) -> None:
         eta = (self.total_episodes - self.episodes_done) * row["round_seconds"] / max(1, int(self.cfg["rollout"]["episodes_per_round"]))

@@ -17,6 +17,19 @@ exactly zero probability, and a node with k neighbours gets exactly k actions.
 Neighbour attention is computed by *gathering* the (N, 25) neighbour lists
 (O(N * 25)); the dense masked form (O(N^2)) gives the same outputs and is kept as the
 reference (``attention: dense``).
+
+Where the agent-specific features enter (``agent_features``):
+
+- ``"encoder"`` (the paper's layout): all 8 features of the agent's own observation are
+  embedded, so every agent of a team runs its own encoder.
+- ``"decoder"`` (team-shared encoder): the encoder sees only the 4 columns that are the
+  same for the whole team (utility, uncovered utility, cleared, counterfactual; see
+  ``pursuit.observation.TEAM_COLUMNS``) and, having no coordinates, learns one attention
+  bias per lattice direction (neighbour slot) and head, shared by all layers (as T5
+  shares its relative-position bias). The agent's own columns (dx, dy, guidepost, other
+  agents) are embedded and added to the encoder's output before the decoder. One team
+  decision then runs the encoder once (``graph_of``) instead of once per agent: the
+  same probabilities, a fraction of the time.
 """
 
 from __future__ import annotations
@@ -31,6 +44,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from viper_sim.errors import ConfigError
+from viper_sim.pursuit.observation import AGENT_COLUMNS, TEAM_COLUMNS
 
 N_SLOTS = 25
 STAY_SLOT = 12
@@ -50,17 +64,27 @@ class PolicyNetConfig:
     ff_dim: int = 512
     n_features: int = N_FEATURES
     attention: str = "gather"  # "gather" (O(N*25)), "dense" (O(N^2) reference) or "auto" (see resolve_form)
+    agent_features: str = "encoder"  # "encoder" (paper) or "decoder" (team-shared encoder; module docstring)
 
     def __post_init__(self) -> None:
         if self.embed_dim % self.n_heads:
             raise ConfigError(f"network.embed_dim ({self.embed_dim}) must be divisible by network.n_heads ({self.n_heads}).")
         if self.attention not in ("gather", "dense", "auto"):
             raise ConfigError(f"network.attention must be 'gather', 'dense' or 'auto', got {self.attention!r}.")
+        if self.agent_features not in ("encoder", "decoder"):
+            raise ConfigError(f"network.agent_features must be 'encoder' or 'decoder', got {self.agent_features!r}.")
+        if self.agent_features == "decoder" and self.n_features != N_FEATURES:
+            raise ConfigError(f"network.agent_features 'decoder' needs the world's {N_FEATURES} features, got n_features {self.n_features}.")
         for name in ("embed_dim", "n_heads", "ff_dim", "n_features"):
             if int(getattr(self, name)) <= 0:
                 raise ConfigError(f"network.{name} must be positive, got {getattr(self, name)}.")
         if self.n_layers < 0:
             raise ConfigError(f"network.n_layers must be >= 0, got {self.n_layers}.")
+
+    @property
+    def team_encoder(self) -> bool:
+        """True when one encoder pass can serve the whole team (``agent_features: decoder``)."""
+        return self.agent_features == "decoder"
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "PolicyNetConfig":
@@ -91,8 +115,9 @@ def gather_nodes(h: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
     return out.reshape(*index.shape, D)
 
 
-def neighbour_attention_gather(q, k, v, neighbors, n_heads: int, scale: float):
-    """Each node attends to its neighbour slots. q, k, v (B, N, d); neighbors (B, N, S)."""
+def neighbour_attention_gather(q, k, v, neighbors, n_heads: int, scale: float, slot_bias=None):
+    """Each node attends to its neighbour slots. q, k, v (B, N, d); neighbors (B, N, S);
+    slot_bias None or (B, N, S, H) added to the scores (see GraphEncoder)."""
     B, N, d = q.shape
     valid = neighbors >= 0
     idx = neighbors.clamp(min=0)
@@ -101,22 +126,36 @@ def neighbour_attention_gather(q, k, v, neighbors, n_heads: int, scale: float):
     qh = _split_heads(q, n_heads).unsqueeze(2)  # (B, N, 1, H, dh)
     # Broadcast multiply + sum: much faster on CPU than einsum's tiny batched matmuls.
     scores = (qh * kg).sum(-1) * scale  # (B, N, S, H)
+    if slot_bias is not None:
+        scores = scores + slot_bias
     scores = scores.masked_fill(~valid.unsqueeze(-1), MASKED_LOGIT)
     w = torch.softmax(scores, dim=2)
     out = (w.unsqueeze(-1) * vg).sum(2)  # (B, N, H, dh)
     return out.reshape(B, N, d)
 
 
-def compact_neighbors(neighbors: torch.Tensor) -> torch.Tensor:
+def compact_neighbors(neighbors: torch.Tensor, return_slots: bool = False):
     """Move valid slots first and drop the columns that are padding in every row.
 
     Attention over a node's neighbours does not depend on slot order, so the encoder
-    may use this shorter list (corridor nodes have far fewer than 25 edges).
+    may use this shorter list (corridor nodes have far fewer than 25 edges). With
+    ``return_slots`` also the original slot of every kept column (for the slot bias).
     """
     valid = neighbors >= 0
     order = torch.argsort((~valid).to(torch.int8), dim=-1, stable=True)
     k_max = max(int(valid.sum(-1).max()), 1)
-    return torch.gather(neighbors, -1, order[..., :k_max])
+    out = torch.gather(neighbors, -1, order[..., :k_max])
+    return (out, order[..., :k_max]) if return_slots else out
+
+
+def slot_matrix(neighbors: torch.Tensor, n_nodes: int) -> torch.Tensor:
+    """(B, N, S) neighbour slots -> (B, N, N) int64: the slot through which row reaches
+    column, S where there is no edge (the dense form's view of the slot bias)."""
+    B, N, S = neighbors.shape
+    out = torch.full((B, N, n_nodes + 1), S, dtype=torch.int64, device=neighbors.device)
+    idx = torch.where(neighbors >= 0, neighbors, torch.full_like(neighbors, n_nodes))
+    out.scatter_(2, idx, torch.arange(S, device=neighbors.device).expand(B, N, S).contiguous())
+    return out[..., :n_nodes]
 
 
 def adjacency_from_neighbors(neighbors: torch.Tensor, n_nodes: int) -> torch.Tensor:
@@ -167,10 +206,13 @@ class MultiHeadAttention(nn.Module):
         self.wv = nn.Linear(d, d, bias=False)
         self.wo = nn.Linear(d, d)
 
-    def neighbours(self, h: torch.Tensor, graph: torch.Tensor, form: str) -> torch.Tensor:
-        """graph: neighbour slots (B, N, S) for 'gather', adjacency mask (B, 1, N, N) for 'dense'."""
-        fn = neighbour_attention_gather if form == "gather" else neighbour_attention_dense
-        return self.wo(fn(self.wq(h), self.wk(h), self.wv(h), graph, self.n_heads, self.scale))
+    def neighbours(self, h: torch.Tensor, graph, form: str) -> torch.Tensor:
+        """graph: (neighbour slots (B, N, S), slot bias (B, N, S, H) or None) for 'gather';
+        additive mask (B, 1 or H, N, N) for 'dense'."""
+        if form == "gather":
+            nbrs, bias = graph
+            return self.wo(neighbour_attention_gather(self.wq(h), self.wk(h), self.wv(h), nbrs, self.n_heads, self.scale, bias))
+        return self.wo(neighbour_attention_dense(self.wq(h), self.wk(h), self.wv(h), graph, self.n_heads, self.scale))
 
     def cross(self, query: torch.Tensor, keys: torch.Tensor, key_mask: torch.Tensor) -> torch.Tensor:
         """query (B, d) attends to keys (B, M, d) where key_mask (B, M) is True. Rows with no key give 0."""
@@ -211,20 +253,41 @@ class GraphEncoder(nn.Module):
     def __init__(self, cfg: PolicyNetConfig):
         super().__init__()
         self.cfg = cfg
-        self.embed = nn.Linear(cfg.n_features, cfg.embed_dim)
+        self.columns = list(TEAM_COLUMNS) if cfg.team_encoder else None
+        self.embed = nn.Linear(len(TEAM_COLUMNS) if cfg.team_encoder else cfg.n_features, cfg.embed_dim)
+        # Team-shared encoder: no coordinates in its input, so direction comes from a learned
+        # bias per (head, neighbour slot), one table for all layers.
+        self.slot_bias = nn.Parameter(torch.zeros(cfg.n_heads, N_SLOTS)) if cfg.team_encoder else None
         self.layers = nn.ModuleList([EncoderLayer(cfg) for _ in range(cfg.n_layers)])
         self.norm = nn.LayerNorm(cfg.embed_dim)
 
     def forward(self, features, neighbors, node_mask, form: str | None = None):
         form = resolve_form(form or self.cfg.attention, features.shape[1])
+        if self.columns is not None:
+            features = features[..., self.columns]
         if form == "gather":
-            graph = neighbors
+            nbrs, slots = neighbors, None
             if not (torch.jit.is_tracing() or torch.onnx.is_in_onnx_export()):
-                graph = compact_neighbors(neighbors)  # data-dependent width: skipped when exporting
+                nbrs, slots = compact_neighbors(neighbors, return_slots=True)  # data-dependent width: skipped when exporting
+            bias = None
+            if self.slot_bias is not None:
+                table = self.slot_bias.t()  # (S, H)
+                bias = table.expand(*nbrs.shape, -1) if slots is None else table[slots]
+            graph = (nbrs, bias)
         else:
-            # Additive mask, built once for all layers (a bool mask would be converted in every layer).
-            adj = adjacency_from_neighbors(neighbors, features.shape[1]).unsqueeze(1)
-            graph = torch.zeros(adj.shape, dtype=features.dtype, device=features.device).masked_fill(~adj, MASKED_LOGIT)
+            N = features.shape[1]
+            if self.slot_bias is None:
+                # Additive mask, built once for all layers (a bool mask would be converted in every layer).
+                adj = adjacency_from_neighbors(neighbors, N).unsqueeze(1)
+                graph = torch.zeros(adj.shape, dtype=features.dtype, device=features.device).masked_fill(~adj, MASKED_LOGIT)
+            else:
+                H, B = self.cfg.n_heads, features.shape[0]
+                masked = torch.full((H, 1), MASKED_LOGIT, dtype=features.dtype, device=features.device)
+                table = torch.cat([self.slot_bias, masked], dim=1).reshape(-1)  # (H * (S + 1)): slot S = no edge
+                # One flat index_select (about 3x faster on CPU than advanced indexing here).
+                head_offset = (torch.arange(H, device=features.device) * (N_SLOTS + 1)).view(1, H, 1, 1)
+                index = slot_matrix(neighbors, N).unsqueeze(1) + head_offset  # (B, H, N, N)
+                graph = table.index_select(0, index.reshape(-1)).view(B, H, N, N)
         h = self.embed(features)
         for layer in self.layers:
             h = layer(h, graph, form)
@@ -270,12 +333,26 @@ class PolicyNet(nn.Module):
         super().__init__()
         self.cfg = cfg or PolicyNetConfig()
         self.encoder = GraphEncoder(self.cfg)
+        if self.cfg.team_encoder:
+            self.agent_embed = nn.Linear(len(AGENT_COLUMNS), self.cfg.embed_dim)
+            self.agent_norm = nn.LayerNorm(self.cfg.embed_dim)
         self.decoder = CurrentNodeDecoder(self.cfg)
         self.pointer = Pointer(self.cfg.embed_dim)
 
-    def forward(self, features, neighbors, node_mask, current, form: str | None = None):
-        enc = self.encoder(features, neighbors, node_mask, form)
-        B = enc.shape[0]
+    def forward(self, features, neighbors, node_mask, current, form: str | None = None, graph_of: torch.Tensor | None = None):
+        """``graph_of`` (B,) int64, team-shared encoder only: row r's encoder input (neighbours,
+        mask, team columns) equals row ``graph_of[r]``'s, so the encoder runs once per distinct
+        graph (zeros for one team's decision). The caller guarantees the equality
+        (``same_team_graph``, ``encoder_groups``); without it every row is encoded."""
+        B = features.shape[0]
+        if graph_of is not None and self.cfg.team_encoder:
+            reps, inverse = torch.unique(graph_of, return_inverse=True)
+            enc = self.encoder(features[reps], neighbors[reps], node_mask[reps], form)[inverse]
+        else:
+            enc = self.encoder(features, neighbors, node_mask, form)
+        if self.cfg.team_encoder:
+            agent = self.agent_embed(features[..., list(AGENT_COLUMNS)])
+            enc = self.agent_norm(enc + agent) * node_mask.unsqueeze(-1).to(enc.dtype)
         hc = gather_nodes(enc, current.view(B, 1)).squeeze(1)  # (B, d)
         hc = self.decoder(hc, enc, node_mask)
         slots = gather_nodes(neighbors, current.view(B, 1)).squeeze(1)  # (B, S) neighbour slots of the current node
@@ -285,6 +362,25 @@ class PolicyNet(nn.Module):
 
     def probs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         return torch.softmax(self(batch["features"], batch["neighbors"], batch["node_mask"], batch["current"]), dim=-1)
+
+
+def encoder_groups(graphs: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """(features, neighbors) per row -> (B,) int64: for each row the first row with the same
+    encoder input of a team-shared encoder (neighbour lists and team columns), to pass as
+    ``PolicyNet(..., graph_of=...)``. Compares contents, so it holds for any batch."""
+    first: dict[tuple, int] = {}
+    out = np.empty(len(graphs), np.int64)
+    for r, (f, nb) in enumerate(graphs):
+        nb = np.asarray(nb)
+        key = (nb.shape, np.ascontiguousarray(nb, dtype=np.int16).tobytes(), np.ascontiguousarray(np.asarray(f)[:, list(TEAM_COLUMNS)], dtype=np.float32).tobytes())
+        out[r] = first.setdefault(key, r)
+    return out
+
+
+def same_team_graph(observations: Sequence) -> bool:
+    """True when the observations are one team's view of one graph (the world's are, unless
+    a caller builds its own): the encoder pass of a team-shared encoder may be shared."""
+    return bool((encoder_groups([(o.features, o.neighbors) for o in observations]) == 0).all())
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -24,7 +24,7 @@ import torch
 from viper_sim.errors import CheckpointError
 from viper_sim.io_atomic import atomic_path
 from viper_sim.planners.base import Planner
-from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations
+from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations, same_team_graph
 
 POLICY_FORMAT = "viper-sim-policy/1"
 POLICY_FILE = "policy.pt"
@@ -96,8 +96,10 @@ class PolicyPlanner(Planner):
     def action_probabilities(self, observations: Sequence) -> np.ndarray:
         """(n, 25) probabilities per agent; exactly 0 on slots without an edge."""
         b = collate_observations(observations)
+        # A team-shared encoder runs once for the whole team when all agents see one graph.
+        graph_of = torch.zeros(len(observations), dtype=torch.int64) if self.policy.cfg.team_encoder and same_team_graph(observations) else None
         with torch.inference_mode():
-            logits = self.policy(b["features"], b["neighbors"], b["node_mask"], b["current"], form=self.attention)
+            logits = self.policy(b["features"], b["neighbors"], b["node_mask"], b["current"], form=self.attention, graph_of=graph_of)
             return torch.softmax(logits, dim=-1).numpy()
 
     def plan(self, observations: Sequence, belief=None) -> np.ndarray:

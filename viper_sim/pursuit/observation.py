@@ -23,6 +23,10 @@ from viper_sim.pursuit.visibility import LineTable
 
 N_FEATURES = 8
 FEATURE_NAMES = ("dx", "dy", "utility", "uncovered_utility", "guidepost", "cleared", "counterfactual_cleared", "occupancy")
+# Columns equal for every agent of the team (the shared belief) and columns that depend on
+# which agent observes (its own position, its guidepost path, the *other* agents' nodes).
+TEAM_COLUMNS = (2, 3, 5, 6)
+AGENT_COLUMNS = (0, 1, 4, 7)
 
 
 @dataclass

@@ -8,6 +8,8 @@ planner decides for all 4 agents (one padded batch of 4 graphs) many times.
 
 Without --policy it uses the shipped policy in policies/ when there is exactly one,
 else a randomly initialised network of configs/train/cpu_small.yaml's size.
+For a team-shared encoder (``agent_features: decoder``) it also times the same network
+with one encoder pass per agent, interleaved, and prints the ratio.
 Last line: ``policy_team_decision_n4: X ms``.
 """
 
@@ -26,7 +28,7 @@ sys.path.insert(0, str(REPO))
 
 from viper_sim.maps.dungeon import generate_dungeon  # noqa: E402
 from viper_sim.planners.base import BeliefView, make_planner  # noqa: E402
-from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig  # noqa: E402
+from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations  # noqa: E402
 from viper_sim.planners.policy_planner import PolicyPlanner  # noqa: E402
 from viper_sim.pursuit import World, WorldConfig  # noqa: E402
 
@@ -75,6 +77,24 @@ def main() -> None:
             if rep >= 5:
                 times[form].append((time.perf_counter() - t0) * 1000.0)
     planner.attention = None
+    if cfg.team_encoder:
+        # The same decision with the encoder run once per agent (what the paper's layout must do).
+        b = collate_observations(obs)
+        net_in = (b["features"], b["neighbors"], b["node_mask"], b["current"])
+        shared = torch.zeros(len(obs), dtype=torch.int64)
+        paths = {"one encoder pass for the team": shared, "one encoder pass per agent": None}
+        ptimes: dict[str, list[float]] = {k: [] for k in paths}
+        with torch.inference_mode():
+            for rep in range(args.runs + 5):
+                for name, graph_of in paths.items():
+                    t0 = time.perf_counter()
+                    planner.policy(*net_in, graph_of=graph_of)
+                    if rep >= 5:
+                        ptimes[name].append((time.perf_counter() - t0) * 1000.0)
+        med = {k: statistics.median(v) for k, v in ptimes.items()}
+        for k, v in med.items():
+            print(f"  network only, {k}: median {v:.2f} ms")
+        print(f"  per-agent passes / shared pass: {med['one encoder pass per agent'] / med['one encoder pass for the team']:.2f}x")
     for form in forms:
         t = sorted(times[form])
         print(f"  attention {form:6s}: median {statistics.median(t):.2f} ms, min {t[0]:.2f}, p90 {t[int(0.9 * len(t))]:.2f} over {len(t)} runs")

@@ -26,7 +26,7 @@ curriculum:
   - {until_episode: 1000000, maps: viper, ids: [1, 3860], n_agents: [3, 4]}
 imitation:
   expert: "lookahead:0.3"
-  episodes: 160
+  episodes: 360
   beta_start: 0.5           # the warm start already imitated the expert's own trajectories
   beta_end: 0.1
   dataset_size: 45000

@@ -6,8 +6,9 @@ planner decides for all 4 agents (one padded batch of 4 graphs) many times.
 
     python benchmarks/policy_inference.py [--policy policies/NAME] [--threads 1] [--runs 50]
 
-Without --policy it uses the shipped policy in policies/ when there is exactly one,
-else a randomly initialised network of configs/train/cpu_small.yaml's size.
+Without --policy it uses the recommended shipped policy, policies/cpu_small (see
+policies/README.md), or, when that is absent, a randomly initialised network of
+configs/train/cpu_small.yaml's size.
 For a team-shared encoder (``agent_features: decoder``) it also times the same network
 with one encoder pass per agent, interleaved, and prints the ratio.
 Last line: ``policy_team_decision_n4: X ms``.
@@ -45,9 +46,9 @@ def observations_with_about(n_nodes: int, seed: int = 0):
 
 
 def default_policy() -> PolicyPlanner:
-    shipped = sorted(p for p in (REPO / "policies").glob("*/policy.pt"))
-    if len(shipped) == 1:
-        return PolicyPlanner(shipped[0])
+    recommended = REPO / "policies" / "cpu_small" / "policy.pt"
+    if recommended.is_file():
+        return PolicyPlanner(recommended)
     import yaml
 
     net_cfg = yaml.safe_load((REPO / "configs/train/cpu_small.yaml").read_text())["network"]

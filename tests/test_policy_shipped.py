@@ -12,9 +12,9 @@ from viper_sim.pursuit import World, WorldConfig
 SHIPPED = sorted((Path(__file__).resolve().parents[1] / "policies").glob("*/policy.pt"))
 
 
-def test_the_documented_policy_is_shipped():
-    # README and policies/README.md name cpu_small; without it the test below would have no case.
-    assert any(p.parent.name == "cpu_small" for p in SHIPPED)
+def test_the_documented_policies_are_shipped():
+    # README and policies/README.md name cpu_small and cpu_team; without them the test below would have no case.
+    assert {"cpu_small", "cpu_team"} <= {p.parent.name for p in SHIPPED}
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.parent.name)

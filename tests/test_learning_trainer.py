@@ -227,6 +227,9 @@ def test_warm_start_copies_a_runs_labels_into_a_team_encoder_and_resumes_exactly
 def test_warm_start_needs_a_source(tmp_path):
     with pytest.raises(ConfigError, match="warm_start_from"):
         load_train_config(tiny_config(tmp_path, "nosrc", imitation={"warm_start_updates": 5}))
+    missing = tiny_config(tmp_path, "missing", imitation={"warm_start_updates": 5, "warm_start_from": str(tmp_path / "none" / "checkpoint.pt")})
+    with pytest.raises(CheckpointError, match="warm_start_from: .* is not a training checkpoint file"):
+        Trainer(load_train_config(missing)).run()
 
 
 def test_team_step_groups_follow_consecutive_equal_encoder_inputs():

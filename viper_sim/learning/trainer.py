@@ -321,6 +321,8 @@ class Trainer:
             return last_save
         if self.warm_updates_done == 0 and len(self.dataset) == 0:
             src = Path(im["warm_start_from"])
+            if not src.is_file():
+                raise CheckpointError(f"imitation.warm_start_from: {src} is not a training checkpoint file (train that run first, e.g. configs/train/cpu_small.yaml for cpu_team).")
             items = load_training_checkpoint(src).get("dataset", {}).get("items", [])
             if not items:
                 raise CheckpointError(f"{src}: imitation.warm_start_from holds no labelled dataset to start from.")

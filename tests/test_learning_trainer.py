@@ -204,10 +204,10 @@ def test_warm_start_copies_a_runs_labels_into_a_team_encoder_and_resumes_exactly
         return tiny_config(tmp_path, run, network={"agent_features": "decoder"}, sac={"episodes": 0}, validation={"every_rounds": 0},
                            imitation={"warm_start_from": str(src_ckpt), "warm_start_updates": updates, "lr": 3e-3}, checkpoint={"every_seconds": 0})
 
+    untrained = Trainer(load_train_config(warm("untrained", 0)))  # same seed: the reference's starting weights
+    untrained.dataset.extend(source.dataset.items)
+    before = _bc_loss_on(untrained)
     reference = Trainer(load_train_config(warm("reference", 30)))
-    reference.dataset.extend(source.dataset.items)
-    before = _bc_loss_on(reference)  # the untrained team-encoder network on the source's labels
-    reference.dataset = type(reference.dataset)(reference.dataset.capacity)
     reference.run(max_rounds=0)
     assert reference.warm_updates_done == 30 and reference.episodes_done == 0
     assert len(reference.dataset) == n_labels  # the labels came along, the source run is untouched

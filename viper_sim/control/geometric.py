@@ -13,10 +13,10 @@ from __future__ import annotations
 import numpy as np
 
 from viper_sim.control.mixer import Mixer
-from viper_sim.control.pid import quat_error_matrix, tilt_yaw_quaternion
+from viper_sim.control.pid import held_yaw, quat_error_matrix, tilt_yaw_quaternion
 from viper_sim.control.types import Setpoint
 from viper_sim.sim.airframe import GRAVITY, Airframe
-from viper_sim.sim.state import DroneState, yaw_of
+from viper_sim.sim.state import DroneState
 
 
 class GeometricController:
@@ -75,12 +75,7 @@ class GeometricController:
         if (h > hmax).any():
             acc[:, :2] *= np.minimum(1.0, hmax / np.maximum(h, 1e-12))[:, None]
         F = self.m * acc
-        if sp.yaw is not None:
-            yaw = sp.yaw
-        else:
-            if self._yaw_hold is None:
-                self._yaw_hold = yaw_of(s.quaternion)
-            yaw = self._yaw_hold
+        yaw, self._yaw_hold = held_yaw(sp.yaw, self._yaw_hold, s.quaternion)
         # desired attitude: body z along F, heading yaw (the PID's construction; Lee's b1
         # projection differs from it in yaw only, to second order in the tilt)
         q_d = tilt_yaw_quaternion(F, yaw)

@@ -50,6 +50,16 @@ def _clamp(x: np.ndarray, lim: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     return _clip_ufunc(x, lim[0], lim[1], out=x)
 
 
+def held_yaw(setpoint_yaw, held, quaternion: np.ndarray):
+    """-> (yaw to fly, yaw held): the setpoint's yaw, or without one the heading captured on
+    the first such step and kept until a setpoint names a yaw again."""
+    if setpoint_yaw is not None:
+        return setpoint_yaw, held
+    if held is None:
+        held = yaw_of(quaternion)
+    return held, held
+
+
 def tilt_yaw_quaternion(d: np.ndarray, yaw: np.ndarray, norm: np.ndarray | None = None) -> np.ndarray:
     """Quaternions (n, 4) whose body z points along d (n, 3, any length, d_z > 0), heading yaw.
 
@@ -208,12 +218,7 @@ class CascadedPID:
         d_norm = np.sqrt((d * d).sum(1))
         cos_tilt = GRAVITY / d_norm
         self.thrust = np.maximum(vert, 0.0) / np.maximum(cos_tilt, 0.5)
-        if sp.yaw is not None:
-            yaw = sp.yaw
-        else:
-            if self._yaw_hold is None:
-                self._yaw_hold = yaw_of(s.quaternion)
-            yaw = self._yaw_hold
+        yaw, self._yaw_hold = held_yaw(sp.yaw, self._yaw_hold, s.quaternion)
         self.q_d = tilt_yaw_quaternion(d, yaw, d_norm)
         self._M2 = self.q_d[:, _RIDX] * _RSGN2
         self._zr[:, 0] = self.thrust

@@ -29,8 +29,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from viper_sim.pursuit.observation import TEAM_COLUMNS
-from viper_sim.planners.policy_net import encoder_groups, pad_graphs
+from viper_sim.planners.policy_net import encoder_groups, encoder_input_key, pad_graphs
 
 GRAPH_PREFIXES = ("obs", "next_obs", "priv", "next_priv")
 
@@ -87,7 +86,7 @@ def _graph_tensors(transitions: Sequence[dict], prefix: str) -> dict[str, torch.
     if not prefix.endswith("priv"):
         # Rows of one team step share a team-shared encoder's pass (PolicyNet graph_of).
         out[f"{prefix}_graph_of"] = torch.from_numpy(encoder_groups(graphs))
-    if prefix.endswith("priv"):
+    else:
         m = max(len(t[f"{prefix}_others_current"]) for t in transitions)
         cur = np.zeros((len(transitions), m), np.int64)
         nxt = np.zeros((len(transitions), m), np.int64)
@@ -133,11 +132,10 @@ def team_step_groups(items: Sequence[dict], max_size: int = 5) -> list[np.ndarra
     groups: list[list[int]] = []
     prev = None
     for i, t in enumerate(items):
-        nb, f = t["obs_neighbors"], t["obs_features"]
-        same = prev is not None and (nb is prev[0] or np.array_equal(nb, prev[0])) and np.array_equal(f[:, list(TEAM_COLUMNS)], prev[1][:, list(TEAM_COLUMNS)])
-        if same and len(groups[-1]) < max_size:
+        key = encoder_input_key(t["obs_features"], t["obs_neighbors"])
+        if key == prev and len(groups[-1]) < max_size:
             groups[-1].append(i)
         else:
             groups.append([i])
-        prev = (nb, f)
+        prev = key
     return [np.asarray(g, np.int64) for g in groups]

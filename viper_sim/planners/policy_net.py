@@ -253,7 +253,6 @@ class GraphEncoder(nn.Module):
     def __init__(self, cfg: PolicyNetConfig):
         super().__init__()
         self.cfg = cfg
-        self.columns = list(TEAM_COLUMNS) if cfg.team_encoder else None
         self.embed = nn.Linear(len(TEAM_COLUMNS) if cfg.team_encoder else cfg.n_features, cfg.embed_dim)
         # Team-shared encoder: no coordinates in its input, so direction comes from a learned
         # bias per (head, neighbour slot), one table for all layers.
@@ -263,8 +262,8 @@ class GraphEncoder(nn.Module):
 
     def forward(self, features, neighbors, node_mask, form: str | None = None):
         form = resolve_form(form or self.cfg.attention, features.shape[1])
-        if self.columns is not None:
-            features = features[..., self.columns]
+        if self.cfg.team_encoder:
+            features = features[..., list(TEAM_COLUMNS)]
         if form == "gather":
             nbrs, slots = neighbors, None
             if not (torch.jit.is_tracing() or torch.onnx.is_in_onnx_export()):
@@ -364,16 +363,21 @@ class PolicyNet(nn.Module):
         return torch.softmax(self(batch["features"], batch["neighbors"], batch["node_mask"], batch["current"]), dim=-1)
 
 
+def encoder_input_key(features: np.ndarray, neighbors: np.ndarray) -> tuple:
+    """What a team-shared encoder reads of one graph (neighbour lists and team columns), as
+    a hashable key: rows with equal keys get equal encoder outputs."""
+    nb = np.asarray(neighbors)
+    return (nb.shape, np.ascontiguousarray(nb, dtype=np.int16).tobytes(), np.ascontiguousarray(np.asarray(features)[:, list(TEAM_COLUMNS)], dtype=np.float32).tobytes())
+
+
 def encoder_groups(graphs: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     """(features, neighbors) per row -> (B,) int64: for each row the first row with the same
-    encoder input of a team-shared encoder (neighbour lists and team columns), to pass as
-    ``PolicyNet(..., graph_of=...)``. Compares contents, so it holds for any batch."""
+    encoder input (``encoder_input_key``), to pass as ``PolicyNet(..., graph_of=...)``.
+    Compares contents, so it holds for any batch."""
     first: dict[tuple, int] = {}
     out = np.empty(len(graphs), np.int64)
     for r, (f, nb) in enumerate(graphs):
-        nb = np.asarray(nb)
-        key = (nb.shape, np.ascontiguousarray(nb, dtype=np.int16).tobytes(), np.ascontiguousarray(np.asarray(f)[:, list(TEAM_COLUMNS)], dtype=np.float32).tobytes())
-        out[r] = first.setdefault(key, r)
+        out[r] = first.setdefault(encoder_input_key(f, nb), r)
     return out
 
 

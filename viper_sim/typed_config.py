@@ -181,7 +181,7 @@ def from_dict(cls, data, where: str = "config"):
 
 
 def _join(where: str, name) -> str:
-    if where.endswith((".yaml", ".yml", ".json")) or ":" in where.rsplit("/", 1)[-1]:
+    if where.endswith((".yaml", ".yml", ".json")):
         return f"{where}: {name}"
     return f"{where}.{name}"
 

@@ -47,7 +47,8 @@ def main() -> None:
         rate = 60.0 * s["runs_done"] / dt
         rates.append(rate)
         print(f"repeat {rep + 1}/{r}: {s['runs_done']} episodes in {dt:.1f} s = {rate:.1f} episodes/min "
-              f"(success {100 * s['by_n']['4']['success_rate']:.0f} %, mean steps {s['by_n']['4']['mean_steps']:.0f})", flush=True)
+              f"(success {100 * s['by_n']['4']['success_rate']:.0f} %, "
+              f"mean steps {s['by_n']['4']['mean_steps']:.0f})", flush=True)
     med = statistics.median(rates)
     print(f"maps: {label}; workers: {args.workers}; 100 maps x 1 run would take {100 / med:.1f} min (target < 5 min)")
     print(f"eval_speed_durham_n4: {med:.1f} episodes/min")

@@ -2,8 +2,9 @@
 
 Simulated time / wall time for a 2 m-perimeter square at 1 m height and 0.5 m/s flown by
 the waypoint follower (take-off and a 1 s final hover included, about 10 s simulated),
-PID at 500 Hz, EKF at 100 Hz, flow at 100 Hz, range at 40 Hz; analytic flow, then rendered flow (64 x 64 frames + OpenCV Lucas-Kanade). Median of
-several runs. Targets on the team's 2-core machines: >= 10x analytic, >= 2x rendered.
+PID at 500 Hz, EKF at 100 Hz, flow at 100 Hz, range at 40 Hz; analytic flow, then rendered flow
+(64 x 64 frames + OpenCV Lucas-Kanade). Median of several runs. Targets on the team's 2-core
+machines: >= 10x analytic, >= 2x rendered.
 The CPU-time factors (simulated time / this process's CPU time) are printed too: on a
 machine shared with other jobs they show the cost that wall time hides.
 

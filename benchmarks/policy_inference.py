@@ -28,9 +28,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from viper_sim.maps.dungeon import generate_dungeon  # noqa: E402
-from viper_sim.planners.base import BeliefView, make_planner  # noqa: E402
+from viper_sim.planners.base import BeliefView  # noqa: E402
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations  # noqa: E402
 from viper_sim.planners.policy_planner import PolicyPlanner  # noqa: E402
+from viper_sim.planners.registry import make_planner  # noqa: E402
 from viper_sim.pursuit import World, WorldConfig  # noqa: E402
 
 
@@ -66,7 +67,8 @@ def main() -> None:
     planner = PolicyPlanner(args.policy) if args.policy else default_policy()
     obs = observations_with_about(args.nodes)
     cfg = planner.policy.cfg
-    print(f"graph nodes: {len(obs[0].node_ids)}, agents: {len(obs)}, network d={cfg.embed_dim} layers={cfg.n_layers} heads={cfg.n_heads} ff={cfg.ff_dim}, torch threads {args.threads}")
+    print(f"graph nodes: {len(obs[0].node_ids)}, agents: {len(obs)}, network d={cfg.embed_dim} "
+          f"layers={cfg.n_layers} heads={cfg.n_heads} ff={cfg.ff_dim}, torch threads {args.threads}")
     # Every attention form, interleaved so machine noise hits them alike; the headline is the policy's own form.
     forms = ["gather", "dense", "auto"]
     times: dict[str, list[float]] = {f: [] for f in forms}
@@ -95,10 +97,12 @@ def main() -> None:
         med = {k: statistics.median(v) for k, v in ptimes.items()}
         for k, v in med.items():
             print(f"  network only, {k}: median {v:.2f} ms")
-        print(f"  per-agent passes / shared pass: {med['one encoder pass per agent'] / med['one encoder pass for the team']:.2f}x")
+        print("  per-agent passes / shared pass: "
+              f"{med['one encoder pass per agent'] / med['one encoder pass for the team']:.2f}x")
     for form in forms:
         t = sorted(times[form])
-        print(f"  attention {form:6s}: median {statistics.median(t):.2f} ms, min {t[0]:.2f}, p90 {t[int(0.9 * len(t))]:.2f} over {len(t)} runs")
+        print(f"  attention {form:6s}: median {statistics.median(t):.2f} ms, min {t[0]:.2f}, "
+              f"p90 {t[int(0.9 * len(t))]:.2f} over {len(t)} runs")
     print(f"policy_team_decision_n4: {statistics.median(times[cfg.attention]):.1f} ms")
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from viper_sim.maps import load_map
+from viper_sim.missions.runner import EpisodeRunner
 from viper_sim.pursuit import World, WorldConfig
 
 SHARED = Path("/work/shared/maps/viper_train")
@@ -43,20 +44,21 @@ def run(maps, speed, episodes: int, seed: int = 0):
         w = World(occ, WorldConfig(n_agents=4, evader_speed=speed), seed=seed + k)
         init_ms.append((time.perf_counter() - t0) * 1e3)
         rng = np.random.default_rng(seed + k)
+        # the one episode loop; the runner times the world update of every step
+        runner = EpisodeRunner(w, lambda obs: [int(rng.choice(np.flatnonzero(o.action_mask))) for o in obs])
         for e in range(episodes):
             t0 = time.perf_counter()
-            obs = w.reset()
+            obs = runner.reset()
             reset_ms.append((time.perf_counter() - t0) * 1e3)
-            while not w.done:
-                acts = [int(rng.choice(np.flatnonzero(o.action_mask))) for o in obs]
-                t0, c0 = time.perf_counter(), time.process_time()
-                res = w.step(acts)
-                step_ms.append((time.perf_counter() - t0) * 1e3)
-                cpu_ms.append((time.process_time() - c0) * 1e3)
-                obs = res.observations
+            while not runner.done:
+                out = runner.step()
+                step_ms.append(out.world_s * 1e3)
+                cpu_ms.append(out.world_cpu_s * 1e3)
+                obs = out.result.observations
         print(
             f"  {occ.name} ({'unbounded' if speed is None else f'{speed:g} m/step'}): "
-            f"{len(step_ms)} steps so far, cleared {w.metrics['cleared_rate']:.2f}, explored {w.metrics['explored_rate']:.2f}, "
+            f"{len(step_ms)} steps so far, cleared {w.metrics['cleared_rate']:.2f}, "
+            f"explored {w.metrics['explored_rate']:.2f}, "
             f"nodes {len(obs[0].node_ids)}",
             flush=True,
         )

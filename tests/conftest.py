@@ -1,8 +1,35 @@
 # Import the package first so its headless MuJoCo default (MUJOCO_GL=egl without a
 # display) is in place before any test module imports mujoco.
-import viper_sim  # noqa: F401
+import os
 
 import pytest
+from hypothesis import settings
+
+import viper_sim  # noqa: F401
+
+# Hypothesis draws the same examples on every run (CI included): a red test stays red and a
+# green one does not turn red on another machine's luck. HYPOTHESIS_PROFILE=explore draws fresh
+# examples for a local bug hunt.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+if os.environ.get("MUTANT_UNDER_TEST"):
+    # Under mutmut (tests/run_mutation.py) every mutant runs in a process forked after earlier
+    # tests: results memoised with functools caches (ray fans, line tables, supercover lines)
+    # would hide a mutant in the code that computed them. Start each test with empty caches.
+    import functools
+    import sys
+
+    @pytest.fixture(autouse=True)
+    def _fresh_function_caches():
+        for name, module in list(sys.modules.items()):
+            if name.startswith("viper_sim"):
+                for value in list(vars(module).values()):
+                    if isinstance(value, functools._lru_cache_wrapper):
+                        value.cache_clear()
+        yield
 
 
 @pytest.fixture

@@ -73,7 +73,8 @@ def synthetic_transitions(count: int, seed: int, n_agents: int = 3):
         others = rng.integers(n_priv, size=n_agents - 1)
         tr = {
             "obs_features": f, "obs_neighbors": nb.astype(np.int16), "obs_current": cur,
-            "next_obs_features": f, "next_obs_neighbors": nb.astype(np.int16), "next_obs_current": int(nb[cur, valid[-1]]),
+            "next_obs_features": f, "next_obs_neighbors": nb.astype(np.int16),
+            "next_obs_current": int(nb[cur, valid[-1]]),
             "priv_features": fp, "priv_neighbors": nbp.astype(np.int16), "priv_current": pcur,
             "priv_others_current": others, "priv_others_next": others,
             "next_priv_features": fp, "next_priv_neighbors": nbp.astype(np.int16), "next_priv_current": pcur,

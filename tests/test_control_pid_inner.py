@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from viper_sim.control.attitude import quat_error_matrix
 from viper_sim.control.config import make_controller
-from viper_sim.control.pid import quat_error_matrix
 from viper_sim.control.types import Setpoint
 from viper_sim.control.waypoints import trapezoid
 from viper_sim.sim.multirotor import MultiDroneSim
@@ -93,3 +93,45 @@ def test_truth_view_tracks_the_physics_and_truth_copies():
     assert now.velocity[0, 2] < -0.5                 # 0.1 s of free fall: about -0.98 m/s
     assert copy.position[0, 2] != now.position[0, 2]  # truth() does not follow
     assert sim.truth_view() is view
+
+
+def test_two_inner_ticks_match_the_firmware_pid_written_out_from_the_gain_file():
+    """The folded SI gains (kp + kd/dt, dt in the integral, deg and PWM units) against the firmware's
+    unfolded PID, computed here from the numbers in controllers/crazyflie2_pid.yaml: in degrees,
+    out = kp e + ki sum(e dt) + kd (e - e_prev) / dt, the first tick without a derivative kick,
+    the rate output times torque_per_unit in N m. The attitude error is the rotation vector
+    2 sin(angle / 2) axis from the drone's attitude back to level (the hover setpoint)."""
+    kp_a, ki_a, kd_a = np.array([10.0, 10.0, 6.0]), np.array([3.0, 3.0, 1.0]), np.array([0.0, 0.0, 0.35])
+    kp_r, ki_r, kd_r = np.array([250.0, 250.0, 120.0]), np.array([500.0, 500.0, 16.7]), np.array([2.5, 2.5, 0.0])
+    torque_per_unit = np.array([1.4877e-7, 1.4877e-7, 6.400e-8])
+    dt = 0.002
+    deg = 180 / np.pi
+
+    ctrl = make_controller("crazyflie2", "pid", 1, dt)
+    assert (ctrl.outer_div, ctrl.inner_div) == (5, 1)  # both ticks below are inner ticks; the outer runs once
+    axis = np.array([0.6, -0.48, 0.64])                # unit length
+    ticks = [(0.04, np.array([0.1, -0.2, 0.05])), (0.07, np.array([-0.3, 0.1, 0.2]))]  # (angle rad, body rates)
+    i_a = i_r = 0.0
+    e_prev = er_prev = None
+    for angle, rates in ticks:
+        q = np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])[None]
+        s = DroneState(np.zeros((1, 3)), np.zeros((1, 3)), q, rates[None])
+        motors = ctrl.update(s, Setpoint.hold(np.zeros((1, 3)), yaw=0.0))
+
+        e = -2 * np.sin(angle / 2) * axis * deg       # deg
+        e_prev = e if e_prev is None else e_prev
+        i_a = i_a + e * dt
+        w_sp = kp_a * e + ki_a * i_a + kd_a * (e - e_prev) / dt     # deg/s
+        e_prev = e
+        e_r = w_sp - rates * deg
+        er_prev = e_r if er_prev is None else er_prev
+        i_r = i_r + e_r * dt
+        tau = (kp_r * e_r + ki_r * i_r + kd_r * (e_r - er_prev) / dt) * torque_per_unit   # N m
+        d_rate = kd_r * (e_r - er_prev) / dt
+        er_prev = e_r
+        thrust = ctrl.airframe.mass * 9.81                           # hover at the setpoint: the weight
+        expected = ctrl.mixer.mix(np.concatenate([[thrust], tau])[None])
+        assert 0 < expected.min() and expected.max() < ctrl.mixer.f_max  # the mixer does not saturate here
+        np.testing.assert_allclose(motors, expected, rtol=1e-6)
+    # on the second tick the derivative terms carry weight: a gain folded without its 1/dt would show
+    assert np.abs(d_rate[:2]).min() > 0.2 * np.abs(kp_r * e_r)[:2].max()

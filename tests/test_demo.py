@@ -1,20 +1,27 @@
-"""``viper-sim demo``: one episode end to end, with a GIF and a final frame."""
+"""``viper-sim demo``: missions/demo.yaml with no arguments; here cut to two decision steps."""
 
 from __future__ import annotations
 
-from PIL import Image
+import json
 
-from viper_sim.cli import main
+from viper_sim.cli import build_parser, main
+from viper_sim.demo import DEMO_MISSION
 
 
-def test_demo_writes_a_gif_and_a_png_and_prints_the_outcome(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path), "--seed", "0"]) == 0
-    out = capsys.readouterr().out
-    assert "outcome:" in out and "trajectory length" in out and "steps" in out
-    gif, png = tmp_path / "demo_episode.gif", tmp_path / "demo_final.png"
-    steps = int(out.split(" steps")[0].rsplit(",", 1)[1])
-    assert steps > 0 and ("SUCCESS" in out or "FAIL" in out)
-    with Image.open(gif) as im:
-        assert im.n_frames == steps + 1
-    with Image.open(png) as im:
-        assert im.size == (500, 500)
+def test_demo_defaults_are_the_demo_mission_into_out_demo():
+    args = build_parser().parse_args(["demo"])
+    assert args.out == "out/demo" and args.overrides == [] and DEMO_MISSION.name == "demo.yaml"
+
+
+def test_demo_runs_the_mission_and_writes_its_summary(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--set", "limits.max_steps=2", "--set", "outputs.video_frames=3",
+                 "--set", "outputs.video_size=[64, 48]"]) == 0
+    text = capsys.readouterr()
+    assert "policy:recommended" in text.out and "fidelity mujoco+flow" in text.out
+    assert f"report: {out}" in text.out and "cleared:" in text.out
+    assert "step   2/2" in text.err  # the progress line
+    s = json.loads((out / "summary.json").read_text())
+    assert s["fidelity"] == "mujoco+flow" and s["team_size"] == 3 and s["steps"] == 2
+    assert s["drift"]["distance_flown_m"] > 0 and s["flight_time_s"] > 0
+    assert (out / "flight.gif").is_file() and (out / "decisions.gif").is_file()

@@ -32,7 +32,8 @@ from viper_sim.maps.dungeon import generate_dungeon
 FAST = EvalSettings(planner="random", max_steps=6, seed=3)
 
 
-def make_eval(out: Path, settings: EvalSettings = FAST, maps="generated:2", agents=(2, 3), runs=1, workers=1) -> Evaluation:
+def make_eval(out: Path, settings: EvalSettings = FAST, maps="generated:2", agents=(2, 3), runs=1,
+              workers=1) -> Evaluation:
     return Evaluation(maps=resolve_maps(maps), agents=list(agents), runs_per_map=runs, settings=settings, out=out,
                       workers=workers, maps_spec=maps, progress=False)
 
@@ -72,7 +73,8 @@ def test_evaluation_writes_csv_trace_and_a_summary_that_agree(tmp_path):
     summary = make_eval(tmp_path).run()
     rows = csv_rows(tmp_path / "runs.csv")
     assert len(rows) == 4 and list(rows[0]) == CSV_FIELDS
-    assert {(r["map"], r["n"], r["run"]) for r in rows} == {(f"generated:{m}", str(n), "0") for m in (0, 1) for n in (2, 3)}
+    assert ({(r["map"], r["n"], r["run"]) for r in rows}
+            == {(f"generated:{m}", str(n), "0") for m in (0, 1) for n in (2, 3)})
     disk = json.loads((tmp_path / "summary.json").read_text())
     assert disk == json.loads(json.dumps(summary))
     assert disk["complete"] and disk["runs_done"] == 4
@@ -80,7 +82,10 @@ def test_evaluation_writes_csv_trace_and_a_summary_that_agree(tmp_path):
         mine = [r for r in rows if r["n"] == n]
         assert disk["by_n"][n]["runs"] == len(mine)
         assert disk["by_n"][n]["successes"] == sum(int(r["success"]) for r in mine)
-        assert disk["by_n"][n]["mean_length"] == pytest.approx(np.mean([float(r["trajectory_length"]) for r in mine]))
+        assert disk["by_n"][n]["mean_length_reached"] == pytest.approx(
+            np.mean([float(r["trajectory_length"]) for r in mine]))
+        counted = [float(r["trajectory_length"]) if r["success"] == "1" else float(r["max_length"]) for r in mine]
+        assert disk["by_n"][n]["mean_length"] == pytest.approx(np.mean(counted))
     traces = [json.loads(line) for line in (tmp_path / "trace.jsonl").read_text().splitlines()]
     assert len(traces) == 4
     by_key = {(r["map"], int(r["n"])): r for r in rows}
@@ -133,7 +138,8 @@ def test_an_interrupted_evaluation_resumes_without_redoing_or_duplicating(tmp_pa
 def test_resume_refuses_different_settings(tmp_path):
     make_eval(tmp_path, agents=(2,), maps="generated:1").run()
     with pytest.raises(ConfigError, match="planner"):
-        make_eval(tmp_path, settings=EvalSettings(planner="greedy", max_steps=6, seed=3), agents=(2,), maps="generated:1").run()
+        make_eval(tmp_path, settings=EvalSettings(planner="greedy", max_steps=6, seed=3), agents=(2,),
+                  maps="generated:1").run()
 
 
 def test_runs_replay_exactly_and_workers_agree_with_a_single_process(tmp_path):
@@ -191,7 +197,8 @@ def test_ray_dispatch_runs_the_same_episode_function():
 def test_failure_option_stops_one_agent(tmp_path):
     s = EvalSettings(planner="greedy", max_steps=8, seed=1, fail_at_explored=0.0)
     worlds = []
-    res = run_episode(EpisodeTask("generated:0", "generated:0", 3, 0, s), on_step=lambda w, o, a: worlds.append(w) if a is None else None)
+    res = run_episode(EpisodeTask("generated:0", "generated:0", 3, 0, s),
+                      on_step=lambda w, o, a: worlds.append(w) if a is None else None)
     k = res["row"]["failed_agent"]
     assert 0 <= k < 3
     assert worlds[-1].metrics["agent_lengths"][k] == 0.0
@@ -199,10 +206,11 @@ def test_failure_option_stops_one_agent(tmp_path):
 
 
 def test_summarize_counts():
-    rows = [dict(n=3, success=1, trajectory_length=100.0, steps=10, cleared_rate=1.0, end="success"),
-            dict(n=3, success=0, trajectory_length=1001.0, steps=90, cleared_rate=0.5, end="length")]
+    rows = [dict(n=3, success=1, trajectory_length=100.0, steps=10, cleared_rate=1.0, end="success", max_length=1000.0),
+            dict(n=3, success=0, trajectory_length=1001.0, steps=90, cleared_rate=0.5, end="length", max_length=1000.0)]
     s = summarize(rows)["3"]
-    assert s["success_rate"] == 0.5 and s["mean_length"] == pytest.approx(550.5) and s["mean_length_success"] == 100.0
+    assert s["success_rate"] == 0.5 and s["mean_length"] == pytest.approx(550.0) and s["mean_length_success"] == 100.0
+    assert s["mean_length_reached"] == pytest.approx(550.5)
     assert s["ends"] == {"length": 1, "success": 1}
 
 

@@ -3,15 +3,14 @@
 import numpy as np
 import pytest
 import torch
-
 from policy_synthetic import synthetic_transitions
+
 from viper_sim.errors import CheckpointError
 from viper_sim.learning.checkpoint import load_training_checkpoint, save_training_checkpoint
 from viper_sim.learning.critic import CriticNet, critic_inputs
 from viper_sim.learning.replay import ReplayBuffer, collate_transitions
 from viper_sim.learning.sac import SACConfig, SACLearner
 from viper_sim.planners.policy_net import PolicyNetConfig
-
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -20,7 +19,8 @@ TINY = PolicyNetConfig(embed_dim=16, n_layers=2, n_heads=2, ff_dim=32)
 
 def test_collate_pads_graphs_and_teams():
     trs = synthetic_transitions(5, seed=0, n_agents=3)
-    trs[1] = dict(trs[1], priv_others_current=trs[1]["priv_others_current"][:1], priv_others_next=trs[1]["priv_others_next"][:1])
+    trs[1] = dict(trs[1], priv_others_current=trs[1]["priv_others_current"][:1],
+                  priv_others_next=trs[1]["priv_others_next"][:1])
     b = collate_transitions(trs)
     n_max = max(len(t["obs_features"]) for t in trs)
     assert b["obs_features"].shape == (5, n_max, 8)
@@ -46,7 +46,8 @@ def test_critic_gives_one_q_per_valid_neighbour_slot():
 
 def test_sac_updates_are_finite_and_critic_loss_falls_on_a_fixed_batch():
     # gamma 0: the critic target is the reward itself, so its loss must fall on a fixed batch.
-    learner = SACLearner(TINY, TINY, SACConfig(lr_actor=1e-3, lr_critic=3e-3, lr_alpha=1e-2, gamma=0.0, tau=0.05), seed=0)
+    learner = SACLearner(TINY, TINY, SACConfig(lr_actor=1e-3, lr_critic=3e-3, lr_alpha=1e-2, gamma=0.0, tau=0.05),
+                         seed=0)
     batch = collate_transitions(synthetic_transitions(16, seed=2))
     alpha0 = learner.alpha
     first = learner.sac_update(batch)
@@ -83,7 +84,8 @@ def test_state_dict_round_trip_gives_an_identical_next_update(tmp_path):
     rng = np.random.default_rng(0)
     for _ in range(3):
         a.sac_update(buf.sample(8, rng))
-    save_training_checkpoint(tmp_path / "ck.pt", {"learner": a.state_dict(), "replay": buf.state_dict(), "rng": rng.bit_generator.state})
+    save_training_checkpoint(tmp_path / "ck.pt",
+                             {"learner": a.state_dict(), "replay": buf.state_dict(), "rng": rng.bit_generator.state})
     next_a = a.sac_update(buf.sample(8, rng))
 
     st = load_training_checkpoint(tmp_path / "ck.pt")

@@ -19,7 +19,8 @@ from viper_sim.learning.checkpoint import load_training_checkpoint
 from viper_sim.learning.config import load_train_config
 from viper_sim.learning.rollout import EpisodeSpec, RolloutPool
 from viper_sim.learning.trainer import Trainer
-from viper_sim.planners.base import make_planner
+from viper_sim.planners.registry import make_planner
+from viper_sim.typed_config import to_dict
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -38,7 +39,8 @@ def tiny_config(tmp_path: Path, run: str, **over) -> Path:
         "world": {"max_steps": 5},
         "curriculum": [{"until_episode": 1000, "maps": "generated", "tiles": [8], "n_agents": [2, 3]}],
         "imitation": {"expert": "greedy", "episodes": 2, "batch_size": 8, "updates_per_round": 2, "dataset_size": 100},
-        "sac": {"episodes": 4, "batch_size": 8, "replay_size": 200, "learning_starts": 10, "updates_per_round": 2, "lr_actor": 1e-3, "lr_critic": 1e-3, "lr_alpha": 1e-3},
+        "sac": {"episodes": 4, "batch_size": 8, "replay_size": 200, "learning_starts": 10, "updates_per_round": 2,
+                "lr_actor": 1e-3, "lr_critic": 1e-3, "lr_alpha": 1e-3},
         "rollout": {"num_workers": 0, "episodes_per_round": 1},
         "validation": {"every_rounds": 3, "maps": ["generated:5:8"], "n_agents": [2]},
         "checkpoint": {"every_seconds": 1000, "every_rounds": 1},
@@ -64,9 +66,10 @@ def test_training_run_writes_checkpoint_policies_logs(tmp_path):
     cfg = load_train_config(tiny_config(tmp_path, "a"))
     trainer = Trainer(cfg)
     trainer.run()
-    run = Path(cfg["run_dir"])
+    run = Path(cfg.run_dir)
     names = {p.name for p in run.iterdir()}
-    assert {"checkpoint.pt", "checkpoint.prev.pt", "policy_latest.pt", "policy_best.pt", "progress.log", "config.yaml", "tb"} <= names
+    assert {"checkpoint.pt", "checkpoint.prev.pt", "policy_latest.pt", "policy_best.pt", "progress.log", "config.yaml",
+            "tb"} <= names
     assert any(p.name.startswith("events.out.tfevents") for p in (run / "tb").iterdir())
     rows = (run / "progress.log").read_text().splitlines()
     assert len(rows) == 6 == trainer.rounds_done
@@ -88,7 +91,8 @@ def test_kill_at_any_moment_then_resume_gives_identical_next_update(tmp_path):
     cfg_path = tiny_config(tmp_path, "killed", sac={"episodes": 400})
     ckpt = tmp_path / "killed" / "checkpoint.pt"
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.Popen([sys.executable, "-m", "viper_sim", "train", "--config", str(cfg_path)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen([sys.executable, "-m", "viper_sim", "train", "--config", str(cfg_path)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
@@ -128,8 +132,8 @@ def test_ray_workers_play_the_same_episodes_as_in_process(tmp_path):
     trainer = Trainer(cfg)
     specs = [trainer.episode_spec(e) for e in range(3)]
     weights = trainer.learner.policy.state_dict()
-    local = RolloutPool(0, trainer.policy_cfg.to_dict(), cfg["world"], None).run(weights, specs)
-    pool = RolloutPool(2, trainer.policy_cfg.to_dict(), cfg["world"], None)
+    local = RolloutPool(0, trainer.policy_cfg.to_dict(), to_dict(cfg.world), None).run(weights, specs)
+    pool = RolloutPool(2, trainer.policy_cfg.to_dict(), to_dict(cfg.world), None)
     try:
         remote = pool.run(weights, specs)
     finally:
@@ -142,14 +146,16 @@ def test_ray_workers_play_the_same_episodes_as_in_process(tmp_path):
         drop = lambda s: {k: v for k, v in s.items() if k != "seconds"}  # noqa: E731
         assert drop(x["stats"]) == drop(y["stats"])
         assert [t["action"] for t in x["transitions"]] == [t["action"] for t in y["transitions"]]
-        assert all(np.array_equal(t1["obs_features"], t2["obs_features"]) for t1, t2 in zip(x["transitions"], y["transitions"]))
+        assert all(np.array_equal(t1["obs_features"], t2["obs_features"])
+                   for t1, t2 in zip(x["transitions"], y["transitions"]))
 
 
 def test_dagger_episode_labels_every_state_with_the_expert(tmp_path):
     cfg = load_train_config(tiny_config(tmp_path, "dagger"))
     trainer = Trainer(cfg)
-    pool = RolloutPool(0, trainer.policy_cfg.to_dict(), cfg["world"], None)
-    spec = EpisodeSpec(episode=0, map_spec="generated:11:8", n_agents=3, seed=5, beta=1.0, expert="greedy", privileged=True)
+    pool = RolloutPool(0, trainer.policy_cfg.to_dict(), to_dict(cfg.world), None)
+    spec = EpisodeSpec(episode=0, map_spec="generated:11:8", n_agents=3, seed=5, beta=1.0, expert="greedy",
+                       privileged=True)
     res = pool.run(trainer.learner.policy.state_dict(), [spec])[0]
     trs = res["transitions"]
     assert len(trs) == 3 * res["stats"]["steps"]
@@ -166,7 +172,7 @@ def test_config_errors_are_one_clear_sentence(tmp_path):
         load_train_config(tiny_config(tmp_path, "bad1", validation={"maps": ["viper:3950"]}))
     p = tmp_path / "bad2.yaml"
     p.write_text("sac: {learning_rate: 1}\n")
-    with pytest.raises(ConfigError, match="unknown setting 'learning_rate'"):
+    with pytest.raises(ConfigError, match="sac.learning_rate is not a known setting"):
         load_train_config(p)
     p.write_text("curriculum: [{maps: viper, ids: [3800, 4000]}]\nmaps: {viper_dir: /tmp}\n")
     with pytest.raises(ConfigError, match="1..3900"):
@@ -174,7 +180,8 @@ def test_config_errors_are_one_clear_sentence(tmp_path):
 
 
 def test_cli_train_and_export_onnx(tmp_path, capsys):
-    cfg_path = tiny_config(tmp_path, "cli", imitation={"episodes": 1}, sac={"episodes": 1}, validation={"every_rounds": 0})
+    cfg_path = tiny_config(tmp_path, "cli", imitation={"episodes": 1}, sac={"episodes": 1},
+                           validation={"every_rounds": 0})
     assert cli_main(["train", "--config", str(cfg_path)]) == 0
     assert cli_main(["train", "--config", str(cfg_path)]) == 2  # would overwrite: refused, one line
     assert "--resume" in capsys.readouterr().err
@@ -194,15 +201,18 @@ def _bc_loss_on(trainer: Trainer) -> float:
 
 def test_warm_start_copies_a_runs_labels_into_a_team_encoder_and_resumes_exactly(tmp_path, monkeypatch):
     monkeypatch.setattr(Trainer, "WARM_CHUNK", 2)
-    source = Trainer(load_train_config(tiny_config(tmp_path, "source", sac={"episodes": 0}, validation={"every_rounds": 0})))
+    source = Trainer(load_train_config(tiny_config(tmp_path, "source", sac={"episodes": 0},
+                                                   validation={"every_rounds": 0})))
     source.run()
     src_ckpt = tmp_path / "source" / "checkpoint.pt"
     n_labels = len(source.dataset)
     assert n_labels > 10
 
     def warm(run: str, updates: int) -> Path:
-        return tiny_config(tmp_path, run, network={"agent_features": "decoder"}, sac={"episodes": 0}, validation={"every_rounds": 0},
-                           imitation={"warm_start_from": str(src_ckpt), "warm_start_updates": updates, "lr": 3e-3}, checkpoint={"every_seconds": 0})
+        return tiny_config(tmp_path, run, network={"agent_features": "decoder"}, sac={"episodes": 0},
+                           validation={"every_rounds": 0},
+                           imitation={"warm_start_from": str(src_ckpt), "warm_start_updates": updates, "lr": 3e-3},
+                           checkpoint={"every_seconds": 0})
 
     untrained = Trainer(load_train_config(warm("untrained", 0)))  # same seed: the reference's starting weights
     untrained.dataset.extend(source.dataset.items)
@@ -227,13 +237,15 @@ def test_warm_start_copies_a_runs_labels_into_a_team_encoder_and_resumes_exactly
 def test_warm_start_needs_a_source(tmp_path):
     with pytest.raises(ConfigError, match="warm_start_from"):
         load_train_config(tiny_config(tmp_path, "nosrc", imitation={"warm_start_updates": 5}))
-    missing = tiny_config(tmp_path, "missing", imitation={"warm_start_updates": 5, "warm_start_from": str(tmp_path / "none" / "checkpoint.pt")})
+    missing = tiny_config(tmp_path, "missing", imitation={
+        "warm_start_updates": 5, "warm_start_from": str(tmp_path / "none" / "checkpoint.pt")})
     with pytest.raises(CheckpointError, match="warm_start_from: .* is not a training checkpoint file"):
         Trainer(load_train_config(missing)).run()
 
 
 def test_team_step_groups_follow_consecutive_equal_encoder_inputs():
     from policy_synthetic import lattice_graph
+
     from viper_sim.learning.replay import team_step_groups
 
     f, nb, _ = lattice_graph(4, 4, seed=1)
@@ -244,6 +256,7 @@ def test_team_step_groups_follow_consecutive_equal_encoder_inputs():
         x[:, 0] += dx  # agent columns differ between teammates
         return {"obs_features": x, "obs_neighbors": nbrs.astype(np.int16)}
 
-    items = [item(f, nb, i) for i in range(3)] + [item(g, gnb, i) for i in range(2)] + [item(f, nb)] + [item(g, gnb, i) for i in range(7)]
+    items = ([item(f, nb, i) for i in range(3)] + [item(g, gnb, i) for i in range(2)] + [item(f, nb)]
+             + [item(g, gnb, i) for i in range(7)])
     groups = [list(x) for x in team_step_groups(items, max_size=5)]
     assert groups == [[0, 1, 2], [3, 4], [5], [6, 7, 8, 9, 10], [11, 12]]

@@ -55,7 +55,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("viper-sim: error: ") and str(bad) in err and "\n" not in err and "Traceback" not in err
     assert main(["maps", "generate", "--tiles", "3", "--out", str(tmp_path)]) == 2
-    assert "tiles must be an integer >= 5" in capsys.readouterr().err
+    assert "--tiles must be an integer in [5, 1000], got '3'" in capsys.readouterr().err
     assert main(["maps", "generate", "--count", "0", "--out", str(tmp_path)]) == 2
 
 

@@ -23,7 +23,8 @@ def test_seed_zero_is_pinned_across_machines():
     # The generator promises identical cells for a seed on every machine. If you change the
     # generator on purpose, update these digests (and say so: saved seeds then mean other maps).
     m = generate_dungeon(0)
-    assert hashlib.sha256(m.cells.tobytes()).hexdigest() == "e38bfb0c41ee11ae1d7b6fcda7b952bdef00d87baa1ff9ae0bb8e3e0bb5f5dc8"
+    assert hashlib.sha256(m.cells.tobytes()).hexdigest() == (
+        "e38bfb0c41ee11ae1d7b6fcda7b952bdef00d87baa1ff9ae0bb8e3e0bb5f5dc8")
     assert m.start == (181, 18)
 
 
@@ -52,7 +53,8 @@ def test_tile_structure_like_viper():
     m = generate_dungeon(5)
     centres = np.floor((np.arange(20) + 0.5) * 12.5).astype(int)
     tiles = m.cells[np.ix_(centres, centres)] == 0
-    assert not tiles[0].any() and not tiles[-1].any() and not tiles[:, 0].any() and not tiles[:, -1].any()  # 1-tile border
+    # 1-tile border
+    assert not tiles[0].any() and not tiles[-1].any() and not tiles[:, 0].any() and not tiles[:, -1].any()
     f = tiles.astype(int)
     a, b, c, d = f[:-1, :-1], f[:-1, 1:], f[1:, :-1], f[1:, 1:]
     assert not np.any((a == d) & (b == c) & (a != b))  # no diagonal-only contacts

@@ -95,7 +95,8 @@ def test_generated_map_round_trips_through_viper_png(tmp_path):
 def test_round_trip_with_start_next_to_a_wall_and_large_map(tmp_path):
     free = np.zeros((6, 9), bool)
     free[1:5, 1:8] = True
-    occ = OccupancyMap.from_free(free, start=(1, 7), origin=(0.2, 0.2))  # corner cell: marker shrinks to the cell itself
+    # corner cell: marker shrinks to the cell itself
+    occ = OccupancyMap.from_free(free, start=(1, 7), origin=(0.2, 0.2))
     back = load_map(save_viper_png(occ, tmp_path / "w.png"))
     assert np.array_equal(back.cells, occ.cells) and back.start == (1, 7)
     big = generate_dungeon(1, tiles=40, islands=4)
@@ -239,7 +240,8 @@ def test_shared_special_maps_load():
     d = shared_maps_dir() / "special"
     if not d.is_dir():
         pytest.skip("no special maps")
-    expected_start = {"2passages.png", "3passages.png", "4passages.png", "complex.png", "corridor.png", "exp2.png", "train12.png"}
+    expected_start = {"2passages.png", "3passages.png", "4passages.png", "complex.png", "corridor.png", "exp2.png",
+                      "train12.png"}
     for path in sorted(d.glob("*.png")):
         m = load_map(path)
         assert free_components(m)[1] == 1, path.name

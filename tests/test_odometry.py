@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import json
 
-import viper_sim  # noqa: F401  (headless GL before mujoco)
 import numpy as np
 import pytest
 
+import viper_sim  # noqa: F401  (headless GL before mujoco)
 from viper_sim.cli import main
 from viper_sim.control.config import make_controller
 from viper_sim.control.flight import Flight

@@ -3,11 +3,10 @@
 import numpy as np
 import pytest
 import torch
-
 from policy_synthetic import FakeObservation, lattice_graph
+
 from viper_sim.planners.onnx_export import OnnxPolicy, export_onnx
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations
-
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -15,7 +14,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 @pytest.mark.parametrize("agent_features", ["encoder", "decoder"])
 def test_onnxruntime_matches_torch_on_graphs_of_other_sizes(tmp_path, agent_features):
     torch.manual_seed(0)
-    net = PolicyNet(PolicyNetConfig(embed_dim=32, n_layers=2, n_heads=4, ff_dim=64, agent_features=agent_features)).eval()
+    net = PolicyNet(PolicyNetConfig(embed_dim=32, n_layers=2, n_heads=4, ff_dim=64,
+                                    agent_features=agent_features)).eval()
     if net.encoder.slot_bias is not None:
         with torch.no_grad():
             net.encoder.slot_bias.normal_()

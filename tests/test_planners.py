@@ -8,11 +8,12 @@ import pytest
 from viper_sim.errors import ConfigError
 from viper_sim.maps import OccupancyMap
 from viper_sim.maps.dungeon import generate_dungeon
-from viper_sim.planners import STAY, BeliefView, make_planner
+from viper_sim.planners import BeliefView, make_planner
 from viper_sim.planners.durham import DurhamPlanner, greedy_views
 from viper_sim.planners.graph_paths import GraphPaths
 from viper_sim.pursuit import BELIEF_FREE, AgentFailure, World, WorldConfig, scenarios
 from viper_sim.pursuit.clearing import frontier_mask
+from viper_sim.pursuit.graph import STAY_SLOT
 
 
 def corridor(length_cells: int = 200, width_cells: int = 10) -> OccupancyMap:
@@ -53,6 +54,13 @@ def test_registry_builds_each_baseline_and_rejects_bad_specs():
         make_planner("astar")
     with pytest.raises(ConfigError, match="checkpoint path"):
         make_planner("policy:")
+    with pytest.raises(ConfigError, match="checkpoint path"):
+        make_planner("policy")
+    with pytest.raises(ConfigError, match="'durham' takes no argument"):
+        make_planner("durham:3")
+    from viper_sim.planners import PLANNERS
+
+    assert {"durham", "greedy", "random", "search", "policy"} <= set(PLANNERS)
 
 
 def test_durham_needs_the_belief_view():
@@ -103,7 +111,8 @@ def test_durham_never_exposes_a_covered_frontier_in_a_known_map():
         steps.append((bool(before["uncovered"].any()), int(w.metrics["recontaminated"])))
 
     w, lost, _ = play(generate_dungeon(3), 4, known=True, max_steps=60, check=check)
-    assert w.metrics["cleared_rate"] > 0.3
+    # Durham reaches 0.61 here; random play 0.12-0.19 (seeds 0-3, measured): above what random play meets
+    assert w.metrics["cleared_rate"] > 0.5
     assert all(had_uncovered for had_uncovered, rec in steps if rec > 0)
 
 
@@ -115,7 +124,8 @@ def test_durham_never_exposes_frontier_next_to_known_contamination():
         assert not (known_front & ~w.cleared).any()
 
     w, _, _ = play(generate_dungeon(5), 4, max_steps=60, check=check)
-    assert w.metrics["cleared_rate"] > 0.3
+    # Durham clears this map within the 60 steps; random play reaches 0.20-0.39 (seeds 0-3, measured)
+    assert w.success
 
 
 def test_durham_is_deterministic_given_a_seed():
@@ -133,7 +143,7 @@ def test_failed_agents_are_left_in_place():
         lengths = []
         w, _, log = play(occ, 3, spec=spec, max_steps=12, failures=(AgentFailure(1, at_step=2),),
                          check=lambda before, w: lengths.append(w.metrics["agent_lengths"].copy()))
-        assert all(step[1] == STAY for step in log[3:]), spec  # from the step after it failed
+        assert all(step[1] == STAY_SLOT for step in log[3:]), spec  # from the step after it failed
         assert all(l_[1] == lengths[1][1] for l_ in lengths[2:]), spec  # it never moved again
         assert max(l_[0] for l_ in lengths) > 0 or max(l_[2] for l_ in lengths) > 0, spec  # the others did
 
@@ -141,7 +151,8 @@ def test_failed_agents_are_left_in_place():
 def test_greedy_and_random_play_valid_moves_and_random_follows_its_seed():
     occ = generate_dungeon(4)
     g, _, _ = play(occ, 4, spec="greedy", max_steps=40)
-    assert g.metrics["cleared_rate"] > 0.3
+    # greedy reaches 0.50 in 40 steps; random play 0.17-0.33 (seeds 0-5, measured)
+    assert g.metrics["cleared_rate"] > 0.45
     _, _, r1 = play(occ, 4, spec="random", seed=1, max_steps=15)
     _, _, r2 = play(occ, 4, spec="random", seed=1, max_steps=15)
     _, _, r3 = play(occ, 4, spec="random", seed=2, max_steps=15)

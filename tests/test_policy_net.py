@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 import torch
-
 from policy_synthetic import FakeObservation, lattice_graph
+
 from viper_sim.errors import CheckpointError, ConfigError
 from viper_sim.planners.policy_net import (
     MASKED_LOGIT,
@@ -18,7 +18,6 @@ from viper_sim.planners.policy_net import (
     same_team_graph,
 )
 from viper_sim.planners.policy_planner import PolicyPlanner, load_policy_file, save_policy_file
-
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -65,7 +64,7 @@ def test_paper_size_network_has_about_1_45_million_parameters():
 def test_bad_network_config_is_one_clear_error():
     with pytest.raises(ConfigError, match="divisible"):
         PolicyNetConfig(embed_dim=30, n_heads=4)
-    with pytest.raises(ConfigError, match="unknown field"):
+    with pytest.raises(ConfigError, match="network.layers is not a known setting"):
         PolicyNetConfig.from_dict({"embed_dim": 32, "layers": 3})
 
 
@@ -155,7 +154,8 @@ def test_gradient_step_on_tiny_problem_lowers_the_loss(cfg):
     opt = torch.optim.Adam(net.parameters(), lr=3e-3)
     losses = []
     for _ in range(15):
-        loss = torch.nn.functional.cross_entropy(net(batch["features"], batch["neighbors"], batch["node_mask"], batch["current"]), target)
+        loss = torch.nn.functional.cross_entropy(
+            net(batch["features"], batch["neighbors"], batch["node_mask"], batch["current"]), target)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -176,7 +176,8 @@ def test_policy_file_round_trip_and_planner_any_team_size(tmp_path, cfg):
         acts = planner.plan(obs)
         assert acts.shape == (n_agents,) and acts.dtype == np.int64
         assert all(o.action_mask[a] for o, a in zip(obs, acts))
-        torch.testing.assert_close(torch.from_numpy(planner.action_probabilities(obs)), net.probs(collate_observations(obs)).detach())
+        torch.testing.assert_close(torch.from_numpy(planner.action_probabilities(obs)),
+                                   net.probs(collate_observations(obs)).detach())
     sampler = PolicyPlanner(path, sample=True, seed=7)
     obs = [FakeObservation(f, nb, c) for c in range(len(f))]
     draws = np.stack([sampler.plan(obs) for _ in range(5)])
@@ -203,11 +204,13 @@ def test_team_encoder_shares_one_pass_and_gives_each_agents_own_probabilities():
     args = (batch["features"], batch["neighbors"], batch["node_mask"], batch["current"])
     with torch.no_grad():
         each = net(*args)  # every row encoded on its own
-        shared = {form: net(*args, form=form, graph_of=torch.zeros(4, dtype=torch.int64)) for form in ("gather", "dense")}
+        shared = {form: net(*args, form=form, graph_of=torch.zeros(4, dtype=torch.int64))
+                  for form in ("gather", "dense")}
     for out in shared.values():
         torch.testing.assert_close(out, each, atol=1e-5, rtol=1e-5)
     # The agents' own columns matter: the same node with another agent's features decides differently.
-    assert not torch.allclose(torch.softmax(each[0], -1), torch.softmax(net(*[a[1:2] for a in args[:3]], args[3][:1])[0], -1))
+    assert not torch.allclose(torch.softmax(each[0], -1),
+                              torch.softmax(net(*[a[1:2] for a in args[:3]], args[3][:1])[0], -1))
     # The planner takes the shared path and returns the same probabilities.
     planner = PolicyPlanner(policy=net)
     np.testing.assert_allclose(planner.action_probabilities(obs), torch.softmax(each, -1).numpy(), atol=1e-6)

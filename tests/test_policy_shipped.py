@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from viper_sim.maps.dungeon import generate_dungeon
-from viper_sim.planners.base import make_planner
+from viper_sim.planners.registry import make_planner
 from viper_sim.pursuit import World, WorldConfig
 
 SHIPPED = sorted((Path(__file__).resolve().parents[1] / "policies").glob("*/policy.pt"))
@@ -35,6 +35,9 @@ def test_shipped_policy_is_small_has_a_card_and_plays_any_team_size(path):
                 assert actions.shape == (n_agents,)
                 assert all(o.action_mask[a] for o, a in zip(obs, actions))
                 obs = world.step(actions).observations
-            assert world.metrics["cleared_rate"] > 0
+            # The start view already clears 0.36 (n=2) / 0.48 (n=5) of this map, so "cleared > 0" holds for
+            # a policy that never moves; random play reaches 0.43-0.98 in these 6 steps without success
+            # (seeds 0-3, measured), the shipped policies clear the map.
+            assert world.success and world.metrics["trajectory_length"] > 0
     finally:
         torch.set_num_threads(n_threads)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 
 import viper_sim  # noqa: F401  (headless GL before mujoco)
+
+# isort: split
 import cv2
 import mujoco
 import numpy as np
@@ -12,11 +14,16 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from viper_sim.errors import ConfigError
-from viper_sim.estimation.flow_sensor import (AnalyticFlowSensor, FlowDeckSpec, FlowDriftModel, FlowNoise,
-                                              RenderedFlowSensor)
+from viper_sim.estimation.flow_sensor import (
+    AnalyticFlowSensor,
+    FlowDeckSpec,
+    FlowDriftModel,
+    FlowNoise,
+    RenderedFlowSensor,
+)
 from viper_sim.sim.camera import DownwardCamera, relative_rotation
 from viper_sim.sim.imu import Imu, ImuNoise, ImuNoiseModel
-from viper_sim.sim.rangefinder import RangeNoise, RangeNoiseModel, Rangefinder
+from viper_sim.sim.rangefinder import Rangefinder, RangeNoise, RangeNoiseModel
 from viper_sim.sim.scene import build_scene
 
 DT = 0.01

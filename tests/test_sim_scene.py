@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import io
+import os
 from pathlib import Path
 
 import viper_sim  # noqa: F401  (first: picks the headless EGL backend before mujoco is imported)
+
+# isort: split
 import mujoco
 import numpy as np
 import pytest
@@ -16,7 +19,9 @@ from viper_sim.maps import OccupancyMap, generate_dungeon
 from viper_sim.sim.scene import build_scene
 from viper_sim.sim.walls import wall_rectangles
 
-VIPER_MAP = Path("/work/shared/maps/viper_train/1.png")
+# the shared maps: env VIPER_SHARED_MAPS, else ../shared/maps beside the repo (as tests/test_maps_io.py)
+SHARED_MAPS = Path(os.environ.get("VIPER_SHARED_MAPS") or Path(__file__).resolve().parents[2] / "shared" / "maps")
+VIPER_MAP = SHARED_MAPS / "viper_train" / "1.png"
 
 
 def _room(n=30, cell=0.4, pillar=True):

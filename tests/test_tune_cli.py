@@ -5,12 +5,11 @@ from __future__ import annotations
 import csv
 import json
 
+import numpy as np
 import pytest
 
 from viper_sim.cli import main
 from viper_sim.control.tuning import parse_grid, step_metrics
-
-import numpy as np
 
 
 def test_step_metrics_on_a_known_response():
@@ -35,7 +34,8 @@ def test_tune_step_writes_metrics_and_plot(tmp_path, capsys):
 
 
 def test_tune_track_figure8(tmp_path):
-    assert main(["tune", "track", "--path", "figure8", "--speed", "0.5", "--controller", "lee", "--out", str(tmp_path)]) == 0
+    assert main(["tune", "track", "--path", "figure8", "--speed", "0.5", "--controller", "lee",
+                 "--out", str(tmp_path)]) == 0
     m = json.loads((tmp_path / "track_crazyflie2_lee_figure8.json").read_text())
     assert 0 < m["rmse_m"] < 0.05 and m["rmse_x_m"] > 0 and m["rmse_y_m"] > 0
     assert (tmp_path / "track_crazyflie2_lee_figure8.png").exists()

@@ -14,7 +14,15 @@ from viper_sim.maps.dungeon import generate_dungeon
 from viper_sim.planners import BeliefView, make_planner
 from viper_sim.pursuit import World, WorldConfig
 from viper_sim.viz.episode_gif import EpisodeRecorder, save_gif
-from viper_sim.viz.frames import COVERED_RGB, CLEARED_RGB, OCCUPIED_RGB, UNKNOWN_RGB, FrameRenderer, agent_colour, belief_raster
+from viper_sim.viz.frames import (
+    CLEARED_RGB,
+    COVERED_RGB,
+    OCCUPIED_RGB,
+    UNKNOWN_RGB,
+    FrameRenderer,
+    agent_colour,
+    belief_raster,
+)
 from viper_sim.viz.plots import cleared_curves, plot_cleared_vs_length, plot_robustness
 
 
@@ -83,14 +91,16 @@ def test_gif_holds_every_frame(episode, tmp_path):
 
 
 def test_cleared_curves_hold_the_last_value():
-    traces = [{"length": [0.0, 10.0, 20.0], "cleared_rate": [0.1, 0.5, 1.0]}, {"length": [0.0, 5.0], "cleared_rate": [0.2, 0.3]}]
+    traces = [{"length": [0.0, 10.0, 20.0], "cleared_rate": [0.1, 0.5, 1.0]},
+              {"length": [0.0, 5.0], "cleared_rate": [0.2, 0.3]}]
     c = cleared_curves(traces, np.array([0.0, 9.9, 10.0, 50.0]))
     assert c.tolist() == [[0.1, 0.1, 0.5, 1.0], [0.2, 0.3, 0.3, 0.3]]
 
 
 def small_eval(out, agents, fail=None):
     s = EvalSettings(planner="random", max_steps=10, seed=0, fail_at_explored=fail)
-    return Evaluation(maps=resolve_maps("generated:2"), agents=agents, runs_per_map=1, settings=s, out=out, progress=False).run()
+    return Evaluation(maps=resolve_maps("generated:2"), agents=agents, runs_per_map=1, settings=s, out=out,
+                      progress=False).run()
 
 
 def test_fig4_and_fig7_plots(tmp_path, monkeypatch):

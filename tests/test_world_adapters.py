@@ -13,12 +13,14 @@ from viper_sim.pursuit.scenarios import corridor_rooms, pillar_room
 def test_pettingzoo_parallel_api():
     from pettingzoo.test import parallel_api_test
 
-    env = ViperParallelEnv([corridor_rooms(), pillar_room()], WorldConfig(n_agents=3, sensor_range=4.0, node_spacing=2.0, max_steps=30), seed=0)
+    env = ViperParallelEnv([corridor_rooms(), pillar_room()],
+                           WorldConfig(n_agents=3, sensor_range=4.0, node_spacing=2.0, max_steps=30), seed=0)
     parallel_api_test(env, num_cycles=40)
 
 
 def test_pettingzoo_episode_and_privileged_info():
-    env = ViperParallelEnv(corridor_rooms(), WorldConfig(n_agents=2, sensor_range=4.0, node_spacing=2.0, max_steps=6), seed=1, privileged=True)
+    env = ViperParallelEnv(corridor_rooms(), WorldConfig(n_agents=2, sensor_range=4.0, node_spacing=2.0, max_steps=6),
+                           seed=1, privileged=True)
     obs, infos = env.reset(seed=3)
     space = env.observation_space("agent_0")
     assert all(space.contains(o) for o in obs.values())
@@ -43,7 +45,8 @@ def test_pettingzoo_episode_and_privileged_info():
 def test_gymnasium_check_env_single_agent():
     from gymnasium.utils.env_checker import check_env
 
-    env = ViperGymEnv(corridor_rooms(), WorldConfig(n_agents=1, sensor_range=4.0, node_spacing=2.0, max_steps=20), seed=0)
+    env = ViperGymEnv(corridor_rooms(), WorldConfig(n_agents=1, sensor_range=4.0, node_spacing=2.0, max_steps=20),
+                      seed=0)
     check_env(env, skip_render_check=True)
 
 

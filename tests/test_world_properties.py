@@ -36,9 +36,11 @@ def check_invariants(w: World, obs, prev_cleared=None, res=None, distinct=True):
         delta = int(w.cleared.sum()) - int(prev_cleared.sum())
         assert res.info["newly_cleared"] - res.info["recontaminated"] == delta
         assert res.info["newly_cleared"] == int((w.cleared & ~prev_cleared).sum())
-        expected = cfg.reward_per_cell * delta - cfg.reward_per_metre * res.info["step_length"] + (cfg.reward_success if res.success else 0.0)
+        expected = (cfg.reward_per_cell * delta - cfg.reward_per_metre * res.info["step_length"]
+                    + (cfg.reward_success if res.success else 0.0))
         assert res.reward == pytest.approx(expected, abs=1e-9)
-        assert res.info["step_length"] == pytest.approx(max(res.info["agent_lengths"] - getattr(w, "_test_prev_lengths")))
+        assert res.info["step_length"] == pytest.approx(
+            max(res.info["agent_lengths"] - getattr(w, "_test_prev_lengths")))
     w._test_prev_lengths = w.metrics["agent_lengths"].copy()
     n = cfg.n_agents
     for i, o in enumerate(obs):
@@ -84,7 +86,8 @@ def check_invariants(w: World, obs, prev_cleared=None, res=None, distinct=True):
 )
 def test_invariants_random_maps(seed, rows, cols, n_agents, speed, known):
     occ = random_map(seed, rows, cols)
-    cfg = WorldConfig(n_agents=n_agents, sensor_range=3.0 + (seed % 4), node_spacing=1.2, evader_speed=speed, known_map=known, max_steps=12)
+    cfg = WorldConfig(n_agents=n_agents, sensor_range=3.0 + (seed % 4), node_spacing=1.2, evader_speed=speed,
+                      known_map=known, max_steps=12)
     w = World(occ, cfg, seed=seed)
     try:
         obs = w.reset()
@@ -191,7 +194,7 @@ def test_utility_counts_visible_frontier_points():
 
     occ = corridor_rooms()
     w = World(occ, WorldConfig(n_agents=2, sensor_range=6.0, node_spacing=2.0), seed=0)
-    obs = w.reset()
+    w.reset()
     pts, unc = frontier_points(w.frontier, w.uncovered_frontier, 3)
     assert len(pts) > 0
     ids, util, uutil = w.node_utility()

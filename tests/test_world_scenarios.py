@@ -151,7 +151,7 @@ def test_conflict_lower_index_keeps_target_other_takes_nearest_free_neighbour():
     occ = open_room(40, 40)
     w = World(occ, WorldConfig(n_agents=3, node_spacing=2.0, sensor_range=3.0), seed=0)
     a, b, c = _node_at(w, (10, 10)), _node_at(w, (10, 15)), _node_at(w, (20, 20))
-    obs = w.reset(start_nodes=[a, b, c])
+    w.reset(start_nodes=[a, b, c])
     nb = w.graph.neighbors_lattice
     east = 13  # slot (0, +1)
     assert nb[a, east] == b
@@ -179,7 +179,8 @@ def test_step_to_snaps_to_nearest_node_and_keeps_arrival_point():
     ids = w.graph.node_ids
     d = np.linalg.norm(w.layout.xy[ids] - target, axis=1)
     assert int(w.agent_nodes[0]) == int(ids[np.argmin(d)])
-    assert r.info["step_length"] == pytest.approx(np.linalg.norm(target - _xy(w, w.layout.cell_rc[_node_at(w, (5, 5))])))
+    assert r.info["step_length"] == pytest.approx(
+        np.linalg.norm(target - _xy(w, w.layout.cell_rc[_node_at(w, (5, 5))])))
     # a point inside a wall still senses (from the nearest free cell)
     r = w.step_to(np.array([[-1.0, -1.0]]))
     assert np.isfinite(r.reward) and len(w.agent_footprints[0]) > 0
@@ -188,14 +189,14 @@ def test_step_to_snaps_to_nearest_node_and_keeps_arrival_point():
 def test_episode_limits():
     occ = corridor_rooms()
     w = World(occ, WorldConfig(n_agents=1, sensor_range=3.0, node_spacing=2.0, max_steps=5), seed=0)
-    obs = w.reset()
+    w.reset()
     for k in range(5):
         r = w.step([12])
     assert r.done and not r.success and r.info["truncated"] and w.step_count == 5
     with pytest.raises(ViperError):
         w.step([12])
     w = World(occ, WorldConfig(n_agents=1, sensor_range=8.0, node_spacing=2.0, max_length=5.0), seed=0)
-    obs = w.reset(start_nodes=[_node_at(w, (2, 2))])
+    w.reset(start_nodes=[_node_at(w, (2, 2))])
     east2 = 14  # slot (0, +2): 4 m
     r = w.step([east2])
     assert not r.done and r.info["trajectory_length"] == pytest.approx(4.0)

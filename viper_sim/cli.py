@@ -2,7 +2,10 @@
 
 Each layer contributes its sub-commands through a ``register(subparsers)`` function
 in its own ``cli_*.py`` module, listed in ``COMMAND_MODULES``. Errors of the
-project's own types become one message on stderr and exit code 2, never a traceback.
+project's own types become one message on stderr and exit code 2, never a traceback;
+so do usage errors (:class:`viper_sim.cli_args.OneLineParser`: one line naming the option)
+and, as a last resort, an ``OSError`` that escaped (one sentence naming the path and the reason;
+writes go through :mod:`viper_sim.io_atomic`, which words their errors itself).
 """
 
 from __future__ import annotations
@@ -11,7 +14,9 @@ import argparse
 import importlib
 import sys
 
+from viper_sim.cli_args import OneLineParser
 from viper_sim.errors import ViperError
+from viper_sim.io_atomic import os_error_reason
 
 # Each module defines register(subparsers); add yours here.
 COMMAND_MODULES = [
@@ -22,12 +27,17 @@ COMMAND_MODULES = [
     "viper_sim.learning.cli_train",
     "viper_sim.evaluation.cli_eval",
     "viper_sim.viz.cli_render",
+    "viper_sim.mavlink.cli_hil",
+    "viper_sim.missions.cli_missions",
     "viper_sim.demo",
+    "viper_sim.mavlink.cli_vehicle",
 ]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="viper-sim", description="Drone pursuit-evasion: maps, planners, MuJoCo flight, MAVLink.")
+    parser = OneLineParser(
+        prog="viper-sim", description="Drone pursuit-evasion: maps, planners, MuJoCo flight, MAVLink."
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:
@@ -37,11 +47,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (already printed, one line) or --help: its exit code
+        return exc.code if isinstance(exc.code, int) else 2
     try:
         result = args.func(args)
     except ViperError as exc:
-        print(f"viper-sim: error: {exc}", file=sys.stderr)
+        message = " ".join(str(exc).split("\n"))  # one line, whatever the message
+        print(f"viper-sim: error: {message}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a last resort: outputs are checked at parse time and readers name their files
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"viper-sim: error: {where}{os_error_reason(exc)}.", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("viper-sim: interrupted", file=sys.stderr)

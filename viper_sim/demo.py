@@ -1,46 +1,46 @@
-"""``viper-sim demo``: one 2D pursuit-evasion episode, end to end, in seconds.
+"""``viper-sim demo``: the whole pipeline on one command, ``missions/demo.yaml``.
 
-A seeded dungeon from the project's own generator, four agents with the Durham
-baseline, an unknown map and an arbitrarily fast evader; writes the episode as a
-GIF and its last frame as a PNG, and prints the outcome.
+A generated dungeon, the recommended policy's decisions, three Crazyflies flying the
+plan in MuJoCo on their own optical-flow odometry, simulated evaders, and a report
+folder (``--out``, default ``out/demo``) with ``summary.json`` written last.
 """
 
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
-DEMO_AGENTS = 4
+from viper_sim.cli_args import output_dir
+from viper_sim.errors import ConfigError
+
+DEMO_MISSION = Path(__file__).resolve().parents[1] / "missions" / "demo.yaml"
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("demo", help="a 2D episode on a generated map with the Durham planner (GIF + PNG)")
-    p.add_argument("--out", default="viper_demo", help="output folder (default ./viper_demo)")
-    p.add_argument("--seed", type=int, default=0, help="map and start seed (default 0)")
+    p = subparsers.add_parser("demo", help="the demo mission: generated map, recommended policy, 3 Crazyflies on "
+                              "flow odometry in MuJoCo, report into out/demo")
+    p.add_argument("--out", type=output_dir, default="out/demo", help="report folder (default out/demo)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a field of missions/demo.yaml, e.g. --set flight.fidelity=ideal (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)
 
 
-def run_demo(out: str | Path = "viper_demo", seed: int = 0) -> dict:
-    """Play the demo episode; returns the eval row plus the written file paths."""
-    from viper_sim.viz.cli_render import render_episode
-    from viper_sim.viz.episode_gif import save_gif, save_png
+def demo_mission(overrides: dict | None = None):
+    from viper_sim.missions.mission import Mission
 
-    t0 = time.perf_counter()
-    out = Path(out)
-    result, rec = render_episode(f"generated:{seed}", "durham", DEMO_AGENTS, seed=seed, scale=2)
-    gif = save_gif(rec.frames, out / "demo_episode.gif")
-    png = save_png(rec.frames[-1], out / "demo_final.png")
-    row = dict(result["row"])
-    row.update(gif=str(gif), png=str(png), frames=len(rec.frames), demo_wall_s=round(time.perf_counter() - t0, 2))
-    return row
+    if not DEMO_MISSION.is_file():
+        raise ConfigError(f"{DEMO_MISSION}: the demo mission file is missing from this install "
+                          "(install the project from its checkout: pip install -e .).")
+    return Mission.from_file(DEMO_MISSION, overrides)
 
 
 def run(args: argparse.Namespace) -> int:
-    row = run_demo(args.out, args.seed)
-    outcome = "SUCCESS: every free cell cleared" if row["success"] else f"FAILURE ({row['end']} limit reached)"
-    print(f"demo: generated:{args.seed} dungeon, {row['n']} agents, Durham planner, unknown map, unbounded evader")
-    print(f"outcome: {outcome}; trajectory length {row['trajectory_length']:.1f} m, {row['steps']} steps, "
-          f"cleared {100 * row['cleared_rate']:.1f} %, explored {100 * row['explored_rate']:.1f} %")
-    print(f"wrote {row['gif']} ({row['frames']} frames) and {row['png']} in {row['demo_wall_s']:.1f} s")
-    return 0
+    from viper_sim.missions.cli_missions import run_mission_and_print
+    from viper_sim.missions.spec import parse_set_option
+
+    mission = demo_mission(dict(parse_set_option(o) for o in args.overrides))
+    sp = mission.spec
+    print(f"demo: {DEMO_MISSION.name}: generated dungeon (seed {sp.map.seed}), {sp.team.size} x {sp.team.airframe}, "
+          f"planner {sp.planner}, fidelity {sp.flight.fidelity}, arena scale {sp.flight.arena_scale:g}", flush=True)
+    return run_mission_and_print(mission, args.out, args.quiet)

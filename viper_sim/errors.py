@@ -20,3 +20,15 @@ class ConfigError(ViperError):
 
 class CheckpointError(ViperError):
     """A checkpoint is missing, corrupt or incompatible."""
+
+
+class OutputError(ViperError):
+    """An output path cannot be written (under a file, read-only, a folder where a file belongs, ...)."""
+
+
+class PlanRefused(ViperError):
+    """A flight plan breaks a safety rule (outside the arena, in or near a wall, altitude, through a wall)."""
+
+
+class LinkError(ViperError):
+    """A MAVLink peer did not answer in time, or refused what it was asked."""

@@ -150,7 +150,9 @@ def from_dict(cls, data, where: str = "config"):
     """Build the frozen dataclass ``cls`` from a mapping; every problem is one ConfigError naming the field.
 
     ``where`` prefixes every field path (use the file name, e.g. ``"mission.yaml"``).
-    Missing keys take the field's default; a field without a default is required.
+    Missing keys take the field's default; a field without a default is required. For a nested
+    dataclass field whose default is an instance, the keys missing from its mapping take that
+    instance's values (a group's own defaults).
     The dataclass's own ``__post_init__`` may raise ConfigError for cross-field rules.
     """
     if data is None:
@@ -163,12 +165,18 @@ def from_dict(cls, data, where: str = "config"):
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     unknown = [k for k in data if k not in fields]
     if unknown:
-        raise ConfigError(f"{_join(where, unknown[0])} is not a known setting; expected one of {', '.join(sorted(fields))}.")
+        raise ConfigError(f"{_join(where, unknown[0])} is not a known setting; "
+                          f"expected one of {', '.join(sorted(fields))}.")
     kwargs = {}
     for name, f in fields.items():
         path = _join(where, name)
         if name in data:
-            kwargs[name] = _convert(hints[name], data[name], path, f.metadata)
+            value = data[name]
+            group_default = _group_default(f, hints[name])
+            if group_default is not None and isinstance(value, dict):
+                # A group's missing settings keep the group's own default, not the class's.
+                value = {**to_dict(group_default), **value}
+            kwargs[name] = _convert(hints[name], value, path, f.metadata)
         elif f.default is _MISSING and f.default_factory is _MISSING:
             raise ConfigError(f"{path} is required ({_type_name(hints[name])}).")
     try:
@@ -178,6 +186,19 @@ def from_dict(cls, data, where: str = "config"):
         raise ConfigError(msg if msg.startswith(where) else f"{where}: {msg}") from None
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: {exc}.") from None
+
+
+def _group_default(f: dataclasses.Field, tp):
+    """The default instance of a nested-dataclass field (``default_factory=lambda: Net(embed_dim=64)``), else None."""
+    if not dataclasses.is_dataclass(tp):
+        return None
+    if f.default_factory is not _MISSING:
+        default = f.default_factory()
+    elif f.default is not _MISSING:
+        default = f.default
+    else:
+        return None
+    return default if dataclasses.is_dataclass(default) else None
 
 
 def _join(where: str, name) -> str:
@@ -200,7 +221,8 @@ def to_dict(obj) -> Any:
 
 
 def read_yaml_mapping(path: str | Path, what: str = "config") -> dict:
-    """A YAML file's top-level mapping (safe_load); one ConfigError for missing, binary, invalid or non-mapping files."""
+    """A YAML file's top-level mapping (safe_load); one ConfigError for missing, binary, invalid or non-mapping
+    files."""
     path = Path(path)
     if not path.exists():
         raise ConfigError(f"{path}: no such {what} file.")

@@ -52,7 +52,8 @@ class Flight:
         s = self.sim.truth()
         for i, src in self.sources.items():
             e = src.state(i)
-            s.position[i], s.velocity[i], s.quaternion[i], s.body_rates[i] = e.position, e.velocity, e.quaternion, e.body_rates
+            s.position[i], s.velocity[i], s.quaternion[i], s.body_rates[i] = (
+                e.position, e.velocity, e.quaternion, e.body_rates)
         return s
 
     def _states_into(self, buf: DroneState, view: DroneState) -> DroneState:
@@ -64,7 +65,8 @@ class Flight:
             np.copyto(buf.body_rates, view.body_rates)
         for i, src in self.sources.items():
             e = src.state(i)
-            buf.position[i], buf.velocity[i], buf.quaternion[i], buf.body_rates[i] = e.position, e.velocity, e.quaternion, e.body_rates
+            buf.position[i], buf.velocity[i], buf.quaternion[i], buf.body_rates[i] = (
+                e.position, e.velocity, e.quaternion, e.body_rates)
         return buf
 
     def run(self, duration: float, target, reset_controller: bool = True) -> FlightLog:
@@ -90,7 +92,8 @@ class Flight:
         elif callable(target):
             get_sp = lambda t, s: target(t)  # noqa: E731
         else:
-            raise ConfigError(f"flight target must be a Setpoint, a callable or a follower, got {type(target).__name__}.")
+            raise ConfigError("flight target must be a Setpoint, a callable or a follower, "
+                              f"got {type(target).__name__}.")
         update, set_thrusts, step = ctrl.update, sim.set_thrusts, sim.step
         # the project's controllers end in a mixer whose output is already within motor range
         clip = not hasattr(ctrl, "mixer")

@@ -12,41 +12,49 @@ from __future__ import annotations
 
 import numpy as np
 
+from viper_sim.control.attitude import held_yaw, quat_error_matrix, tilt_yaw_quaternion
+from viper_sim.control.base import LoopController
+from viper_sim.control.gains import LeeGains
 from viper_sim.control.mixer import Mixer
-from viper_sim.control.pid import held_yaw, quat_error_matrix, tilt_yaw_quaternion
 from viper_sim.control.types import Setpoint
 from viper_sim.sim.airframe import GRAVITY, Airframe
-from viper_sim.sim.state import DroneState
+from viper_sim.sim.state import DroneState, body_z
 
 
-class GeometricController:
+class GeometricController(LoopController):
+    """Controller contract: viper_sim/control/base.py. One rate: ``divisors`` are (d, d); the
+    outer tick takes the setpoint, the inner tick on the same step runs the whole law."""
+
     kind = "lee"
 
-    def __init__(self, airframe: Airframe, gains: dict, n_drones: int, dt: float) -> None:
-        from viper_sim.control.config import loop_divisors
-
-        self.airframe, self.gains, self.n, self.dt = airframe, gains, n_drones, dt
-        self.outer_div, self.inner_div = loop_divisors(gains, dt)
+    def __init__(self, airframe: Airframe, gains: LeeGains, n_drones: int, dt: float,
+                 divisors: tuple[int, int]) -> None:
+        super().__init__(n_drones, dt, divisors)
+        self.airframe, self.gains = airframe, gains
         self.dt_ctrl = dt * self.inner_div
         self.mixer = Mixer(airframe)
-        P, A = gains["position"], gains["attitude"]
+        P, A = gains.position, gains.attitude
         t = lambda v: np.tile(np.asarray(v, dtype=float), (n_drones, 1))  # noqa: E731
-        self.kx, self.kv, self.ki, self.i_lim = t(P["kx"]), t(P["kv"]), t(P["ki"]), t(P["i_limit"])
-        self.tan_tilt = np.tan(np.deg2rad(P["tilt_limit_deg"]))
+        self.kx, self.kv, self.ki, self.i_lim = t(P.kx), t(P.kv), t(P.ki), t(P.i_limit)
+        self.tan_tilt = np.tan(np.deg2rad(P.tilt_limit_deg))
         J = airframe.inertia
         self.J = t(J)
-        self.kR, self.kW = t(np.asarray(A["kR"]) * J), t(np.asarray(A["kOmega"]) * J)
+        self.kR, self.kW = t(np.asarray(A.kR) * J), t(np.asarray(A.kOmega) * J)
         self.m = airframe.mass
         self.reset()
 
     def reset(self) -> None:
+        self.reset_loop()
         self.i_pos = np.zeros((self.n, 3))
-        self.thrust = np.zeros(self.n)
-        self.motors = np.zeros((self.n, 4))
         self._u = np.zeros((self.n, 4))
-        self._k = 0
         self._yaw_hold = None
         self._sp = None
+
+    def outer(self, s: DroneState, sp: Setpoint) -> None:
+        self._sp = sp
+
+    def inner(self, s: DroneState) -> np.ndarray:
+        return self.control(s, self._sp)
 
     def control(self, s: DroneState, sp: Setpoint) -> np.ndarray:
         e_p = s.position - sp.position
@@ -82,10 +90,7 @@ class GeometricController:
         # (w, v) = conj(q) (x) q_d; Lee's e_R = vee(Rd^T R - R^T Rd) / 2 = -2 w v
         qe = np.matmul(quat_error_matrix(q_d), s.quaternion[:, :, None])[:, :, 0]
         e_R = qe[:, 1:] * (-2.0 * qe[:, :1])
-        q = s.quaternion
-        w_, x_, y_, z_ = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-        # thrust = F . (R e3), R e3 = body z in the world
-        self.thrust = 2 * (F[:, 0] * (x_ * z_ + w_ * y_) + F[:, 1] * (y_ * z_ - w_ * x_)) + F[:, 2] * (1 - 2 * (x_ * x_ + y_ * y_))
+        self.thrust = (F * body_z(s.quaternion)).sum(1)  # F . (R e3), R e3 = body z in the world
         w = s.body_rates
         Jw = self.J * w
         gyro = np.empty_like(w)                  # w x J w
@@ -96,15 +101,3 @@ class GeometricController:
         u[:, 0] = self.thrust
         u[:, 1:] = gyro - self.kR * e_R - self.kW * w
         return self.mixer.mix(u)
-
-    @property
-    def steps_done(self) -> int:
-        """Physics steps this controller has been stepped through since reset."""
-        return self._k
-
-    def update(self, s: DroneState, sp: Setpoint, n_steps: int = 1) -> np.ndarray:
-        """Call before every physics step (or block of ``n_steps`` within one control tick)."""
-        if self._k % self.inner_div == 0:
-            self.motors = self.control(s, sp)
-        self._k += n_steps
-        return self.motors

@@ -12,6 +12,8 @@ import numpy as np
 
 from viper_sim.sim.airframe import Airframe
 
+_SPREAD_TOL = 1e-9  # N: far below any motor's resolution, far above float rounding
+
 
 class Mixer:
     def __init__(self, airframe: Airframe) -> None:
@@ -42,8 +44,11 @@ class Mixer:
         f_y = u[:, 3:4] * self._col_y                           # (n, 4)
         f_att = f_rp + f_y
         spread = f_att.max(1) - f_att.min(1)
-        # spread is convex in the yaw scale s, so s below keeps spread(s) <= fmax
-        s = np.where(spread > fmax, np.clip((fmax - spread_rp) / np.maximum(spread - spread_rp, 1e-12), 0, 1), 1.0)
+        # spread is convex in the yaw scale s, so s below keeps spread(s) <= fmax. When yaw leaves the
+        # spread unchanged (max and min motors share its sign) spread == fmax up to rounding: the tolerance
+        # keeps all of the yaw there instead of letting the last bit decide between all and none of it.
+        over = spread > fmax + _SPREAD_TOL
+        s = np.where(over, np.clip((fmax - spread_rp) / np.maximum(spread - spread_rp, 1e-12), 0, 1), 1.0)
         f_att = f_rp + s[:, None] * f_y
         f = u[:, 0:1] * self._col_T + f_att
         lo, hi = f.min(1), f.max(1)

@@ -21,27 +21,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from viper_sim.control.attitude import QUAT_ERROR_INDEX, QUAT_ERROR_SIGN, held_yaw, tilt_yaw_quaternion
+from viper_sim.control.base import LoopController
+from viper_sim.control.gains import PidGains
 from viper_sim.control.mixer import Mixer
 from viper_sim.control.types import Setpoint
 from viper_sim.sim.airframe import GRAVITY, Airframe
-from viper_sim.sim.state import DroneState, yaw_of
+from viper_sim.sim.state import DroneState
 
 try:  # the clip ufunc itself: one call instead of np.clip's Python wrapper or maximum + minimum
     from numpy._core.umath import clip as _clip_ufunc
 except ImportError:  # numpy < 2
     from numpy.core.umath import clip as _clip_ufunc
 
-# q_e = conj(q) (x) q_d = M(q_d) @ q; M = Rmul(q_d) @ diag(1, -1, -1, -1)
-_RIDX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
-_RSGN = np.array([[1, -1, -1, -1], [1, 1, 1, -1], [1, -1, 1, 1], [1, 1, -1, 1]], dtype=float) * np.array([1, -1, -1, -1.0])
-
-
+_RIDX, _RSGN = QUAT_ERROR_INDEX, QUAT_ERROR_SIGN
 _RSGN2 = 2.0 * _RSGN          # 2 M: the factor of the rotation vector 2 vec(q_e), exact in binary
-
-
-def quat_error_matrix(q_d: np.ndarray) -> np.ndarray:
-    """(n, 4) desired quaternions -> (n, 4, 4) M with conj(q) (x) q_d = M @ q."""
-    return q_d[:, _RIDX] * _RSGN
 
 
 def _clamp(x: np.ndarray, lim: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -50,72 +44,39 @@ def _clamp(x: np.ndarray, lim: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     return _clip_ufunc(x, lim[0], lim[1], out=x)
 
 
-def held_yaw(setpoint_yaw, held, quaternion: np.ndarray):
-    """-> (yaw to fly, yaw held): the setpoint's yaw, or without one the heading captured on
-    the first such step and kept until a setpoint names a yaw again."""
-    if setpoint_yaw is not None:
-        return setpoint_yaw, held
-    if held is None:
-        held = yaw_of(quaternion)
-    return held, held
+class CascadedPID(LoopController):
+    """Controller contract: viper_sim/control/base.py; ``divisors``: physics steps per (outer, inner) tick."""
 
-
-def tilt_yaw_quaternion(d: np.ndarray, yaw: np.ndarray, norm: np.ndarray | None = None) -> np.ndarray:
-    """Quaternions (n, 4) whose body z points along d (n, 3, any length, d_z > 0), heading yaw.
-
-    q = q_tilt (x) q_yaw: q_tilt is the shortest rotation taking world z onto d, q_yaw a
-    rotation about body z. Its heading equals ``yaw`` exactly when level; tilted, it
-    differs from the Lee construction by a second-order amount. ``norm``: |d| per row
-    when the caller has it already.
-    """
-    L = np.sqrt((d * d).sum(1)) if norm is None else norm
-    w1 = L + d[:, 2]                       # unnormalised shortest-arc quaternion (L + d_z, -d_y, d_x, 0)
-    k = 1.0 / np.sqrt(2.0 * L * w1)        # |(L + d_z, -d_y, d_x)| = sqrt(2 L (L + d_z))
-    w1 = w1 * k
-    x1 = -d[:, 1] * k
-    y1 = d[:, 0] * k
-    half = 0.5 * yaw
-    c2, s2 = np.cos(half), np.sin(half)
-    q = np.empty((d.shape[0], 4))
-    q[:, 0] = w1 * c2
-    q[:, 1] = x1 * c2 + y1 * s2
-    q[:, 2] = y1 * c2 - x1 * s2
-    q[:, 3] = w1 * s2
-    return q
-
-
-class CascadedPID:
     kind = "pid"
 
-    def __init__(self, airframe: Airframe, gains: dict, n_drones: int, dt: float) -> None:
-        from viper_sim.control.config import loop_divisors
-
-        self.airframe, self.gains, self.n, self.dt = airframe, gains, n_drones, dt
-        self.outer_div, self.inner_div = loop_divisors(gains, dt)
+    def __init__(self, airframe: Airframe, gains: PidGains, n_drones: int, dt: float,
+                 divisors: tuple[int, int]) -> None:
+        super().__init__(n_drones, dt, divisors)
+        self.airframe, self.gains = airframe, gains
         self.dt_outer, self.dt_inner = dt * self.outer_div, dt * self.inner_div
         self.mixer = Mixer(airframe)
-        u = gains["units"]
+        u = gains.units
         a = lambda x: np.asarray(x, dtype=float)  # noqa: E731
-        tilt_to_rad = np.pi / 180 if u["tilt_unit"] == "deg" else 1.0
-        ang = 180 / np.pi if u["angle_unit"] == "deg" else 1.0          # gain-file angle unit per rad
-        torque_unit = a(u["torque_per_unit"])
-        P, V, A, R = gains["position"], gains["velocity"], gains["attitude"], gains["rate"]
+        tilt_to_rad = np.pi / 180 if u.tilt_unit == "deg" else 1.0
+        ang = 180 / np.pi if u.angle_unit == "deg" else 1.0          # gain-file angle unit per rad
+        torque_unit = a(u.torque_per_unit)
+        P, V, A, R = gains.position, gains.velocity, gains.attitude, gains.rate
         di = self.dt_inner
         # everything below runs in SI (rad, N, N m): firmware units are folded into the gains once
-        self.p_kp, self.p_ki, self.p_il, self.v_max = a(P["kp"]), a(P["ki"]), a(P["i_limit"]), a(P["vel_max"])
-        self.v_kp, self.v_ki, self.v_il = a(V["kp"]), a(V["ki"]), a(V["i_limit"])
+        self.p_kp, self.p_ki, self.p_il, self.v_max = a(P.kp), a(P.ki), a(P.i_limit), a(P.vel_max)
+        self.v_kp, self.v_ki, self.v_il = a(V.kp), a(V.ki), a(V.i_limit)
         # xy output -> tilt in rad; z output -> newtons
-        self.v_kp_si = self.v_kp * np.array([tilt_to_rad, tilt_to_rad, u["thrust_per_unit"]])
-        self.v_ki_si = self.v_ki * np.array([tilt_to_rad, tilt_to_rad, u["thrust_per_unit"]])
-        self.tilt_max = np.deg2rad(float(V["tilt_limit_deg"]))
+        self.v_kp_si = self.v_kp * np.array([tilt_to_rad, tilt_to_rad, u.thrust_per_unit])
+        self.v_ki_si = self.v_ki * np.array([tilt_to_rad, tilt_to_rad, u.thrust_per_unit])
+        self.tilt_max = np.deg2rad(float(V.tilt_limit_deg))
         # attitude: deg -> deg/s is unit-free for kp, ki, kd; only the integrator limit scales
-        self.a_kpd = a(A["kp"]) + a(A["kd"]) / di          # kp e + kd (e - e_prev)/dt = kpd e - kdd e_prev
-        self.a_ki, self.a_kdd, self.a_il = a(A["ki"]), a(A["kd"]) / di, a(A["i_limit"]) / ang
+        self.a_kpd = a(A.kp) + a(A.kd) / di          # kp e + kd (e - e_prev)/dt = kpd e - kdd e_prev
+        self.a_ki, self.a_kdd, self.a_il = a(A.ki), a(A.kd) / di, a(A.i_limit) / ang
         # rate: per (deg/s) of error -> output units -> N m
         rk = ang * torque_unit
-        self.r_kpd = (a(R["kp"]) + a(R["kd"]) / di) * rk
-        self.r_ki, self.r_kdd, self.r_il = a(R["ki"]) * rk, a(R["kd"]) / di * rk, a(R["i_limit"]) / ang
-        self.rate_max = a(R["rate_max"]) / ang if "rate_max" in R else None
+        self.r_kpd = (a(R.kp) + a(R.kd) / di) * rk
+        self.r_ki, self.r_kdd, self.r_il = a(R.ki) * rk, a(R.kd) / di * rk, a(R.i_limit) / ang
+        self.rate_max = a(R.rate_max) / ang if R.rate_max is not None else None
         self.weight = airframe.mass * GRAVITY
         # pre-shape every gain to (n, 3): numpy broadcasting a (3,) against (n, 3) is ~3x slower
         n = n_drones
@@ -165,8 +126,8 @@ class CascadedPID:
     def reset(self) -> None:
         n = self.n
         z = lambda: np.zeros((n, 3))  # noqa: E731
+        self.reset_loop()
         self.i_pos, self.i_vel = z(), z()
-        self.thrust = np.zeros(n)
         self.q_d = np.tile([1.0, 0, 0, 0], (n, 1))
         self._M2 = self.q_d[:, _RIDX] * _RSGN2               # 2 (conj(q) (x) q_d) = M2 @ q
         # inner-loop buffers (see _build_inner_matrices); views are made once
@@ -181,8 +142,6 @@ class CascadedPID:
         self._w_sp = np.zeros((n, 3))
         self._dir = np.zeros((n, 3))
         self._dir[:, 2] = GRAVITY
-        self.motors = np.zeros((n, 4))
-        self._k = 0
         self._yaw_hold = None
         self._first_inner = True
 
@@ -251,19 +210,3 @@ class CascadedPID:
         if min(flat) >= 0.0 and max(flat) <= self.mixer.f_max:
             return f                                         # common case: nothing saturates
         return self.mixer.mix(self._zr @ self._Ku[par])
-
-    @property
-    def steps_done(self) -> int:
-        """Physics steps this controller has been stepped through since reset."""
-        return self._k
-
-    def update(self, s: DroneState, sp: Setpoint, n_steps: int = 1) -> np.ndarray:
-        """Call before every physics step (or before a block of ``n_steps`` steps that stays
-        within one inner-loop tick); returns motor thrusts (n, 4), held between ticks."""
-        k = self._k
-        if k % self.outer_div == 0:
-            self.outer(s, sp)
-        if k % self.inner_div == 0:
-            self.motors = self.inner(s)
-        self._k = k + n_steps
-        return self.motors

@@ -65,7 +65,8 @@ class PathReference:
             s, sd, sdd, _ = trapezoid(np.array([self.size]), np.array([tl - k * T]), self.speed, self.accel)
             d = (corners[k + 1] - corners[k]) / self.size
             p = corners[k] + d * s[0]
-            return np.array([p[0], p[1], 0.0]), np.array([d[0], d[1], 0.0]) * sd[0], np.array([d[0], d[1], 0.0]) * sdd[0]
+            return (np.array([p[0], p[1], 0.0]), np.array([d[0], d[1], 0.0]) * sd[0],
+                    np.array([d[0], d[1], 0.0]) * sdd[0])
         a, w, T = self.size / 2, self._w, self.lead_in
         if t < T:                      # phase rate ramps linearly from 0 to w
             th, thd, thdd = 0.5 * w * t * t / T, w * t / T, w / T

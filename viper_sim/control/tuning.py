@@ -6,23 +6,22 @@ up, controller settled for ``settle`` seconds before the test begins).
 
 from __future__ import annotations
 
-import copy
 import itertools
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from viper_sim.control.config import gains_path, load_gains, make_controller, validate_gains
+from viper_sim.control.config import gains_path, gains_to_dict, load_gains, make_controller, validate_gains
 from viper_sim.control.flight import Flight
 from viper_sim.control.trajectories import PathReference
 from viper_sim.control.types import Setpoint
 from viper_sim.errors import ConfigError
-from viper_sim.io_atomic import atomic_path, write_json_atomic, write_text_atomic
+from viper_sim.io_atomic import atomic_path, write_text_atomic
 from viper_sim.sim.multirotor import MultiDroneSim, PhysicsOptions
 from viper_sim.sim.scene import build_scene
+from viper_sim.typed_config import read_yaml_mapping
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -119,7 +118,8 @@ def track_test(airframe: str = "crazyflie2", controller: str = "pid", path: str 
     err = log.position[:, 0] - log.setpoint[:, 0]
     rmse = np.sqrt(np.mean(err**2, axis=0))
     m = {"rmse_x_m": float(rmse[0]), "rmse_y_m": float(rmse[1]), "rmse_z_m": float(rmse[2]),
-         "rmse_m": float(np.sqrt(np.mean(np.sum(err**2, axis=1)))), "max_error_m": float(np.linalg.norm(err, axis=1).max()),
+         "rmse_m": float(np.sqrt(np.mean(np.sum(err**2, axis=1)))),
+         "max_error_m": float(np.linalg.norm(err, axis=1).max()),
          "duration_s": float(duration), "crashed": bool(log.crashed.any())}
     return TrackResult(airframe, controller, path, float(speed), log.t - t0, log.setpoint[:, 0], log.position[:, 0], m)
 
@@ -136,8 +136,8 @@ def parse_grid(spec: str) -> dict[str, list[float]]:
     if p.suffix in (".yaml", ".yml") or p.is_file():
         if not p.is_file():
             raise ConfigError(f"sweep grid file {p} does not exist.")
-        raw = yaml.safe_load(p.read_text())
-        if not isinstance(raw, dict) or not raw:
+        raw = read_yaml_mapping(p, "sweep grid")  # binary, invalid or non-mapping files: one sentence
+        if not raw:
             raise ConfigError(f"{p}: a sweep grid must map gain keys to lists of values.")
         items = raw.items()
         where = str(p)
@@ -197,7 +197,7 @@ def sweep(airframe: str, controller: str, grid: dict[str, list[float]], test: st
     rows = []
     combos = list(itertools.product(*(grid[k] for k in keys)))
     for j, combo in enumerate(combos):
-        g = copy.deepcopy(base)
+        g = gains_to_dict(base)  # a plain mapping to edit; validate_gains builds the candidate's gain set
         for k, v in zip(keys, combo):
             apply_gain(g, k, v)
         g = validate_gains(g, f"sweep candidate {j + 1}")
@@ -250,7 +250,8 @@ def plot_step(r: StepResult, path: str | os.PathLike) -> Path:
         ax.axvline(m["settling_time_s"], color="g", lw=0.8)
     ax.set(xlabel="time since step (s)", ylabel=f"{r.axis} (m)",
            title=f"{r.airframe} / {r.controller}: {r.size:g} m step in {r.axis}  "
-                 f"rise {m['rise_time_s']:.2f} s, overshoot {m['overshoot_pct']:.1f} %, settle {m['settling_time_s']:.2f} s")
+                 f"rise {m['rise_time_s']:.2f} s, overshoot {m['overshoot_pct']:.1f} %, "
+                 f"settle {m['settling_time_s']:.2f} s")
     ax.title.set_fontsize(9)
     ax.legend(loc="lower right", fontsize=8)
     ax.grid(alpha=0.3)
@@ -275,7 +276,8 @@ def plot_track(r: TrackResult, path: str | os.PathLike) -> Path:
     err = r.position - r.reference
     for k, name in enumerate("xyz"):
         a2.plot(r.t, err[:, k] * 100, label=f"{name}: rmse {m[f'rmse_{name}_m'] * 100:.2f} cm")
-    a2.set(xlabel="time (s)", ylabel="error (cm)", title=f"{r.airframe} / {r.controller}: rmse {m['rmse_m'] * 100:.2f} cm")
+    a2.set(xlabel="time (s)", ylabel="error (cm)",
+           title=f"{r.airframe} / {r.controller}: rmse {m['rmse_m'] * 100:.2f} cm")
     a2.legend(fontsize=8)
     a2.grid(alpha=0.3)
     fig.tight_layout()
@@ -288,6 +290,7 @@ def write_table(rows: list[dict], path: str | os.PathLike) -> Path:
     """Ranked sweep rows as CSV."""
     keys = list(rows[0]) if rows else []
     keys = ["rank"] + [k for k in keys if k != "rank"]
-    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys) for r in rows]
+    lines = [",".join(keys)] + [",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys)
+                                for r in rows]
     write_text_atomic(path, "\n".join(lines) + "\n")
     return Path(path)

@@ -18,4 +18,5 @@ class Setpoint:
     @classmethod
     def hold(cls, position, yaw=None) -> "Setpoint":
         p = np.atleast_2d(np.asarray(position, dtype=float))
-        return cls(p, np.zeros_like(p), np.zeros_like(p), None if yaw is None else np.broadcast_to(yaw, (len(p),)).astype(float))
+        return cls(p, np.zeros_like(p), np.zeros_like(p),
+                   None if yaw is None else np.broadcast_to(yaw, (len(p),)).astype(float))

@@ -69,7 +69,8 @@ class WaypointFollower:
         for i, w in enumerate(waypoints):
             w = np.asarray(w, dtype=float)
             if w.ndim != 2 or w.shape[0] < 1 or w.shape[1] != width:
-                raise ConfigError(f"waypoints of drone {i} must be an (m, {width}) array with m >= 1, got shape {w.shape}.")
+                raise ConfigError(f"waypoints of drone {i} must be an (m, {width}) array with m >= 1, "
+                                  f"got shape {w.shape}.")
             lists.append(w)
         self.n = len(lists)
         m = max(len(w) for w in lists)
@@ -122,4 +123,5 @@ class WaypointFollower:
     @property
     def done(self) -> np.ndarray:
         """(n,) True once a drone has reached its last waypoint."""
-        return getattr(self, "arrived", np.zeros(self.n, dtype=bool)) & (getattr(self, "idx", np.zeros(self.n)) == self.count - 1)
+        return (getattr(self, "arrived", np.zeros(self.n, dtype=bool))
+                & (getattr(self, "idx", np.zeros(self.n)) == self.count - 1))

@@ -79,7 +79,8 @@ class FlowNoise:
 
     def validate(self) -> None:
         if self.scale_sigma < 0 or self.noise_counts < 0:
-            raise ConfigError(f"flow noise scale_sigma={self.scale_sigma} and noise_counts={self.noise_counts} must be >= 0.")
+            raise ConfigError(f"flow noise scale_sigma={self.scale_sigma} and noise_counts={self.noise_counts} "
+                              "must be >= 0.")
         if not 0.0 <= self.outlier_prob <= 1.0:
             raise ConfigError(f"flow noise outlier_prob={self.outlier_prob} must lie in [0, 1].")
         if self.good_quality < self.min_quality:
@@ -218,7 +219,8 @@ class RenderedFlowSensor:
                  rng: np.random.Generator | int | None = 0, fb_threshold_px: float = 0.5,
                  blur_sigma: float = 1.0):
         if size < 16 or grid < 2:
-            raise ConfigError(f"rendered flow needs frames of >= 16 px and a grid of >= 2 points a side, got size={size}, grid={grid}.")
+            raise ConfigError("rendered flow needs frames of >= 16 px and a grid of >= 2 points a side, "
+                              f"got size={size}, grid={grid}.")
         self.model = FlowDriftModel(spec, noise, rng)
         self.spec = self.model.spec
         self.cam_to_body = np.asarray(cam_to_body, float)

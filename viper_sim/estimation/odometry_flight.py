@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +24,7 @@ import numpy as np
 from viper_sim.errors import ConfigError
 from viper_sim.estimation.estimator_source import EstimatorSource
 from viper_sim.estimation.odometry import OdometryLog, SensorSuite, drift_report
-from viper_sim.io_atomic import atomic_path, write_json_atomic, write_text_atomic
+from viper_sim.io_atomic import atomic_path, write_json_atomic
 
 PATH_SHAPES = ("square", "line")
 
@@ -49,11 +50,17 @@ def path_waypoints(path: str, length: float) -> np.ndarray:
         raise ConfigError(f"path {path!r} is neither 'square', 'line' nor a waypoint file.")
     try:
         if p.suffix.lower() == ".json":
-            pts = np.asarray(json.loads(p.read_text()), float)
+            data = json.loads(p.read_text())
+            if not isinstance(data, list):
+                raise ConfigError(f"{p}: expected a JSON list of [x, y] waypoints, got a {type(data).__name__}.")
+            pts = np.asarray(data, float)
         else:
-            pts = np.loadtxt(p, delimiter=",", ndmin=2, comments="#")
-    except (ValueError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{p}: cannot read waypoints ({exc}); expected rows of x,y in metres.") from exc
+            with warnings.catch_warnings():  # an empty file is reported below, not as a numpy warning
+                warnings.simplefilter("ignore", UserWarning)
+                pts = np.loadtxt(p, delimiter=",", ndmin=2, comments="#")
+    except (ValueError, TypeError, OSError) as exc:  # not numbers, a JSON object, unreadable
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ConfigError(f"{p}: cannot read waypoints ({reason}); expected rows of x,y in metres.") from None
     if pts.ndim != 2 or pts.shape[1] < 2 or len(pts) < 1 or not np.isfinite(pts).all():
         raise ConfigError(f"{p}: expected at least one row of finite x,y waypoints, got shape {pts.shape}.")
     pts = pts[:, :2]
@@ -143,7 +150,10 @@ def fly_odometry(waypoints_xy: np.ndarray, *, height: float = 1.0, speed: float 
 
 
 def write_outputs(result: OdometryFlightResult, out: str | Path, title: str = "") -> dict[str, Path]:
-    """JSON summary, CSV track and a PNG of true vs estimated paths, each written atomically."""
+    """CSV track, a PNG of true vs estimated paths and the JSON summary, each written atomically.
+
+    The summary is written last: a folder holding ``odometry_summary.json`` holds the whole set
+    (an interrupted run leaves no summary, and a rerun replaces the partial set)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -153,7 +163,7 @@ def write_outputs(result: OdometryFlightResult, out: str | Path, title: str = ""
     a = result.log.arrays()
     paths = {"summary": out / "odometry_summary.json", "track": out / "odometry_track.csv",
              "plot": out / "odometry_paths.png"}
-    write_json_atomic(paths["summary"], result.summary)
+    paths["summary"].unlink(missing_ok=True)  # an older run's summary must not vouch for this run's files
     cols = np.c_[a["t"], a["true_position"], a["est_position"], np.sqrt(a["pos_var"])]
     header = "t,true_x,true_y,true_z,est_x,est_y,est_z,sigma_x,sigma_y,sigma_z"
     with atomic_path(paths["track"]) as tmp:
@@ -183,4 +193,5 @@ def write_outputs(result: OdometryFlightResult, out: str | Path, title: str = ""
     with atomic_path(paths["plot"]) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
+    write_json_atomic(paths["summary"], result.summary)  # last: marks the set complete
     return paths

@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from viper_sim.errors import ConfigError
+from viper_sim.cli_args import check_ray_address, check_work, float_in, int_in, output_dir, seed, share
+from viper_sim.errors import ConfigError, MapError
+
+MAX_RUNS = 1_000_000  # maps x team sizes x runs per map of one evaluation
 
 
 def register(subparsers) -> None:
@@ -16,47 +19,87 @@ def register(subparsers) -> None:
         "summary.json and the Fig. 4 plot into --out, print the Table-1 style table. Rerunning the same "
         "command resumes an interrupted evaluation.",
     )
-    p.add_argument("--planner", default="durham", help="durham | greedy | random | policy:PATH (default durham)")
-    p.add_argument("--agents", type=int, nargs="+", default=[3, 4, 5], help="team sizes (default 3 4 5)")
+    p.add_argument(
+        "--planner",
+        default="durham",
+        help="durham | greedy | random | search[:OPTIONS] | policy:PATH | policy:recommended | "
+        "teacher:search / teacher:lookahead (privileged DAgger teachers, measured as planners) (default durham)",
+    )
+    p.add_argument("--agents", type=int_in(1, 64), nargs="+", default=[3, 4, 5], help="team sizes (default 3 4 5)")
     p.add_argument("--maps", required=True, help="folder of .png/.npy maps, one map file, or generated:N")
     p.add_argument("--map-range", default=None, help="keep only numbered map files FIRST-LAST (e.g. 3901-4000)")
-    p.add_argument("--limit-maps", type=int, default=None, help="use only the first M maps")
-    p.add_argument("--runs-per-map", type=int, default=1, help="runs per map and team size, each with its own start (default 1)")
+    p.add_argument("--limit-maps", type=int_in(1), default=None, help="use only the first M maps")
+    p.add_argument(
+        "--runs-per-map",
+        type=int_in(1, 10_000),
+        default=1,
+        help="runs per map and team size, each with its own start (default 1)",
+    )
     p.add_argument("--speed", default="unbounded", help="evader speed: unbounded | bounded:V (m per step)")
     p.add_argument("--map-mode", choices=["unknown", "known"], default="unknown")
-    p.add_argument("--max-length", type=float, default=None, help="failure limit in m (default 1000, 3000 for maps over 100 m)")
-    p.add_argument("--max-steps", type=int, default=128, help="failure limit in decision steps (default 128)")
-    p.add_argument("--fail-at-explored", type=float, default=None,
-                   help="one random agent stops moving and sensing once this share of the free space is explored (Fig. 7)")
-    p.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
-    p.add_argument("--ray-address", default=None, help="run the episodes as Ray tasks on this cluster ('auto', ADDRESS, or 'local')")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="output folder (resumed when it holds an evaluation with the same settings)")
+    p.add_argument(
+        "--max-length",
+        type=float_in(0, 1e6, lo_open=True),
+        default=None,
+        help="failure limit in m (default 1000, 3000 for maps over 100 m)",
+    )
+    p.add_argument(
+        "--max-steps", type=int_in(1, 100_000), default=128, help="failure limit in decision steps (default 128)"
+    )
+    p.add_argument(
+        "--fail-at-explored",
+        type=share,
+        default=None,
+        help="one random agent stops moving and sensing once this share of the free space is explored (Fig. 7)",
+    )
+    p.add_argument("--workers", type=int_in(1, 256), default=1, help="parallel worker processes (default 1)")
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="run the episodes as Ray tasks on this cluster ('auto', ADDRESS, or 'local')",
+    )
+    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument(
+        "--out",
+        type=output_dir,
+        required=True,
+        help="output folder (resumed when it holds an evaluation with the same settings)",
+    )
     p.add_argument("--no-plot", action="store_true", help="skip the Fig. 4 plot")
     p.add_argument("--quiet", action="store_true", help="no per-run progress lines")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from viper_sim.evaluation.harness import Evaluation, EvalSettings, format_table, parse_speed
+    from viper_sim.evaluation.harness import EvalSettings, Evaluation, format_table, make_eval_planner, parse_speed
     from viper_sim.evaluation.map_sources import load_map_source, resolve_maps
-    from viper_sim.planners import make_planner
+    from viper_sim.maps.validate import evaluation_problem
+    from viper_sim.pursuit import WorldConfig
 
+    # Everything is validated here, before the output folder is created: a refused run leaves nothing.
     speed = parse_speed(args.speed)
-    if not args.agents or any(n < 1 for n in args.agents):
-        raise ConfigError(f"--agents {args.agents}: expected one or more positive team sizes.")
-    if args.runs_per_map < 1:
-        raise ConfigError(f"--runs-per-map {args.runs_per_map}: expected a positive number.")
-    if args.workers < 1:
-        raise ConfigError(f"--workers {args.workers}: expected a positive number of processes.")
-    if args.max_length is not None and not args.max_length > 0:
-        raise ConfigError(f"--max-length {args.max_length}: expected a positive length in metres.")
-    if args.fail_at_explored is not None and not 0.0 <= args.fail_at_explored <= 1.0:
-        raise ConfigError(f"--fail-at-explored {args.fail_at_explored}: expected a share between 0 and 1.")
     maps = resolve_maps(args.maps, limit=args.limit_maps, map_range=args.map_range)
-    make_planner(args.planner)  # a bad planner spec or checkpoint fails here, before any worker starts
+    team_sizes = list(dict.fromkeys(args.agents))
+    check_work(
+        "the evaluation",
+        len(maps) * len(team_sizes) * args.runs_per_map,
+        MAX_RUNS,
+        "runs",
+        "use fewer maps, team sizes or --runs-per-map",
+    )
+    make_eval_planner(args.planner)  # a bad planner spec or checkpoint fails here, before any worker starts
+    node_spacing = WorldConfig().node_spacing
     for m in maps:
-        load_map_source(m.source)  # every map loads and validates before the first run
+        occ = load_map_source(m.source)  # every map loads and validates before the first run
+        problem = evaluation_problem(occ, n_agents=max(team_sizes), node_spacing=node_spacing)
+        if problem is not None:
+            raise MapError(f"{problem.rstrip('.')} (--agents {' '.join(map(str, team_sizes))}).")
+    if args.fail_at_explored is not None and min(team_sizes) < 2:
+        raise ConfigError(
+            "--fail-at-explored needs teams of at least 2 agents (one fails, the others go on); "
+            f"got --agents {' '.join(map(str, team_sizes))}."
+        )
+    check_ray_address(args.ray_address)
     settings = EvalSettings(
         planner=args.planner,
         speed=speed,
@@ -66,9 +109,17 @@ def run(args: argparse.Namespace) -> int:
         fail_at_explored=args.fail_at_explored,
         seed=args.seed,
     )
-    ev = Evaluation(maps=maps, agents=list(dict.fromkeys(args.agents)), runs_per_map=args.runs_per_map, settings=settings,
-                    out=Path(args.out), workers=args.workers, ray_address=args.ray_address, maps_spec=args.maps,
-                    progress=not args.quiet)
+    ev = Evaluation(
+        maps=maps,
+        agents=team_sizes,
+        runs_per_map=args.runs_per_map,
+        settings=settings,
+        out=Path(args.out),
+        workers=args.workers,
+        ray_address=args.ray_address,
+        maps_spec=args.maps,
+        progress=not args.quiet,
+    )
     summary = ev.run()
     print(format_table(summary))
     if not args.no_plot and summary["runs_done"]:

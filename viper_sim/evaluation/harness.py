@@ -21,10 +21,8 @@ choice of a failing agent, so any run replays alone, in any order, on any worker
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
-import os
 import sys
 import time
 import zlib
@@ -32,23 +30,26 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable
 
 import numpy as np
 
 from viper_sim.errors import ConfigError
 from viper_sim.evaluation.map_sources import MapRef, default_max_length, load_map_source
-from viper_sim.io_atomic import write_json_atomic, write_text_atomic
-
-CSV_NAME = "runs.csv"
-TRACE_NAME = "trace.jsonl"
-SUMMARY_NAME = "summary.json"
-CONFIG_NAME = "eval_config.json"
-
-CSV_FIELDS = [
-    "map", "n", "run", "seed", "success", "trajectory_length", "steps", "cleared_rate", "explored_rate",
-    "end", "max_length", "failed_agent", "planner", "speed", "map_mode", "wall_s",
-]
+from viper_sim.evaluation.records import (  # noqa: F401 (read_summary: re-exported for callers of the harness)
+    CONFIG_NAME,
+    CSV_FIELDS,
+    CSV_NAME,
+    SUMMARY_NAME,
+    TRACE_NAME,
+    read_runs,
+    read_summary,
+    read_traces,
+    row_key,
+    rows_to_csv,
+    unreadable,
+)
+from viper_sim.io_atomic import make_dirs, write_json_atomic, write_text_atomic
 
 
 def parse_speed(spec: str) -> float | None:
@@ -63,7 +64,8 @@ def parse_speed(spec: str) -> float | None:
             v = float("nan")
         if math.isfinite(v) and v > 0:
             return v
-    raise ConfigError(f"--speed {spec!r}: expected 'unbounded' or 'bounded:V' with V a positive number of metres per step.")
+    raise ConfigError(f"--speed {spec!r}: expected 'unbounded' or 'bounded:V' with V a positive number "
+                      "of metres per step.")
 
 
 def speed_label(speed: float | None) -> str:
@@ -105,11 +107,20 @@ def episode_seed(seed: int, map_key: str, n_agents: int, run: int) -> int:
 _PLANNER_CACHE: dict[str, object] = {}
 
 
-def _planner(spec: str):
+def make_eval_planner(spec: str):
+    """A planner by name, or 'teacher:NAME': a privileged DAgger teacher measured as a planner (learning)."""
+    if str(spec).startswith("teacher:"):
+        from viper_sim.learning.search_teacher import make_teacher_planner
+
+        return make_teacher_planner(str(spec))
     from viper_sim.planners import make_planner
 
+    return make_planner(spec)
+
+
+def _planner(spec: str):
     if spec not in _PLANNER_CACHE:  # a policy checkpoint is loaded once per process
-        _PLANNER_CACHE[spec] = make_planner(spec)
+        _PLANNER_CACHE[spec] = make_eval_planner(spec)
     return _PLANNER_CACHE[spec]
 
 
@@ -139,7 +150,7 @@ def run_episode(task: EpisodeTask, on_step: Callable | None = None) -> dict:
 
     on_step(world, observations, actions) is called before every step (for pictures).
     """
-    from viper_sim.planners import BeliefView
+    from viper_sim.missions.runner import EpisodeRunner, planner_decider
 
     t0 = time.perf_counter()
     s = task.settings
@@ -148,34 +159,15 @@ def run_episode(task: EpisodeTask, on_step: Callable | None = None) -> dict:
     world, failed_agent, max_length = build_world(occ, task.n_agents, s, ep_seed)
     planner = _planner(s.planner)
     planner.reset(ep_seed)
-    obs = world.reset(seed=ep_seed)
-    view = BeliefView(world)
-    lengths = [0.0]
-    cleared = [float(world.metrics["cleared_rate"])]
-    done = bool(world.done)
-    while not done:
-        actions = planner.plan(obs, view)
-        if on_step is not None:
-            on_step(world, obs, actions)
-        res = world.step(actions)
-        obs = res.observations
-        done = bool(res.done)
-        lengths.append(float(world.metrics["trajectory_length"]))
-        cleared.append(float(world.metrics["cleared_rate"]))
-    if on_step is not None:
-        on_step(world, obs, None)
+    # the one episode loop (agents teleport between viewpoints)
+    runner = EpisodeRunner(world, planner_decider(planner, world), on_decision=on_step)
+    runner.reset(seed=ep_seed)
+    end = runner.run()
+    lengths, cleared = runner.trace_length, runner.trace_cleared
     m = world.metrics
     success = bool(world.success)
     length = float(m["trajectory_length"])
     steps = int(m["steps"])
-    if success:
-        end = "success"
-    elif length > max_length:
-        end = "length"
-    elif steps >= s.max_steps:
-        end = "steps"
-    else:
-        end = "other"
     row = {
         "map": task.map_key,
         "n": task.n_agents,
@@ -199,93 +191,27 @@ def run_episode(task: EpisodeTask, on_step: Callable | None = None) -> dict:
     return {"row": row, "trace": trace if s.trace else None}
 
 
-# ---------------------------------------------------------------- files
-
-
-def _row_key(row: dict) -> tuple[str, int, int]:
-    return (str(row["map"]), int(row["n"]), int(row["run"]))
-
-
-def _parse_row(raw: dict) -> dict | None:
-    """A CSV row with typed values, or None when it is incomplete (a run cut off mid-write)."""
-    if raw is None or any(raw.get(f) in (None, "") for f in CSV_FIELDS if f not in ("failed_agent",)):
-        return None
-    try:
-        row = dict(raw)
-        row["n"] = int(raw["n"])
-        row["run"] = int(raw["run"])
-        row["seed"] = int(raw["seed"])
-        row["success"] = int(raw["success"])
-        row["trajectory_length"] = float(raw["trajectory_length"])
-        row["steps"] = int(raw["steps"])
-        row["cleared_rate"] = float(raw["cleared_rate"])
-        row["explored_rate"] = float(raw["explored_rate"])
-        row["max_length"] = float(raw["max_length"])
-        row["failed_agent"] = int(raw["failed_agent"])
-        row["wall_s"] = float(raw["wall_s"])
-    except (TypeError, ValueError, KeyError):
-        return None
-    return {f: row[f] for f in CSV_FIELDS}
-
-
-def read_runs(csv_path: str | os.PathLike) -> list[dict]:
-    """The complete rows of a runs CSV (first occurrence of each key), [] when there is none."""
-    path = Path(csv_path)
-    if not path.exists():
-        return []
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        if reader.fieldnames is None:
-            return []
-        if list(reader.fieldnames) != CSV_FIELDS:
-            raise ConfigError(f"{path}: unexpected CSV columns {reader.fieldnames}; it was not written by this version of viper-sim eval.")
-        rows, seen = [], set()
-        for raw in reader:
-            row = _parse_row(raw)
-            if row is None or _row_key(row) in seen:
-                continue
-            seen.add(_row_key(row))
-            rows.append(row)
-    return rows
-
-
-def _rows_to_csv(rows: Iterable[dict]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(r)
-    return buf.getvalue()
-
-
-def read_traces(trace_path: str | os.PathLike) -> list[dict]:
-    path = Path(trace_path)
-    out = []
-    if not path.exists():
-        return out
-    with open(path) as f:
-        for line in f:
-            try:
-                t = json.loads(line)
-                _ = (str(t["map"]), int(t["n"]), int(t["run"]), t["length"], t["cleared_rate"])
-            except (ValueError, KeyError, TypeError):
-                continue  # a line cut off mid-write
-            out.append(t)
-    return out
+def length_as_counted(row: dict) -> float:
+    """A run's length the paper's way: a failed run counts as its length budget, whatever length it stopped at."""
+    return float(row["trajectory_length"]) if int(row["success"]) else float(row["max_length"])
 
 
 def summarize(rows: list[dict]) -> dict:
-    """Per team size: runs, successes, success rate, mean trajectory length (all runs / successes only)."""
+    """Per team size: runs, successes, success rate and three mean trajectory lengths.
+
+    ``mean_length`` is the paper's (failed runs count as the budget ``max_length``), ``mean_length_reached``
+    the mean of the lengths the runs actually reached, ``mean_length_success`` the mean over successful runs.
+    """
     by_n: dict[str, dict] = {}
     for n in sorted({int(r["n"]) for r in rows}):
         rs = [r for r in rows if int(r["n"]) == n]
         ok = [r for r in rs if int(r["success"])]
-        lengths = [float(r["trajectory_length"]) for r in rs]
         by_n[str(n)] = {
             "runs": len(rs),
             "successes": len(ok),
             "success_rate": len(ok) / len(rs),
-            "mean_length": float(np.mean(lengths)),
+            "mean_length": float(np.mean([length_as_counted(r) for r in rs])),
+            "mean_length_reached": float(np.mean([float(r["trajectory_length"]) for r in rs])),
             "mean_length_success": float(np.mean([float(r["trajectory_length"]) for r in ok])) if ok else None,
             "mean_steps": float(np.mean([int(r["steps"]) for r in rs])),
             "mean_cleared_rate": float(np.mean([float(r["cleared_rate"]) for r in rs])),
@@ -295,17 +221,22 @@ def summarize(rows: list[dict]) -> dict:
 
 
 def format_table(summary: dict) -> str:
-    """Table-1 style text: success rate and mean trajectory length (in parentheses) per n."""
+    """Table-1 style text: success rate, mean length the paper's way (failures at the budget) in parentheses,
+    then the mean length as reached and over successes only."""
     head = (f"planner {summary['planner']} | {summary['map_mode']} maps | {summary['speed']} evader | "
             f"{summary['n_maps']} maps x {summary['runs_per_map']} run(s)"
-            + (f" | agent fails at {summary['fail_at_explored']:g} explored" if summary.get("fail_at_explored") is not None else ""))
-    lines = [head, f"{'n':>3}  {'success (mean length m)':>26}  {'mean length, successes':>22}  {'runs':>9}"]
+            + (f" | agent fails at {summary['fail_at_explored']:g} explored"
+               if summary.get("fail_at_explored") is not None else ""))
+    lines = [head, f"{'n':>3}  {'success (mean length m, failures at budget)':>43}  {'mean length reached':>19}  "
+                   f"{'mean length, successes':>22}  {'runs':>9}"]
     for n, s in summary["by_n"].items():
         mls = f"{s['mean_length_success']:.1f}" if s["mean_length_success"] is not None else "-"
-        lines.append(f"{n:>3}  {100 * s['success_rate']:>10.1f} % ({s['mean_length']:>7.1f})    {mls:>22}  "
+        lines.append(f"{n:>3}  {100 * s['success_rate']:>27.1f} % ({s['mean_length']:>7.1f})    "
+                     f"{s['mean_length_reached']:>19.1f}  {mls:>22}  "
                      f"{s['runs']:>4}/{summary['runs_expected_per_n'].get(n, s['runs']):<4}")
     if not summary["complete"]:
-        lines.append(f"(incomplete: {summary['runs_done']} of {summary['runs_total']} runs; rerun the same command to resume)")
+        lines.append(f"(incomplete: {summary['runs_done']} of {summary['runs_total']} runs; "
+                     "rerun the same command to resume)")
     return "\n".join(lines)
 
 
@@ -383,8 +314,12 @@ class Evaluation:
         if path.exists():
             try:
                 theirs = json.loads(path.read_text())
-            except ValueError:
-                raise ConfigError(f"{path}: unreadable evaluation config; remove it or use another --out.") from None
+            except (OSError, ValueError) as exc:
+                raise unreadable(path, "evaluation config", exc) from None
+            if not isinstance(theirs, dict):
+                raise ConfigError(f"{path}: expected a JSON object of evaluation settings, "
+                                  f"got a {type(theirs).__name__}; "
+                                  f"remove it or use another --out.")
             diff = [k for k in mine if theirs.get(k) != mine[k]]
             if diff:
                 k = diff[0]
@@ -395,7 +330,7 @@ class Evaluation:
 
     def summary(self, rows: list[dict], wall_s: float | None = None) -> dict:
         wanted = {t.key for t in self.tasks()}
-        mine = [r for r in rows if _row_key(r) in wanted]
+        mine = [r for r in rows if row_key(r) in wanted]
         s = self.settings
         return {
             "planner": s.planner,
@@ -413,7 +348,8 @@ class Evaluation:
             "runs_done": len(mine),
             "runs_expected_per_n": {str(n): len(self.maps) * self.runs_per_map for n in self.agents},
             "complete": len(mine) == len(wanted),
-            "mean_length_is": "mean over all runs (failed runs count with the length they reached)",
+            "mean_length_is": "mean over all runs, a failed run counted as the length budget max_length (the paper's "
+                              "convention); mean_length_reached: as reached; mean_length_success: successful runs only",
             "by_n": summarize(mine),
             "csv": CSV_NAME,
             "trace": TRACE_NAME if s.trace else None,
@@ -421,15 +357,17 @@ class Evaluation:
         }
 
     def run(self) -> dict:
-        self.out.mkdir(parents=True, exist_ok=True)
-        self._check_config()
         csv_path, trace_path, summary_path = self.out / CSV_NAME, self.out / TRACE_NAME, self.out / SUMMARY_NAME
+        # Read (and so check) what an earlier session left before anything is created or rewritten.
         rows = read_runs(csv_path)
+        old_traces = read_traces(trace_path)
+        make_dirs(self.out)
+        self._check_config()
         # rewrite both files with only complete, unique records (drops a line cut off by a crash)
-        finished = {_row_key(r) for r in rows}
-        write_text_atomic(csv_path, _rows_to_csv(rows))
+        finished = {row_key(r) for r in rows}
+        write_text_atomic(csv_path, rows_to_csv(rows))
         traces, seen = [], set()
-        for t in read_traces(trace_path):
+        for t in old_traces:
             k = (str(t["map"]), int(t["n"]), int(t["run"]))
             if k in finished and k not in seen:
                 seen.add(k)
@@ -445,7 +383,7 @@ class Evaluation:
         if finished and summary_path.exists():
             try:
                 earlier_s = float(json.loads(summary_path.read_text()).get("wall_s") or 0.0)
-            except (ValueError, TypeError, AttributeError):
+            except (OSError, ValueError, TypeError, AttributeError):  # only a figure of the report: start at 0
                 earlier_s = 0.0
         t0 = time.perf_counter()
 
@@ -463,23 +401,25 @@ class Evaluation:
         def on_result(result: dict) -> None:
             nonlocal done_here, last_summary
             row = result["row"]
-            if _row_key(row) in finished:
+            if row_key(row) in finished:
                 return  # never a key twice (a duplicate delivery from a pool)
             if result.get("trace") is not None:
                 trace_f.write(json.dumps(result["trace"]) + "\n")
                 trace_f.flush()
             writer.writerow(row)
             csv_f.flush()
-            finished.add(_row_key(row))
+            finished.add(row_key(row))
             rows.append(row)
             done_here += 1
             if self.progress:
                 el = time.perf_counter() - t0
                 left = len(todo) - done_here
                 eta = el / done_here * left
-                self.log(f"[eval] {total - len(todo) + done_here}/{total} runs | {60 * done_here / max(el, 1e-9):.1f} runs/min | "
+                self.log(f"[eval] {total - len(todo) + done_here}/{total} runs | "
+                         f"{60 * done_here / max(el, 1e-9):.1f} runs/min | "
                          f"ETA {_fmt_s(eta)} | {row['map']} n={row['n']} run={row['run']}: "
-                         f"{'success' if row['success'] else 'fail (' + row['end'] + ')'} {row['trajectory_length']:.1f} m")
+                         f"{'success' if row['success'] else 'fail (' + row['end'] + ')'} "
+                         f"{row['trajectory_length']:.1f} m")
             if time.perf_counter() - last_summary > 10.0:
                 write_json_atomic(summary_path, self.summary(rows, wall_s=elapsed()))
                 last_summary = time.perf_counter()

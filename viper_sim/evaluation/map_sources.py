@@ -53,7 +53,8 @@ def resolve_maps(spec: str, *, limit: int | None = None, map_range: str | None =
     else:
         path = Path(spec)
         if path.is_dir():
-            files = sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in MAP_SUFFIXES), key=_sort_key)
+            files = sorted((p for p in path.iterdir() if p.is_file() and p.suffix.lower() in MAP_SUFFIXES),
+                           key=_sort_key)
             if map_range is not None:
                 lo, hi = _parse_range(map_range)
                 files = [p for p in files if p.stem.isdigit() and lo <= int(p.stem) <= hi]

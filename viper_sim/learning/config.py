@@ -1,74 +1,165 @@
 """The training configuration: one YAML file holds every setting (see configs/train/).
 
-``run_dir`` is relative to the current directory; ``maps.viper_dir`` is taken from the
-current directory when it exists there, else from the config file's folder.
+:class:`TrainConfig` is a frozen dataclass tree built by :func:`viper_sim.typed_config.from_dict`,
+so an unknown key, a wrong type or an out-of-range number is refused in one sentence naming
+the file and the dotted field (``train.yaml: imitation.episodes must be an integer, got 'ten'.``).
+A group left out of the file, or a key left out of a group, takes the defaults below.
+
+``run_dir`` is relative to the current directory; ``maps.viper_dir`` and
+``imitation.warm_start_from`` are taken from the current directory when they exist there,
+else from the config file's folder. Checkpoints store the config as a plain mapping
+(:func:`viper_sim.typed_config.to_dict`), so they load with ``weights_only=True``.
 """
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
-
-import yaml
+from typing import Literal
 
 from viper_sim.errors import ConfigError
+from viper_sim.planners.policy_net import PolicyNetConfig
+from viper_sim.pursuit.config import WorldConfig
+from viper_sim.typed_config import bounds, from_dict, read_yaml_mapping
 
-DEFAULTS: dict = {
-    "name": "policy",
-    "seed": 0,
-    "run_dir": "runs/policy",
-    "torch_threads": 1,
-    "train_attention": "auto",  # attention form of training updates: auto | dense | gather (same outputs)
-    "network": {"embed_dim": 64, "n_layers": 4, "n_heads": 4, "ff_dim": 256},
-    "critic_network": {"embed_dim": 64, "n_layers": 3, "n_heads": 4, "ff_dim": 256},
-    "world": {"evader_speed": None, "max_steps": 128, "max_length": 1000.0},
-    "maps": {"viper_dir": None},
-    # Curriculum stages, in order: a stage applies while episode < until_episode.
-    # maps: generated (tiles: map sizes to draw from, in 5 m tiles, even) or viper (ids: [first, last], <= 3900).
-    "curriculum": [{"until_episode": 1_000_000_000, "maps": "generated", "tiles": [20], "n_agents": [4, 4]}],
-    "imitation": {"expert": "durham", "episodes": 100, "beta_start": 1.0, "beta_end": 0.2, "dataset_size": 20000, "batch_size": 32, "updates_per_round": 40, "lr": 1e-3,
-                  # Warm start: behaviour-clone on the labelled dataset of another run's checkpoint first.
-                  "warm_start_from": None, "warm_start_updates": 0},
-    "sac": {
-        "episodes": 0,
-        "gamma": 1.0,
-        "tau": 0.005,
-        "lr_actor": 2e-5,
-        "lr_critic": 2e-5,
-        "lr_alpha": 2e-5,
-        "init_alpha": 0.1,
-        "target_entropy_scale": 0.01,
-        "bc_weight": 0.0,
-        "grad_clip": 10.0,
-        "batch_size": 64,
-        "replay_size": 10000,
-        "learning_starts": 5000,
-        "updates_per_round": 8,
-    },
-    "rollout": {"num_workers": 1, "episodes_per_round": 2, "ray_address": None},
-    "validation": {"every_rounds": 10, "maps": [], "n_agents": [4]},
-    "checkpoint": {"every_seconds": 300, "every_rounds": 0},
-    "logging": {"tensorboard": True},
-}
+VIPER_TRAIN_IDS = (1, 3900)  # ViPER maps 3901..4000 are the held-out test set: never trained or validated on
+MAX_EPISODES = 1_000_000_000
 
 
-def _merge(base: dict, override: dict, where: str) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in override.items():
-        if k not in base:
-            raise ConfigError(f"{where}: unknown setting {k!r}; expected one of {sorted(base)}.")
-        if isinstance(base[k], dict) and k not in ("network", "critic_network", "world"):
-            if not isinstance(v, dict):
-                raise ConfigError(f"{where}.{k}: expected a mapping, got {v!r}.")
-            out[k] = _merge(base[k], v, f"{where}.{k}")
-        elif k in ("network", "critic_network", "world"):
-            if not isinstance(v, dict):
-                raise ConfigError(f"{where}.{k}: expected a mapping, got {v!r}.")
-            out[k] = dict(base[k], **v)
-        else:
-            out[k] = v
-    return out
+@dataclass(frozen=True)
+class MapsConfig:
+    viper_dir: str | None = None  # folder of the ViPER training PNGs (needed by viper curriculum stages)
+
+
+@dataclass(frozen=True)
+class CurriculumStage:
+    """A stage applies while ``episode < until_episode`` (stages in order; the last one goes on)."""
+
+    until_episode: int = field(default=MAX_EPISODES, metadata=bounds(0, MAX_EPISODES))
+    maps: Literal["generated", "viper"] = "generated"
+    tiles: tuple[int, ...] = field(default=(20,), metadata=bounds(8, 200))  # generated map sizes, in 5 m tiles, even
+    ids: tuple[int, int] = field(default=VIPER_TRAIN_IDS, metadata=bounds(*VIPER_TRAIN_IDS))  # viper: [first, last]
+    n_agents: tuple[int, int] = field(default=(4, 4), metadata=bounds(1, 64))  # team size drawn from [min, max]
+
+    def __post_init__(self) -> None:
+        if not self.tiles or any(t % 2 for t in self.tiles):
+            raise ConfigError(f"tiles must be a non-empty list of even map sizes >= 8 tiles (5 m each), "
+                              f"got {list(self.tiles)}.")
+        if self.ids[0] > self.ids[1]:
+            raise ConfigError(f"ids {list(self.ids)} must be [first, last] with first <= last.")
+        if self.n_agents[0] > self.n_agents[1]:
+            raise ConfigError(f"n_agents {list(self.n_agents)} must be [min, max] with min <= max.")
+
+
+@dataclass(frozen=True)
+class ImitationConfig:
+    expert: str = "durham"  # planner spec, "lookahead[:PULL]" (expert.py), "search[:OPTIONS]" (search_teacher.py)
+    episodes: int = field(default=100, metadata=bounds(0, MAX_EPISODES))
+    beta_start: float = field(default=1.0, metadata=bounds(0, 1))  # DAgger: share of steps the expert drives
+    beta_end: float = field(default=0.2, metadata=bounds(0, 1))
+    dataset_size: int = field(default=20000, metadata=bounds(1, 10_000_000))
+    batch_size: int = field(default=32, metadata=bounds(1, 65536))
+    updates_per_round: int = field(default=40, metadata=bounds(0, 1_000_000))
+    lr: float = field(default=1e-3, metadata=bounds(0, 1, lo_open=True))
+    # Warm start: behaviour-clone on the labelled dataset of another run's checkpoint first.
+    warm_start_from: str | None = None
+    warm_start_updates: int = field(default=0, metadata=bounds(0, 100_000_000))
+
+    def __post_init__(self) -> None:
+        if self.warm_start_updates > 0 and not self.warm_start_from:
+            raise ConfigError(f"warm_start_updates is {self.warm_start_updates} but "
+                              "warm_start_from (a training checkpoint) is not set.")
+
+
+@dataclass(frozen=True)
+class SacSection:
+    """The SAC phase: the learner's knobs (:class:`viper_sim.learning.sac.SACConfig`) and its schedule."""
+
+    episodes: int = field(default=0, metadata=bounds(0, MAX_EPISODES))
+    gamma: float = field(default=1.0, metadata=bounds(0, 1))
+    tau: float = field(default=0.005, metadata=bounds(0, 1))
+    lr_actor: float = field(default=2e-5, metadata=bounds(0, 1, lo_open=True))
+    lr_critic: float = field(default=2e-5, metadata=bounds(0, 1, lo_open=True))
+    lr_alpha: float = field(default=2e-5, metadata=bounds(0, 1, lo_open=True))
+    init_alpha: float = field(default=0.1, metadata=bounds(0, 1e3, lo_open=True))
+    target_entropy_scale: float = field(default=0.01, metadata=bounds(0, 1))
+    bc_weight: float = field(default=0.0, metadata=bounds(0, 1e6))
+    grad_clip: float = field(default=10.0, metadata=bounds(0, 1e6, lo_open=True))
+    batch_size: int = field(default=64, metadata=bounds(1, 65536))
+    replay_size: int = field(default=10000, metadata=bounds(1, 10_000_000))
+    learning_starts: int = field(default=5000, metadata=bounds(0, 100_000_000))
+    updates_per_round: int = field(default=8, metadata=bounds(0, 1_000_000))
+
+
+@dataclass(frozen=True)
+class RolloutConfig:
+    num_workers: int = field(default=1, metadata=bounds(0, 1024))  # 0: episodes run in the trainer's process
+    episodes_per_round: int = field(default=2, metadata=bounds(1, 100_000))
+    ray_address: str | None = None  # join this Ray cluster (default: start a local one)
+
+
+@dataclass(frozen=True)
+class ValidationConfig:
+    every_rounds: int = field(default=10, metadata=bounds(0, 1_000_000))  # 0: never
+    maps: tuple[str, ...] = ()  # map specs, e.g. "viper:3881" or "generated:SEED:TILES"
+    n_agents: tuple[int, ...] = field(default=(4,), metadata=bounds(1, 64))
+
+    def __post_init__(self) -> None:
+        for spec in self.maps:
+            kind, _, rest = spec.partition(":")
+            if kind == "viper" and rest.isdigit() and int(rest) > VIPER_TRAIN_IDS[1]:
+                raise ConfigError(f"map {spec} is in the held-out test set (3901..4000); "
+                                  "validate on 1..3900 or generated maps.")
+
+
+@dataclass(frozen=True)
+class CheckpointConfig:
+    every_seconds: float = field(default=300.0, metadata=bounds(0, 1e7))
+    every_rounds: int = field(default=0, metadata=bounds(0, 1_000_000))  # 0: by time only
+
+
+@dataclass(frozen=True)
+class LoggingConfig:
+    tensorboard: bool = True
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    name: str = "policy"
+    seed: int = field(default=0, metadata=bounds(0, 2**31 - 1))
+    run_dir: str = "runs/policy"
+    torch_threads: int = field(default=1, metadata=bounds(1, 256))
+    train_attention: Literal["auto", "dense", "gather"] = "auto"  # attention form of updates (same outputs)
+    network: PolicyNetConfig = field(default_factory=lambda: PolicyNetConfig(embed_dim=64, n_layers=4, n_heads=4,
+                                                                             ff_dim=256))
+    critic_network: PolicyNetConfig = field(default_factory=lambda: PolicyNetConfig(embed_dim=64, n_layers=3, n_heads=4,
+                                                                                    ff_dim=256))
+    world: WorldConfig = field(default_factory=WorldConfig)  # n_agents comes from the curriculum
+    maps: MapsConfig = field(default_factory=MapsConfig)
+    curriculum: tuple[CurriculumStage, ...] = (CurriculumStage(),)
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)
+    sac: SacSection = field(default_factory=SacSection)
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    validation: ValidationConfig = field(default_factory=ValidationConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    logging: LoggingConfig = field(default_factory=LoggingConfig)
+
+    def __post_init__(self) -> None:
+        if not self.curriculum:
+            raise ConfigError("curriculum must be a non-empty list of stages.")
+        for i, stage in enumerate(self.curriculum):
+            if stage.maps == "viper" and not self.maps.viper_dir:
+                raise ConfigError(f"curriculum[{i}] uses ViPER maps but maps.viper_dir is not set.")
+
+    @property
+    def total_episodes(self) -> int:
+        return self.imitation.episodes + self.sac.episodes
+
+    def stage(self, episode: int) -> CurriculumStage:
+        """The curriculum stage that applies to ``episode``."""
+        return next((s for s in self.curriculum if episode < s.until_episode), self.curriculum[-1])
 
 
 def _resolve(path_value: str | None, config_dir: Path) -> str | None:
@@ -81,61 +172,21 @@ def _resolve(path_value: str | None, config_dir: Path) -> str | None:
     return str(config_dir / p)
 
 
-def load_train_config(path: str | os.PathLike) -> dict:
+def train_config_from_dict(mapping: dict, where: str = "config", config_dir: Path | None = None) -> TrainConfig:
+    """A TrainConfig from a mapping; relative paths are resolved against ``config_dir`` as described above."""
+    cfg = from_dict(TrainConfig, mapping, where)
+    if config_dir is None:
+        return cfg
+    return dataclasses.replace(
+        cfg,
+        maps=dataclasses.replace(cfg.maps, viper_dir=_resolve(cfg.maps.viper_dir, config_dir)),
+        imitation=dataclasses.replace(cfg.imitation,
+                                      warm_start_from=_resolve(cfg.imitation.warm_start_from, config_dir)),
+    )
+
+
+def load_train_config(path: str | os.PathLike) -> TrainConfig:
+    """Read, check and resolve a training YAML; every problem is one ConfigError naming the file and field."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such training config file.")
-    try:
-        raw = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({str(exc).splitlines()[0]}).") from None
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: expected a mapping of settings at the top level.")
-    cfg = _merge(DEFAULTS, raw, str(path))
-    cfg["maps"]["viper_dir"] = _resolve(cfg["maps"]["viper_dir"], path.parent)
-    cfg["imitation"]["warm_start_from"] = _resolve(cfg["imitation"]["warm_start_from"], path.parent)
-    validate_train_config(cfg, str(path))
-    return cfg
-
-
-def validate_train_config(cfg: dict, where: str = "config") -> None:
-    from viper_sim.planners.policy_net import PolicyNetConfig
-    from viper_sim.pursuit import WorldConfig
-
-    PolicyNetConfig.from_dict(cfg["network"])
-    PolicyNetConfig.from_dict(cfg["critic_network"])
-    try:
-        WorldConfig(**cfg["world"])
-    except TypeError as exc:
-        raise ConfigError(f"{where}: world: {exc}.") from None
-    stages = cfg["curriculum"]
-    if not isinstance(stages, list) or not stages:
-        raise ConfigError(f"{where}: curriculum must be a non-empty list of stages.")
-    for i, st in enumerate(stages):
-        kind = st.get("maps")
-        if kind not in ("generated", "viper"):
-            raise ConfigError(f"{where}: curriculum[{i}].maps must be 'generated' or 'viper', got {kind!r}.")
-        if kind == "viper":
-            lo, hi = st.get("ids", [1, 3900])
-            if not (1 <= int(lo) <= int(hi) <= 3900):
-                raise ConfigError(f"{where}: curriculum[{i}].ids {[lo, hi]} must lie within 1..3900 (maps 3901..4000 are the held-out test set).")
-            if not cfg["maps"]["viper_dir"]:
-                raise ConfigError(f"{where}: curriculum[{i}] uses ViPER maps but maps.viper_dir is not set.")
-        if kind == "generated":
-            tiles = st.get("tiles", [20])
-            if not isinstance(tiles, list) or not tiles or any(int(t) < 8 or int(t) % 2 for t in tiles):
-                raise ConfigError(f"{where}: curriculum[{i}].tiles must be a list of even map sizes >= 8 tiles (5 m each), got {tiles!r}.")
-        lo, hi = st.get("n_agents", [4, 4])
-        if not 1 <= int(lo) <= int(hi):
-            raise ConfigError(f"{where}: curriculum[{i}].n_agents {[lo, hi]} must be [min, max] with 1 <= min <= max.")
-    for spec in cfg["validation"]["maps"]:
-        if str(spec).startswith("viper:") and int(str(spec).split(":")[1]) > 3900:
-            raise ConfigError(f"{where}: validation map {spec} is in the held-out test set (3901..4000); validate on 1..3900 or generated maps.")
-    ws = cfg["imitation"]["warm_start_from"]
-    if int(cfg["imitation"]["warm_start_updates"]) > 0 and not ws:
-        raise ConfigError(f"{where}: imitation.warm_start_updates is {cfg['imitation']['warm_start_updates']} but imitation.warm_start_from (a training checkpoint) is not set.")
-    for key in ("episodes", "dataset_size", "batch_size", "updates_per_round", "warm_start_updates"):
-        if int(cfg["imitation"][key]) < 0:
-            raise ConfigError(f"{where}: imitation.{key} must be >= 0, got {cfg['imitation'][key]}.")
-    if int(cfg["rollout"]["episodes_per_round"]) < 1:
-        raise ConfigError(f"{where}: rollout.episodes_per_round must be >= 1.")
+    raw = read_yaml_mapping(path, "training config")
+    return train_config_from_dict(raw, str(path), path.parent)

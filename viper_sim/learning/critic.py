@@ -37,7 +37,8 @@ class CriticNet(nn.Module):
         self.decoder = CurrentNodeDecoder(self.cfg)
         self.q_head = nn.Sequential(nn.Linear(2 * d, d), nn.ReLU(), nn.Linear(d, 1))
 
-    def forward(self, features, neighbors, node_mask, current, others_current, others_next, others_mask, form: str | None = None):
+    def forward(self, features, neighbors, node_mask, current, others_current, others_next, others_mask,
+                form: str | None = None):
         enc = self.encoder(features, neighbors, node_mask, form)
         B = enc.shape[0]
         hc = gather_nodes(enc, current.view(B, 1)).squeeze(1)

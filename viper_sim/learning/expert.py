@@ -9,8 +9,8 @@ distance on the ground-truth graph) so the team does not stall when no single mo
 clears anything.
 
 It reads the world's state (``cleared``, the ground-truth graph) and simulates moves
-through ``World.preview`` (the same code path as ``World.step``), never changing it; it exists only for training (DAgger labels),
-where privileged information is allowed, and is not a planner for missions.
+through ``World.preview`` (the same code path as ``World.step``), never changing it; it exists only for
+training (DAgger labels), where privileged information is allowed, and is not a planner for missions.
 """
 
 from __future__ import annotations
@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
-
 
 
 class LookaheadExpert:
@@ -55,7 +54,8 @@ class LookaheadExpert:
         if self._truth_edges is None:
             a, b, d = g.edge_list()
             n = len(ids)
-            self._truth_edges = csr_matrix((np.concatenate([d, d]), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(n, n))
+            self._truth_edges = csr_matrix((np.concatenate([d, d]), (np.concatenate([a, b]), np.concatenate([b, a]))),
+                                           shape=(n, n))
         cont = ~w.cleared.ravel()[lay.cell_flat[ids]]
         out = np.full(lay.n_lattice, np.inf)
         if not cont.any():

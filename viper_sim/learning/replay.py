@@ -65,7 +65,8 @@ class ReplayBuffer:
         return collate_transitions([self.items[i] for i in self.sample_indices(batch_size, rng)])
 
     def state_dict(self) -> dict:
-        return {"capacity": self.capacity, "items": self.items, "next_slot": self.next_slot, "total_added": self.total_added}
+        return {"capacity": self.capacity, "items": self.items, "next_slot": self.next_slot,
+                "total_added": self.total_added}
 
     def load_state_dict(self, state: dict) -> None:
         self.capacity = int(state["capacity"])
@@ -102,7 +103,8 @@ def _graph_tensors(transitions: Sequence[dict], prefix: str) -> dict[str, torch.
     return out
 
 
-def collate_transitions(transitions: Sequence[dict], prefixes: Sequence[str] = GRAPH_PREFIXES) -> dict[str, torch.Tensor]:
+def collate_transitions(transitions: Sequence[dict],
+                        prefixes: Sequence[str] = GRAPH_PREFIXES) -> dict[str, torch.Tensor]:
     """Transitions -> one padded batch: ``{prefix}_{features,neighbors,node_mask,current}`` + scalars."""
     batch: dict[str, torch.Tensor] = {}
     for prefix in prefixes:

@@ -24,8 +24,10 @@ import numpy as np
 import torch
 
 from viper_sim.errors import ConfigError
-from viper_sim.planners.base import BeliefView, make_planner
+from viper_sim.missions.runner import EpisodeRunner
+from viper_sim.planners.base import BeliefView
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations
+from viper_sim.planners.registry import make_planner
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,8 @@ def load_training_map(map_spec: str, viper_dir: str | None):
 
         map_id = int(rest)
         if not 1 <= map_id <= 3900:
-            raise ConfigError(f"training map viper:{map_id}: only ViPER maps 1..3900 may be used for training (3901..4000 are held out).")
+            raise ConfigError(f"training map viper:{map_id}: only ViPER maps 1..3900 may be used for training "
+                              "(3901..4000 are held out).")
         if not viper_dir:
             raise ConfigError("maps.viper_dir is not set but the curriculum asks for ViPER maps.")
         return load_map(Path(viper_dir) / f"{map_id}.png")
@@ -63,12 +66,12 @@ def load_training_map(map_spec: str, viper_dir: str | None):
 
 
 def make_expert(spec: str, world):
-    """'lookahead[:PULL]' -> the privileged lookahead expert on this world; otherwise a planner spec."""
-    if spec == "lookahead" or spec.startswith("lookahead:"):
-        from viper_sim.learning.expert import LookaheadExpert
+    """'lookahead[:PULL]' (one-step) or 'search[:OPTIONS]' (beam search) -> a privileged teacher on this
+    world (``learning/search_teacher.py``); otherwise a planner spec."""
+    if spec in ("lookahead", "search") or spec.startswith(("lookahead:", "search:")):
+        from viper_sim.learning.search_teacher import teacher_factory
 
-        _, _, pull = spec.partition(":")
-        return LookaheadExpert(world, pull_per_metre=float(pull) if pull else 0.3)
+        return teacher_factory(spec)(world)
     return make_planner(spec)
 
 
@@ -123,9 +126,8 @@ def run_episode(spec: EpisodeSpec, policy: PolicyNet, world_cfg: dict, viper_dir
     from viper_sim.pursuit import World, WorldConfig
 
     occ = load_training_map(spec.map_spec, viper_dir)
-    cfg = WorldConfig(**dict(world_cfg, n_agents=spec.n_agents))
+    cfg = WorldConfig.from_dict(dict(world_cfg, n_agents=spec.n_agents), "world")
     world = World(occ, cfg, seed=spec.seed)
-    obs = world.reset(seed=spec.seed)
     rng = np.random.default_rng([spec.seed, 7])
     expert = make_expert(spec.expert, world) if spec.expert else None
     if expert is not None:
@@ -133,11 +135,11 @@ def run_episode(spec: EpisodeSpec, policy: PolicyNet, world_cfg: dict, viper_dir
     n = spec.n_agents
     dedup = _Dedup()
     steps = []
-    priv = world.observe_privileged() if spec.privileged else None
     total_reward, expert_steps, agree, labelled = 0.0, 0, 0, 0
-    t0 = time.perf_counter()
-    done = False
-    while not done:
+    expert_act = None
+
+    def decide(obs):
+        nonlocal agree, labelled, expert_steps, expert_act
         batch = collate_observations(obs)
         with torch.inference_mode():
             probs = policy.probs(batch).numpy()
@@ -148,15 +150,23 @@ def run_episode(spec: EpisodeSpec, policy: PolicyNet, world_cfg: dict, viper_dir
             agree += int((expert_act == probs.argmax(1)).sum())
             labelled += n
         use_expert = expert_act is not None and rng.random() < spec.beta
-        actions = expert_act if use_expert else learner
         expert_steps += int(use_expert)
-        res = world.step(actions)
+        return expert_act if use_expert else learner
+
+    # the one episode loop (missions.runner), agents teleporting between viewpoints
+    runner = EpisodeRunner(world, decide)
+    runner.reset(seed=spec.seed)
+    priv = world.observe_privileged() if spec.privileged else None
+    t0 = time.perf_counter()
+    while not runner.done:
+        out = runner.step()
+        res = out.result
         total_reward += float(res.reward)
-        done = bool(res.done)
         next_priv = world.observe_privileged() if spec.privileged else None
         if spec.record:
-            steps.append((obs, priv, actions, expert_act, float(res.reward), done, res.observations, next_priv))
-        obs, priv = res.observations, next_priv
+            steps.append((out.observations, priv, out.actions, expert_act, float(res.reward), bool(res.done),
+                          res.observations, next_priv))
+        priv = next_priv
 
     transitions = _to_transitions(steps, n, dedup, spec.privileged) if spec.record else []
     m = world.metrics
@@ -241,7 +251,8 @@ class RolloutPool:
     by default, ``ray_address`` to join one). Results come back in spec order, so the
     learner sees the same data whatever the scheduling."""
 
-    def __init__(self, num_workers: int, policy_cfg: dict, world_cfg: dict, viper_dir: str | None, ray_address: str | None = None, torch_threads: int = 1):
+    def __init__(self, num_workers: int, policy_cfg: dict, world_cfg: dict, viper_dir: str | None,
+                 ray_address: str | None = None, torch_threads: int = 1):
         self.num_workers = int(num_workers)
         self.ray = None
         if self.num_workers <= 0:

@@ -23,12 +23,12 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
 
-from viper_sim.errors import ConfigError
 from viper_sim.learning.critic import CriticNet, critic_inputs
 from viper_sim.learning.replay import policy_inputs, policy_kwargs
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig
@@ -36,6 +36,8 @@ from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig
 
 @dataclass(frozen=True)
 class SACConfig:
+    """The learner's knobs; the trainer builds it from the training config's ``sac`` group (learning/config.py)."""
+
     gamma: float = 1.0
     tau: float = 0.005  # Polyak factor of the target critics
     lr_actor: float = 2e-5
@@ -46,19 +48,8 @@ class SACConfig:
     bc_weight: float = 0.0  # keep a behaviour-cloning term in the actor loss (0 = pure SAC)
     grad_clip: float = 10.0
     lr_bc: float = 1e-3  # imitation warm start
-    attention: str = "auto"  # attention form for training updates (same outputs, see policy_net.resolve_form)
-
-    @classmethod
-    def from_dict(cls, d: dict | None, section: str = "sac") -> "SACConfig":
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"{section}: unknown field(s) {unknown}; expected some of {sorted(known)}.")
-        return cls(**{k: (v if k == "attention" else float(v)) for k, v in d.items()})
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+    # attention form for training updates (same outputs, see policy_net.resolve_form)
+    attention: Literal["auto", "dense", "gather"] = "auto"
 
 
 def masked_log_softmax(logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -93,8 +84,10 @@ class SACLearner:
 
         # 1. Critic targets from the next step, with the target critics and the current policy.
         with torch.no_grad():
-            next_p, next_logp = masked_log_softmax(self.policy(*policy_inputs(batch, "next_obs"), form=cfg.attention, **policy_kwargs(batch, "next_obs")))
-            q_next = torch.min(*(qt(*critic_inputs(batch, "next_priv"), form=cfg.attention) for qt in self.target_critics))
+            next_p, next_logp = masked_log_softmax(self.policy(*policy_inputs(batch, "next_obs"), form=cfg.attention,
+                                                               **policy_kwargs(batch, "next_obs")))
+            q_next = torch.min(*(qt(*critic_inputs(batch, "next_priv"), form=cfg.attention)
+                                 for qt in self.target_critics))
             v_next = (next_p * (q_next - alpha * next_logp)).sum(-1)
             y = batch["reward"] + cfg.gamma * (1.0 - batch["done"]) * v_next
 
@@ -162,7 +155,8 @@ class SACLearner:
         self.bc_opt.step()
         self.updates += 1
         labelled = batch["expert_action"] >= 0
-        acc = (logits.argmax(-1)[labelled] == batch["expert_action"][labelled]).float().mean() if bool(labelled.any()) else torch.zeros(())
+        acc = ((logits.argmax(-1)[labelled] == batch["expert_action"][labelled]).float().mean()
+               if bool(labelled.any()) else torch.zeros(()))
         p, logp = masked_log_softmax(logits.detach())
         return {"loss/bc": loss.item(), "bc/accuracy": float(acc), "policy/entropy": float(-(p * logp).sum(-1).mean())}
 
@@ -192,6 +186,7 @@ class SACLearner:
         self.bc_opt.load_state_dict(state["bc_opt"])
         self.updates = int(state["updates"])
         # The config is the source of truth for learning rates (a resumed run may lower them).
-        for opt, lr in ((self.actor_opt, self.cfg.lr_actor), (self.critic_opt, self.cfg.lr_critic), (self.alpha_opt, self.cfg.lr_alpha), (self.bc_opt, self.cfg.lr_bc)):
+        for opt, lr in ((self.actor_opt, self.cfg.lr_actor), (self.critic_opt, self.cfg.lr_critic),
+                        (self.alpha_opt, self.cfg.lr_alpha), (self.bc_opt, self.cfg.lr_bc)):
             for group in opt.param_groups:
                 group["lr"] = lr

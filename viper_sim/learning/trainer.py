@@ -37,30 +37,40 @@ import yaml
 
 from viper_sim.errors import CheckpointError
 from viper_sim.io_atomic import write_text_atomic
-from viper_sim.learning.checkpoint import load_training_checkpoint, restore_rng_states, rng_states, save_training_checkpoint
+from viper_sim.learning.checkpoint import (
+    RESUME_KEYS,
+    load_training_checkpoint,
+    remove_stale_temporaries,
+    restore_rng_states,
+    rng_states,
+    save_training_checkpoint,
+)
+from viper_sim.learning.config import TrainConfig, train_config_from_dict
 from viper_sim.learning.replay import ReplayBuffer, collate_transitions, team_step_groups
 from viper_sim.learning.rollout import EpisodeSpec, RolloutPool
 from viper_sim.learning.sac import SACConfig, SACLearner
-from viper_sim.planners.policy_net import PolicyNetConfig
 from viper_sim.planners.policy_planner import save_policy_file
+from viper_sim.typed_config import to_dict
 
-SAC_KEYS = ("gamma", "tau", "lr_actor", "lr_critic", "lr_alpha", "init_alpha", "target_entropy_scale", "bc_weight", "grad_clip")
+SAC_KEYS = ("gamma", "tau", "lr_actor", "lr_critic", "lr_alpha", "init_alpha", "target_entropy_scale", "bc_weight",
+            "grad_clip")
 IMITATION_ONLY = ("obs",)  # graph fields an imitation batch needs
 
 
 class Trainer:
-    def __init__(self, cfg: dict, resume: bool = False, log=print):
+    def __init__(self, cfg: TrainConfig, resume: bool = False, log=print):
         self.cfg = cfg
         self.log = log
-        torch.set_num_threads(int(cfg["torch_threads"]))
-        self.run_dir = Path(cfg["run_dir"])
+        torch.set_num_threads(cfg.torch_threads)
+        self.run_dir = Path(cfg.run_dir)
         self.ckpt_path = self.run_dir / "checkpoint.pt"
-        sac_cfg = SACConfig.from_dict({k: cfg["sac"][k] for k in SAC_KEYS} | {"lr_bc": cfg["imitation"]["lr"], "attention": cfg["train_attention"]})
-        self.policy_cfg = PolicyNetConfig.from_dict(cfg["network"])
-        self.learner = SACLearner(self.policy_cfg, PolicyNetConfig.from_dict(cfg["critic_network"]), sac_cfg, seed=int(cfg["seed"]))
-        self.rng = np.random.default_rng([int(cfg["seed"]), 99])
-        self.dataset = ReplayBuffer(max(1, int(cfg["imitation"]["dataset_size"])))
-        self.replay = ReplayBuffer(max(1, int(cfg["sac"]["replay_size"])))
+        sac_cfg = SACConfig(**{k: getattr(cfg.sac, k) for k in SAC_KEYS}, lr_bc=cfg.imitation.lr,
+                            attention=cfg.train_attention)
+        self.policy_cfg = cfg.network
+        self.learner = SACLearner(self.policy_cfg, cfg.critic_network, sac_cfg, seed=cfg.seed)
+        self.rng = np.random.default_rng([cfg.seed, 99])
+        self.dataset = ReplayBuffer(cfg.imitation.dataset_size)
+        self.replay = ReplayBuffer(cfg.sac.replay_size)
         self.episodes_done = 0
         self.warm_updates_done = 0
         self._groups_key: tuple | None = None
@@ -74,39 +84,40 @@ class Trainer:
         if resume:
             self._load()
         elif self.ckpt_path.exists():
-            raise CheckpointError(f"{self.ckpt_path} already exists; pass --resume to continue that run or choose another run_dir.")
+            raise CheckpointError(f"{self.ckpt_path} already exists; pass --resume to continue that run "
+                                  "or choose another run_dir.")
         self.pool = None
         self.writer = None
 
     # ------------------------------------------------------------------ episodes
     @property
     def total_episodes(self) -> int:
-        return int(self.cfg["imitation"]["episodes"]) + int(self.cfg["sac"]["episodes"])
+        return self.cfg.total_episodes
 
     def phase(self, episode: int) -> str:
-        return "imitation" if episode < int(self.cfg["imitation"]["episodes"]) else "sac"
+        return "imitation" if episode < self.cfg.imitation.episodes else "sac"
 
     def episode_spec(self, episode: int) -> EpisodeSpec:
         cfg = self.cfg
-        rng = np.random.default_rng([int(cfg["seed"]), episode])  # an episode's draws depend on its index only
-        stage = next((s for s in cfg["curriculum"] if episode < int(s["until_episode"])), cfg["curriculum"][-1])
-        lo, hi = stage.get("n_agents", [4, 4])
-        n_agents = int(rng.integers(int(lo), int(hi) + 1))
-        if stage["maps"] == "viper":
-            a, b = stage.get("ids", [1, 3900])
-            map_spec = f"viper:{int(rng.integers(int(a), int(b) + 1))}"
+        rng = np.random.default_rng([cfg.seed, episode])  # an episode's draws depend on its index only
+        stage = cfg.stage(episode)
+        lo, hi = stage.n_agents
+        n_agents = int(rng.integers(lo, hi + 1))
+        if stage.maps == "viper":
+            a, b = stage.ids
+            map_spec = f"viper:{int(rng.integers(a, b + 1))}"
         else:
-            tiles = stage.get("tiles", [20])  # choices of map size, in 5 m tiles
-            map_spec = f"generated:{int(rng.integers(1, 2**31 - 1))}:{int(tiles[int(rng.integers(len(tiles)))])}"
+            tiles = stage.tiles  # choices of map size, in 5 m tiles
+            map_spec = f"generated:{int(rng.integers(1, 2**31 - 1))}:{tiles[int(rng.integers(len(tiles)))]}"
         phase = self.phase(episode)
-        im = cfg["imitation"]
+        im = cfg.imitation
         if phase == "imitation":
-            frac = episode / max(1, int(im["episodes"]) - 1)
-            beta = float(im["beta_start"]) + (float(im["beta_end"]) - float(im["beta_start"])) * min(1.0, frac)
-            expert = im["expert"]
+            frac = episode / max(1, im.episodes - 1)
+            beta = im.beta_start + (im.beta_end - im.beta_start) * min(1.0, frac)
+            expert = im.expert
         else:
             beta = 0.0
-            expert = im["expert"] if float(cfg["sac"]["bc_weight"]) > 0 else None
+            expert = im.expert if cfg.sac.bc_weight > 0 else None
         return EpisodeSpec(
             episode=episode,
             map_spec=map_spec,
@@ -119,15 +130,16 @@ class Trainer:
 
     def _pool(self) -> RolloutPool:
         if self.pool is None:
-            r = self.cfg["rollout"]
-            self.pool = RolloutPool(int(r["num_workers"]), self.policy_cfg.to_dict(), self.cfg["world"], self.cfg["maps"]["viper_dir"], r.get("ray_address"))
+            r = self.cfg.rollout
+            self.pool = RolloutPool(r.num_workers, self.policy_cfg.to_dict(), to_dict(self.cfg.world),
+                                    self.cfg.maps.viper_dir, r.ray_address)
         return self.pool
 
     # ------------------------------------------------------------------ one round
     def train_round(self) -> dict:
         t0 = time.perf_counter()
         first = self.episodes_done
-        count = min(int(self.cfg["rollout"]["episodes_per_round"]), self.total_episodes - first)
+        count = min(self.cfg.rollout.episodes_per_round, self.total_episodes - first)
         specs = [self.episode_spec(e) for e in range(first, first + count)]
         results = self._pool().run(self.learner.policy.state_dict(), specs)
         for res in results:
@@ -141,7 +153,7 @@ class Trainer:
         stats: dict[str, float] = {}
         if self.phase(first) == "imitation":
             stats = self._updates("imitation")
-        elif len(self.replay) >= int(self.cfg["sac"]["learning_starts"]):
+        elif len(self.replay) >= self.cfg.sac.learning_starts:
             stats = self._updates("sac")
         self.rounds_done += 1
         dt = time.perf_counter() - t0
@@ -164,9 +176,10 @@ class Trainer:
 
     def _updates(self, kind: str, n: int | None = None) -> dict[str, float]:
         if kind == "imitation":
-            n0, bs, buf, fn, prefixes = int(self.cfg["imitation"]["updates_per_round"]), int(self.cfg["imitation"]["batch_size"]), self.dataset, self.learner.bc_update, IMITATION_ONLY
+            section, buf, fn, prefixes = self.cfg.imitation, self.dataset, self.learner.bc_update, IMITATION_ONLY
         else:
-            n0, bs, buf, fn, prefixes = int(self.cfg["sac"]["updates_per_round"]), int(self.cfg["sac"]["batch_size"]), self.replay, self.learner.sac_update, None
+            section, buf, fn, prefixes = self.cfg.sac, self.replay, self.learner.sac_update, None
+        n0, bs = section.updates_per_round, section.batch_size
         n = n0 if n is None else n
         if len(buf) == 0 or n == 0:
             return {}
@@ -202,13 +215,14 @@ class Trainer:
 
     # ------------------------------------------------------------------ validation
     def validate(self) -> dict | None:
-        v = self.cfg["validation"]
-        if not v["maps"]:
+        v = self.cfg.validation
+        if not v.maps:
             return None
         specs = [
-            EpisodeSpec(episode=10_000_000 + 100 * i + k, map_spec=str(m), n_agents=int(n), seed=1000 + i, greedy=True, privileged=False, record=False)
-            for i, m in enumerate(v["maps"])
-            for k, n in enumerate(v["n_agents"])
+            EpisodeSpec(episode=10_000_000 + 100 * i + k, map_spec=m, n_agents=n, seed=1000 + i, greedy=True,
+                        privileged=False, record=False)
+            for i, m in enumerate(v.maps)
+            for k, n in enumerate(v.n_agents)
         ]
         results = self._pool().run(self.learner.policy.state_dict(), specs)
         st = [r["stats"] for r in results]
@@ -229,7 +243,7 @@ class Trainer:
 
     def _policy_meta(self, validation: dict | None = None) -> dict:
         return {
-            "config_name": self.cfg["name"],
+            "config_name": self.cfg.name,
             "episodes": self.episodes_done,
             "updates": self.learner.updates,
             "rounds": self.rounds_done,
@@ -241,7 +255,7 @@ class Trainer:
     # ------------------------------------------------------------------ checkpoints
     def state(self) -> dict:
         return {
-            "config": self.cfg,
+            "config": to_dict(self.cfg),  # a plain mapping: the checkpoint stays weights_only-loadable
             "learner": self.learner.state_dict(),
             "dataset": self.dataset.state_dict(),
             "replay": self.replay.state_dict(),
@@ -258,14 +272,17 @@ class Trainer:
 
     def save(self) -> None:
         save_training_checkpoint(self.ckpt_path, self.state())
-        save_policy_file(self.run_dir / "policy_latest.pt", self.learner.policy, self._policy_meta(self.validations[-1] if self.validations else None))
+        save_policy_file(self.run_dir / "policy_latest.pt", self.learner.policy,
+                         self._policy_meta(self.validations[-1] if self.validations else None))
 
     def _load(self) -> None:
-        st = load_training_checkpoint(self.ckpt_path)
-        old = st["config"]
+        st = load_training_checkpoint(self.ckpt_path, require=RESUME_KEYS)
+        old = train_config_from_dict(st["config"], f"{self.ckpt_path}: config")
         for key in ("network", "critic_network", "seed"):
-            if old[key] != self.cfg[key]:
-                raise CheckpointError(f"{self.ckpt_path}: its {key} {old[key]!r} differs from the config's {self.cfg[key]!r}; a run resumes only with the same network and seed.")
+            if getattr(old, key) != getattr(self.cfg, key):
+                raise CheckpointError(f"{self.ckpt_path}: its {key} {to_dict(getattr(old, key))!r} differs from the "
+                                      f"config's {to_dict(getattr(self.cfg, key))!r}; a run resumes only with the same "
+                                      "network and seed.")
         self.learner.load_state_dict(st["learner"])
         self.dataset.load_state_dict(st["dataset"])
         self.replay.load_state_dict(st["replay"])
@@ -282,24 +299,29 @@ class Trainer:
     # ------------------------------------------------------------------ the loop
     def run(self, max_rounds: int | None = None) -> None:
         cfg = self.cfg
+        self._load_warm_start()
+        for stale in remove_stale_temporaries(self.run_dir):  # left by a write that was killed
+            self.log(f"removed {stale}, a partial file left by an interrupted write")
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(self.run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
-        if cfg["logging"]["tensorboard"]:
+        write_text_atomic(self.run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False))
+        if cfg.logging.tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
             self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=self.rounds_done or None)
         last_save = time.monotonic()
-        every_s = float(cfg["checkpoint"]["every_seconds"])
-        every_r = int(cfg["checkpoint"]["every_rounds"])
+        every_s = cfg.checkpoint.every_seconds
+        every_r = cfg.checkpoint.every_rounds
         rounds = 0
-        self.log(f"training {cfg['name']}: {self.episodes_done}/{self.total_episodes} episodes done, run_dir {self.run_dir}")
+        self.log(f"training {cfg.name}: {self.episodes_done}/{self.total_episodes} episodes done, "
+                 f"run_dir {self.run_dir}")
         try:
             last_save = self._warm_start(last_save, every_s)
             while self.episodes_done < self.total_episodes and (max_rounds is None or rounds < max_rounds):
                 row = self.train_round()
                 rounds += 1
                 val = None
-                if int(cfg["validation"]["every_rounds"]) > 0 and self.rounds_done % int(cfg["validation"]["every_rounds"]) == 0:
+                every_v = cfg.validation.every_rounds
+                if every_v > 0 and self.rounds_done % every_v == 0:
                     val = self.validate()
                 self._report(row, val)
                 due = (every_r > 0 and self.rounds_done % every_r == 0) or time.monotonic() - last_save >= every_s
@@ -314,20 +336,29 @@ class Trainer:
 
     WARM_CHUNK = 20  # updates between progress lines / checkpoint opportunities
 
+    def _load_warm_start(self) -> None:
+        """Read the warm-start dataset when one is due, before run_dir is created: a bad file leaves nothing."""
+        im = self.cfg.imitation
+        if im.warm_start_updates <= self.warm_updates_done or self.warm_updates_done > 0 or len(self.dataset) > 0:
+            return
+        src = Path(im.warm_start_from)
+        if not src.is_file():
+            raise CheckpointError(f"imitation.warm_start_from: {src} is not a training checkpoint file (train that "
+                                  f"run first, e.g. configs/train/cpu_small.yaml for cpu_team).")
+        dataset = load_training_checkpoint(src, require=("dataset",))["dataset"]
+        items = dataset.get("items") if isinstance(dataset, dict) else None
+        if not isinstance(items, list) or not all(isinstance(t, dict) for t in items):
+            raise CheckpointError(f"{src}: imitation.warm_start_from: its dataset.items must be a list of transitions.")
+        if not items:
+            raise CheckpointError(f"{src}: imitation.warm_start_from holds no labelled dataset to start from.")
+        self.dataset.extend(items)
+        self.log(f"warm start: {len(items)} labelled agent-states from {src}")
+
     def _warm_start(self, last_save: float, every_s: float) -> float:
-        im = self.cfg["imitation"]
-        total = int(im["warm_start_updates"])
+        im = self.cfg.imitation
+        total = im.warm_start_updates
         if self.warm_updates_done >= total:
             return last_save
-        if self.warm_updates_done == 0 and len(self.dataset) == 0:
-            src = Path(im["warm_start_from"])
-            if not src.is_file():
-                raise CheckpointError(f"imitation.warm_start_from: {src} is not a training checkpoint file (train that run first, e.g. configs/train/cpu_small.yaml for cpu_team).")
-            items = load_training_checkpoint(src).get("dataset", {}).get("items", [])
-            if not items:
-                raise CheckpointError(f"{src}: imitation.warm_start_from holds no labelled dataset to start from.")
-            self.dataset.extend(items)
-            self.log(f"warm start: {len(items)} labelled agent-states from {src}")
         while self.warm_updates_done < total:
             t0 = time.perf_counter()
             k = min(self.WARM_CHUNK, total - self.warm_updates_done)
@@ -336,7 +367,10 @@ class Trainer:
             dt = time.perf_counter() - t0
             self.wall_seconds += dt
             eta = (total - self.warm_updates_done) * dt / k
-            self.log(f"[{time.strftime('%H:%M:%S')}] warm start {self.warm_updates_done}/{total} updates | bc {stats.get('loss/bc', float('nan')):.3g} | accuracy {stats.get('bc/accuracy', float('nan')):.3g} | {dt / k:.2f} s/update, eta {eta / 60:.0f} min")
+            self.log(f"[{time.strftime('%H:%M:%S')}] warm start {self.warm_updates_done}/{total} updates | "
+                     f"bc {stats.get('loss/bc', float('nan')):.3g} | "
+                     f"accuracy {stats.get('bc/accuracy', float('nan')):.3g} | "
+                     f"{dt / k:.2f} s/update, eta {eta / 60:.0f} min")
             if self.writer is not None:
                 for name, v in stats.items():
                     self.writer.add_scalar(f"warm_start/{name.split('/')[-1]}", v, self.warm_updates_done)
@@ -346,16 +380,19 @@ class Trainer:
         return last_save
 
     def _report(self, row: dict, val: dict | None) -> None:
-        eta = (self.total_episodes - self.episodes_done) * row["round_seconds"] / max(1, int(self.cfg["rollout"]["episodes_per_round"]))
-        parts = [f"[{time.strftime('%H:%M:%S')}] round {row['round']} ep {row['episodes']}/{self.total_episodes} {row['phase']}",
-                 f"success {row['success_recent']:.2f} len {row['length_recent']:.0f} m cleared {row['cleared_recent']:.2f}"]
+        eta = (self.total_episodes - self.episodes_done) * row["round_seconds"] / self.cfg.rollout.episodes_per_round
+        parts = [f"[{time.strftime('%H:%M:%S')}] round {row['round']} ep {row['episodes']}/{self.total_episodes} "
+                 f"{row['phase']}",
+                 f"success {row['success_recent']:.2f} len {row['length_recent']:.0f} m "
+                 f"cleared {row['cleared_recent']:.2f}"]
         for k in ("loss/bc", "bc/accuracy", "loss/critic", "loss/actor", "policy/alpha", "policy/entropy"):
             if k in row:
                 parts.append(f"{k.split('/')[-1]} {row[k]:.3g}")
         parts.append(f"{row['round_seconds']:.0f} s/round, eta {eta / 60:.0f} min")
         line = " | ".join(parts)
         if val is not None:
-            line += f"\n    validation: success {val['success_rate']:.2f} len {val['mean_length']:.0f} m cleared {val['cleared_rate']:.2f}{' (best)' if val.get('best') else ''}"
+            line += (f"\n    validation: success {val['success_rate']:.2f} len {val['mean_length']:.0f} m "
+                     f"cleared {val['cleared_rate']:.2f}{' (best)' if val.get('best') else ''}")
         self.log(line)
         write_text_atomic(self.run_dir / "progress.log", "\n".join(json.dumps(h) for h in self.history) + "\n")
         if self.writer is not None:

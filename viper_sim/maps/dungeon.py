@@ -33,7 +33,13 @@ from scipy import ndimage
 
 from viper_sim.errors import ConfigError, MapError
 from viper_sim.maps.occupancy import FREE, OCCUPIED, OccupancyMap
-from viper_sim.maps.validate import OBSTACLE_STRUCTURE, count_islands, free_components, has_obstacle_border, validate_map
+from viper_sim.maps.validate import (
+    OBSTACLE_STRUCTURE,
+    count_islands,
+    free_components,
+    has_obstacle_border,
+    validate_map,
+)
 
 MAX_ATTEMPTS = 50
 _P_MERGE = 0.02  # share of additions that merge a room into the region (L/T shapes)
@@ -74,11 +80,13 @@ def generate_dungeon(
         start = _pick_start(rng, grid, tile_size, cell_size, cells)
         if start is None:
             continue
-        occ = OccupancyMap(cells, cell_size=cell_size, origin=(cell_size / 2.0, cell_size / 2.0), start=start, name=f"generated:{seed}")
+        occ = OccupancyMap(cells, cell_size=cell_size, origin=(cell_size / 2.0, cell_size / 2.0), start=start,
+                           name=f"generated:{seed}")
         if check_dungeon(occ, islands=islands, free_range=free_range) is None:
             return validate_map(occ, require_start=True)
     raise MapError(
-        f"generated:{seed}: no dungeon with {islands} island(s) and free fraction in {free_range} found in {MAX_ATTEMPTS} attempts "
+        f"generated:{seed}: no dungeon with {islands} island(s) and free fraction in {free_range} "
+        f"found in {MAX_ATTEMPTS} attempts "
         f"on a {tiles} x {tiles} tile grid; widen free_range or change islands."
     )
 
@@ -139,7 +147,8 @@ def _islands_of(free: np.ndarray) -> int:
 
 
 def _has_checkerboard(free: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> bool:
-    """Any 2 x 2 window with only a diagonal pair free (or obstacle) in rows r0..r1, cols c0..c1 (inclusive, padded by 1)."""
+    """Any 2 x 2 window with only a diagonal pair free (or obstacle) in rows r0..r1, cols c0..c1
+    (inclusive, padded by 1)."""
     r0, c0 = max(r0 - 1, 0), max(c0 - 1, 0)
     r1, c1 = min(r1 + 1, free.shape[0] - 1), min(c1 + 1, free.shape[1] - 1)
     w = free[r0 : r1 + 1, c0 : c1 + 1]
@@ -166,7 +175,8 @@ def _frontier_tiles(free: np.ndarray) -> np.ndarray:
     return np.argwhere(touch)
 
 
-def _propose(rng: np.random.Generator, free: np.ndarray, room_sizes: tuple[int, int], corridor_max: int, cand: np.ndarray):
+def _propose(rng: np.random.Generator, free: np.ndarray, room_sizes: tuple[int, int], corridor_max: int,
+             cand: np.ndarray):
     """A candidate addition at a random wall tile touching the region: (rects, contact allowance) or None.
 
     Three kinds, as seen in the ViPER maps: a room behind a 1-tile door; a straight
@@ -338,7 +348,8 @@ def rasterise_tiles(tile_free: np.ndarray, tile_size: float, cell_size: float) -
     return np.where(free, FREE, OCCUPIED).astype(np.uint8)
 
 
-def _pick_start(rng, tile_free: np.ndarray, tile_size: float, cell_size: float, cells: np.ndarray) -> tuple[int, int] | None:
+def _pick_start(rng, tile_free: np.ndarray, tile_size: float, cell_size: float,
+                cells: np.ndarray) -> tuple[int, int] | None:
     """The cell at the centre of a random room tile (a free tile inside some 2 x 2 free block)."""
     f = tile_free
     blk = f[:-1, :-1] & f[1:, :-1] & f[:-1, 1:] & f[1:, 1:]

@@ -23,6 +23,11 @@ PNG kinds (decided per file; ``pixels_per_cell`` overrides the choice):
 
 The Gregorin et al. maps (``special/*_deblurred.png``) have no marker and use a
 7.98 m sensor range; ``load_map`` sets ``sensor_range`` for them by file name.
+
+Size limit: a map file may hold at most ``MAX_MAP_PIXELS`` = 4096 x 4096 pixels (PNG)
+or cells (``.npy``); the largest shipped map is 1000 x 1000. The size is read from the
+file's header before anything is decoded, so a decompression bomb (a small PNG whose
+header claims 30000 x 30000 pixels) is refused in one sentence without allocating it.
 """
 
 from __future__ import annotations
@@ -48,7 +53,11 @@ DEFAULT_FREE_THRESHOLD = 161  # midway between 127 (obstacle) and 195 (free)
 MARKER_HALF_WIDTH = 6  # save_viper_png draws a (2k+1)-cell square marker, k <= 6 (26 px, like ViPER's 25 px)
 
 GREGORIN_SENSOR_RANGE = 7.98
-GREGORIN_MAPS = frozenset({"cm1_deblurred", "cm2_deblurred", "cm3_deblurred", "cm4_deblurred", "map5_deblurred", "map6_deblurred"})
+GREGORIN_MAPS = frozenset(
+    {"cm1_deblurred", "cm2_deblurred", "cm3_deblurred", "cm4_deblurred", "map5_deblurred", "map6_deblurred"}
+)
+
+MAX_MAP_PIXELS = 4096 * 4096  # header-checked before decoding (module docstring)
 
 _CHROMA_MARKER = 60  # a pixel whose channels differ by more than this is a coloured start marker
 
@@ -103,6 +112,8 @@ def load_map(
 def _read_npy(path: Path) -> np.ndarray:
     name = str(path)
     try:
+        # The header first (a memory map reads no data): refuse a huge array before allocating it.
+        _check_map_size(name, np.load(path, mmap_mode="r", allow_pickle=False).shape, "cells")
         arr = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError) as exc:
         raise MapError(f"{name}: cannot read the .npy array ({exc}).") from None
@@ -115,7 +126,19 @@ def _read_npy(path: Path) -> np.ndarray:
             bad = sorted(set(np.unique(arr).tolist()) - {0, 1})[:5]
             raise MapError(f"{name}: a uint8 map must hold only 0 (free) and 1 (occupied), found values {bad}.")
         return arr.astype(np.uint8)
-    raise MapError(f"{name}: unsupported array dtype {arr.dtype}; expected bool (True = free) or uint8 (0 free, 1 occupied).")
+    raise MapError(
+        f"{name}: unsupported array dtype {arr.dtype}; expected bool (True = free) or uint8 (0 free, 1 occupied)."
+    )
+
+
+def _check_map_size(name: str, shape: tuple, unit: str) -> None:
+    count = int(np.prod(shape, dtype=np.float64)) if len(shape) else 0
+    if count > MAX_MAP_PIXELS:
+        dims = " x ".join(str(int(d)) for d in shape)
+        raise MapError(
+            f"{name}: {dims} {unit} is larger than the {MAX_MAP_PIXELS:,} {unit} a map may have "
+            f"(4096 x 4096); refused before decoding."
+        )
 
 
 def _image_channels(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -123,6 +146,7 @@ def _image_channels(path: Path) -> tuple[np.ndarray, np.ndarray]:
     name = str(path)
     try:
         with Image.open(path) as im:
+            _check_map_size(name, (im.height, im.width), "pixels")  # from the header, before decoding
             im.load()
             mode = im.mode
             if mode in ("I;16", "I;16B", "I;16L", "I", "F"):
@@ -132,6 +156,11 @@ def _image_channels(path: Path) -> tuple[np.ndarray, np.ndarray]:
             arr = np.asarray(im)
     except MapError:
         raise
+    except Image.DecompressionBombError:  # PIL's own header check, for sizes far beyond ours
+        raise MapError(
+            f"{name}: the PNG header claims more than the {MAX_MAP_PIXELS:,} pixels a map may have "
+            f"(4096 x 4096); refused before decoding."
+        ) from None
     except (OSError, UnidentifiedImageError, ValueError, SyntaxError) as exc:
         raise MapError(f"{name}: cannot read the PNG image ({exc}).") from None
     if arr.ndim == 2:
@@ -156,7 +185,9 @@ def _is_viper_family(grey: np.ndarray, marker: np.ndarray) -> bool:
     return bool(near.mean() >= 0.9)
 
 
-def _read_png(path: Path, free_threshold: int, pixels_per_cell: int | None) -> tuple[np.ndarray, tuple[int, int] | None]:
+def _read_png(
+    path: Path, free_threshold: int, pixels_per_cell: int | None
+) -> tuple[np.ndarray, tuple[int, int] | None]:
     name = str(path)
     grey, chroma = _image_channels(path)
     marker = (chroma > _CHROMA_MARKER) | ((grey == VIPER_START) & (chroma <= 2))
@@ -212,7 +243,13 @@ def _marker_half_width(cells: np.ndarray, r: int, c: int) -> int:
     """Largest k <= MARKER_HALF_WIDTH with the (2k+1)-cell square around (r, c) in bounds and all free."""
     rows, cols = cells.shape
     for k in range(MARKER_HALF_WIDTH, 0, -1):
-        if r - k >= 0 and c - k >= 0 and r + k < rows and c + k < cols and (cells[r - k : r + k + 1, c - k : c + k + 1] == FREE).all():
+        if (
+            r - k >= 0
+            and c - k >= 0
+            and r + k < rows
+            and c + k < cols
+            and (cells[r - k : r + k + 1, c - k : c + k + 1] == FREE).all()
+        ):
             return k
     return 0
 

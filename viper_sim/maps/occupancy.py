@@ -45,7 +45,8 @@ class OccupancyMap:
         if cells.ndim != 2:
             raise MapError(f"{self.name}: cells must be a 2D array, got shape {cells.shape}.")
         if cells.dtype == bool:
-            raise MapError(f"{self.name}: cells must be uint8 FREE(0)/OCCUPIED(1), got a bool array; use OccupancyMap.from_free().")
+            raise MapError(f"{self.name}: cells must be uint8 FREE(0)/OCCUPIED(1), got a bool array; "
+                           "use OccupancyMap.from_free().")
         if not np.isin(cells, (FREE, OCCUPIED)).all():
             raise MapError(f"{self.name}: cells must hold only 0 (free) and 1 (occupied).")
         self.cells = np.ascontiguousarray(cells, dtype=np.uint8)

@@ -93,6 +93,16 @@ def euler_ned_frd(q_ned) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def euler_ned_frd_of_enu_flu(q_enu) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) in NED/FRD of an FLU -> ENU quaternion (w, x, y, z), in scalar math (telemetry's
+    hot path): the same as ``euler_ned_frd(quat_enu_flu_to_ned_frd(q))``, i.e. roll, -pitch, pi/2 - yaw."""
+    w, x, y, z = (float(c) for c in q_enu)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, -pitch, _wrap(math.pi / 2 - yaw)
+
+
 def yaw_enu_to_ned(yaw_enu: float) -> float:
     """Heading from east counter-clockwise (ENU) -> heading from north clockwise (NED), wrapped to (-pi, pi]."""
     return _wrap(math.pi / 2 - yaw_enu)
@@ -158,6 +168,7 @@ def temperature_at_altitude(alt_m: float) -> float:
 
 __all__ = [
     "GRAVITY", "GeodeticHome", "enu_to_ned", "ned_to_enu", "flu_to_frd", "frd_to_flu",
-    "quat_enu_flu_to_ned_frd", "quat_ned_frd_to_enu_flu", "euler_ned_frd", "yaw_enu_to_ned", "yaw_ned_to_enu",
+    "quat_enu_flu_to_ned_frd", "quat_ned_frd_to_enu_flu", "euler_ned_frd",
+    "euler_ned_frd_of_enu_flu", "yaw_enu_to_ned", "yaw_ned_to_enu",
     "pressure_at_altitude", "temperature_at_altitude",
 ]

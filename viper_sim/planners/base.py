@@ -1,24 +1,21 @@
-"""The planner interface, the read-only belief view handed to planners, and the registry.
+"""The planner interface and the read-only belief view handed to planners.
 
 A planner turns the team's observations (one ``Observation`` per agent, see
 ``viper_sim/pursuit/README.md``) into one action slot per agent (0..24, slot 12 =
 stay). Baselines that reason about frontiers and visibility (Durham, greedy) also
 receive a :class:`BeliefView`: the shared map *belief* of the team, never the
-ground truth. See ``viper_sim/planners/README.md``.
+ground truth. See ``viper_sim/planners/README.md``. Planners are built by name in
+``viper_sim/planners/registry.py``; this module imports no planner.
 """
 
 from __future__ import annotations
 
-import importlib
 from typing import Sequence
 
 import numpy as np
 
 from viper_sim.errors import ConfigError
 from viper_sim.maps.occupancy import OccupancyMap
-
-STAY = 12  # neighbour slot of the lattice offset (0, 0)
-N_SLOTS = 25
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -41,7 +38,8 @@ class BeliefView:
         self._world = world
         occ = world.map
         # Conversion helper only: same cell size and origin, cells are not the truth.
-        self._grid = OccupancyMap(np.zeros(occ.shape, dtype=np.uint8), occ.cell_size, occ.origin, None, occ.name, occ.sensor_range)
+        self._grid = OccupancyMap(np.zeros(occ.shape, dtype=np.uint8), occ.cell_size, occ.origin, None, occ.name,
+                                  occ.sensor_range)
         cfg = world.config
         self.sensor_range = float(world.sensor_range)
         self.utility_range = float(cfg.utility_range)
@@ -91,6 +89,17 @@ class BeliefView:
         """Each agent's end-point footprint F_i(t) (flat cells; empty for a failed agent): what it sensed."""
         return [_read_only(f) for f in self._world.agent_footprints]
 
+    def optimistic_world(self):
+        """A copy of the world played on the belief, unknown space taken as free (a known map): for
+        planners that search ahead (``planners/search.py``). Built from what the team knows only (belief,
+        cleared area, footprints, agents); stepping it never changes the world."""
+        from viper_sim.pursuit import BELIEF_OCCUPIED
+
+        w = self._world
+        occ = w.map
+        blocked = (np.asarray(w.belief) == BELIEF_OCCUPIED).astype(np.uint8)
+        return w.fork(OccupancyMap(blocked, occ.cell_size, occ.origin, None, f"belief of {occ.name}", occ.sensor_range))
+
     def node_cells(self, node_ids) -> np.ndarray:
         """(k, 2) (row, col) of the given node ids (the cell an agent at that node senses from)."""
         return self._world.graph.node_cell(node_ids)
@@ -122,36 +131,6 @@ class Planner:
 
     def _require_belief(self, belief: BeliefView | None) -> BeliefView:
         if belief is None:
-            raise ConfigError(f"the {self.name} planner needs the team's belief view; call plan(observations, BeliefView(world)).")
+            raise ConfigError(f"the {self.name} planner needs the team's belief view; "
+                              "call plan(observations, BeliefView(world)).")
         return belief
-
-
-def make_planner(spec: str, **kw) -> Planner:
-    """Build a planner from 'durham' | 'greedy' | 'random' | 'policy:PATH'."""
-    spec = str(spec).strip()
-    if spec == "durham":
-        from viper_sim.planners.durham import DurhamPlanner
-
-        return DurhamPlanner(**kw)
-    if spec == "greedy":
-        from viper_sim.planners.greedy import GreedyPlanner
-
-        return GreedyPlanner(**kw)
-    if spec == "random":
-        from viper_sim.planners.random_planner import RandomPlanner
-
-        return RandomPlanner(**kw)
-    if spec.startswith("policy:"):
-        path = spec[len("policy:"):]
-        if not path:
-            raise ConfigError("planner 'policy:' needs a checkpoint path, e.g. policy:policies/NAME.")
-        try:
-            module = importlib.import_module("viper_sim.planners.policy_planner")
-        except ModuleNotFoundError as exc:
-            if exc.name and exc.name.startswith("viper_sim"):
-                raise ConfigError(f"planner {spec!r}: the policy planner (viper_sim.planners.policy_planner) is not available in this install.") from None
-            raise
-        if hasattr(module, "load_policy_planner"):
-            return module.load_policy_planner(path, **kw)
-        return module.PolicyPlanner(path, **kw)
-    raise ConfigError(f"unknown planner {spec!r}; expected durham, greedy, random or policy:PATH.")

@@ -24,11 +24,13 @@ from typing import Sequence
 
 import numpy as np
 
-from viper_sim.planners.base import STAY, BeliefView, Planner
+from viper_sim.planners.base import BeliefView, Planner
 from viper_sim.planners.belief_sight import sight_for
 from viper_sim.planners.graph_paths import GraphPaths, slot_to
 from viper_sim.pursuit import BELIEF_FREE, BELIEF_OCCUPIED
 from viper_sim.pursuit.clearing import frontier_mask, frontier_points
+from viper_sim.pursuit.graph import STAY_SLOT
+from viper_sim.pursuit.observation import COL_UTILITY
 
 
 def greedy_views(candidates: np.ndarray, gain_sets: list[np.ndarray], n_cells: int, max_views: int) -> list[int]:
@@ -64,154 +66,94 @@ class DurhamPlanner(Planner):
     def plan(self, observations: Sequence, belief: BeliefView | None = None) -> np.ndarray:
         view = self._require_belief(belief)
         n = len(observations)
-        actions = np.full(n, STAY, dtype=np.int64)
-        o = observations[0]
-        cur = np.array([int(ob.current) for ob in observations], dtype=np.int64)
+        actions = np.full(n, STAY_SLOT, dtype=np.int64)
         failed = view.failed_agents
         active = [i for i in range(n) if i not in failed]
-        frontier = view.frontier
         self.last_info = {"views": [], "guards": {}, "pinned": [], "held": []}
-        if not active or not frontier.any():
+        if not active or not view.frontier.any():
             return actions
+        self._sight = sight_for(view, getattr(self, "_sight", None))
+        d = _Decision(view, observations, active, self._sight, self.pin_threshold)
+        views = self._next_best_views(d)                  # rule 1
+        role, guard_of = self._assign_guards(d, views)   # rule 2 (rules 4 and 5 on every move)
+        self._move_followers(d, role)                     # rule 3
+        held = self._hold_back_exposing_moves(d)          # rule 5 on the joint move
+        o = observations[0]
+        for i in range(n):
+            actions[i] = slot_to(o.neighbors, int(d.cur[i]), int(d.nxt[i]))
+        self.last_info = {"views": views, "guards": guard_of, "pinned": [i for i, r in role.items() if r == "pinned"],
+                          "held": held, "required_cells": int(d.required.sum()), "refusals": d.refusals}
+        return actions
 
-        self._sight = sight = sight_for(view, getattr(self, "_sight", None))
-        bel = view.belief
-        n_cells = frontier.size
-        # frontier cells some agent sees now: the ones a move could expose
-        covered_now = frontier.ravel() & ~view.uncovered_frontier.ravel()
-        node_cells = view.node_cells(o.node_ids)
-        now_sets = self._now_sets(view, covered_now, failed)
-        in_view = np.zeros(n_cells, dtype=bool)
-        for i in active:
-            in_view[now_sets[i]] = True
-        # Rule 5 acts on frontier cells next to free space the team KNOWS is contaminated
-        # (the belief's copy of the world's recontamination rule: unknown cells are not known free).
-        required = frontier_mask(view.cleared, bel == BELIEF_FREE).ravel() & in_view
-        # Rule 4 counts the world's frontier points (one per frontier_block tile, as utility does).
-        pts_rc, pts_unc = frontier_points(frontier, view.uncovered_frontier, view.frontier_block)
-        is_point = np.zeros(n_cells, dtype=bool)
-        is_point[(pts_rc[:, 0] * frontier.shape[1] + pts_rc[:, 1])[~pts_unc]] = True
-        now_pts = [s_[is_point[s_]] for s_ in now_sets]
+    @staticmethod
+    def _next_best_views(d: "_Decision") -> list[int]:
+        """Rule 1: greedy next-best views among nodes with utility that some working agent can reach."""
+        o, view = d.obs0, d.view
+        reachable = np.isfinite(d.paths.dist[d.active]).any(axis=0)
+        candidates = np.flatnonzero((o.features[:, COL_UTILITY] > 0) & reachable)
+        if not len(candidates):
+            return []
+        gain_mask = ~view.cleared.ravel() & (view.belief.ravel() != BELIEF_OCCUPIED)
+        fps = d.sight.optimistic(d.node_cells[candidates])
+        gain_sets = [fp[gain_mask[fp]] for fp in fps]
+        return [int(candidates[j]) for j in greedy_views(candidates, gain_sets, d.n_cells, len(d.active))]
 
-        def coverage(plan: np.ndarray, exclude: int | None = None) -> np.ndarray:
-            """Cells the working agents (but ``exclude``) would keep in view after ``plan``."""
-            cov = np.zeros(n_cells, dtype=bool)
-            movers = [j for j in active if j != exclude and plan[j] != cur[j]]
-            for j in active:
-                if j != exclude and plan[j] == cur[j]:
-                    cov[now_sets[j]] = True
-            if movers:
-                for fp in sight.certain(node_cells[plan[movers]]):
-                    cov[fp] = True
-            return cov
-
-        def lost_alone(i: int, to: int, plan: np.ndarray) -> int:
-            """Frontier points agent i sees now that, after its move to ``to`` and the others'
-            planned moves, no agent would keep in view (it alone keeps them)."""
-            pts = now_pts[i]
-            if len(pts) == 0:
-                return 0
-            keep = coverage(plan, exclude=i)
-            keep[sight.certain(node_cells[to])[0]] = True
-            return int((~keep[pts]).sum())
-
-        def exposed(plan: np.ndarray) -> np.ndarray:
-            """Rule-5 cells no agent would keep in view after ``plan`` (bool, flat)."""
-            return required & ~coverage(plan)
-
-        paths = GraphPaths(o.node_xy, o.neighbors, cur)
-        # 1. greedy next-best views among nodes with utility that some working agent can reach
-        reachable = np.isfinite(paths.dist[active]).any(axis=0)
-        candidates = np.flatnonzero((o.features[:, 2] > 0) & reachable)
-        gain_mask = ~view.cleared.ravel() & (bel.ravel() != BELIEF_OCCUPIED)
-        views: list[int] = []
-        if len(candidates):
-            fps = sight.optimistic(node_cells[candidates])
-            gain_sets = [fp[gain_mask[fp]] for fp in fps]
-            views = [int(candidates[j]) for j in greedy_views(candidates, gain_sets, n_cells, len(active))]
-
-        nxt = cur.copy()
+    @staticmethod
+    def _assign_guards(d: "_Decision", views: list[int]) -> tuple[dict[int, str], dict[int, int]]:
+        """Rule 2: for each view in order, the nearest free agent (graph distance) that may move
+        becomes its guard and goes one hop toward it. Returns (role per agent, view per guard)."""
         role: dict[int, str] = {}  # agent -> "guard" | "follower" | "pinned"
         guard_of: dict[int, int] = {}
-        free = set(active)
-        refusals = {"taken": 0, "alone_guards": 0, "exposes": 0}
-
-        def may_move(i: int, hop: int) -> bool:
-            """Rules 4 and 5 for one more move on top of the moves planned so far."""
-            if hop == cur[i]:
-                return True
-            if any(int(nxt[j]) == hop for j in range(n) if j != i):
-                refusals["taken"] += 1
-                return False  # another agent is at or heading for that node
-            if lost_alone(i, hop, nxt) > self.pin_threshold:
-                refusals["alone_guards"] += 1
-                return False
-            trial = nxt.copy()
-            trial[i] = hop
-            if exposed(trial).any():
-                refusals["exposes"] += 1
-                return False
-            return True
-
-        def first_allowed_hop(i: int, target: int) -> int | None:
-            """One hop toward ``target``: the first hop of a shortest path, or else the best detour
-            that still gets closer, that the rules allow (None: none does)."""
-            for hop in paths.hops_toward(int(cur[i]), int(target)):
-                if may_move(i, hop):
-                    return hop
-            return None
-
-        # 2. guards: the nearest free agent (graph distance) that may move goes one hop toward each view
         for v in views:
-            for i in sorted(free, key=lambda a: (paths.dist[a, v], a)):
-                if not np.isfinite(paths.dist[i, v]):
+            for i in sorted(d.free, key=lambda a: (d.paths.dist[a, v], a)):
+                if not np.isfinite(d.paths.dist[i, v]):
                     break
-                hop = first_allowed_hop(i, v)
+                hop = d.first_allowed_hop(i, v)
                 if hop is None:
                     role[i] = "pinned"  # for this view; it may still guard another one
                     continue
-                free.discard(i)
+                d.free.discard(i)
                 role[i] = "guard"
                 guard_of[i] = v
-                nxt[i] = hop
+                d.nxt[i] = hop
                 break
+        return role, guard_of
 
-        # 3. followers: one hop toward the nearest guard (toward the node that guard is going to)
+    @staticmethod
+    def _move_followers(d: "_Decision", role: dict[int, str]) -> None:
+        """Rule 3: every other agent goes one hop toward the nearest guard (toward the node that guard goes to)."""
         guards = [i for i, r in role.items() if r == "guard"]
-        for i in sorted(free):
+        for i in sorted(d.free):
             role[i] = "follower"
             if not guards:
                 continue
-            g = min(guards, key=lambda a: (paths.dist[i, cur[a]], a))
-            goal = int(nxt[g])
-            if goal in set(o.neighbors[cur[i]].tolist()):
+            g = min(guards, key=lambda a: (d.paths.dist[i, d.cur[a]], a))
+            goal = int(d.nxt[g])
+            if goal in set(d.obs0.neighbors[d.cur[i]].tolist()):
                 continue  # already next to where the guard goes: do not crowd onto its node
-            hop = first_allowed_hop(i, goal)
+            hop = d.first_allowed_hop(i, goal)
             if hop is None:
                 role[i] = "pinned"
                 continue
-            nxt[i] = hop
+            d.nxt[i] = hop
 
-        # 5. safety net: the joint move must expose nothing (and no two agents may share a node)
+    def _hold_back_exposing_moves(self, d: "_Decision") -> list[int]:
+        """Rule 5's safety net: the joint move must expose nothing and no two agents may share a
+        node; movers are held back, the one exposing most first, until it passes. Returns them."""
         held: list[int] = []
         while True:
-            self._resolve_conflicts(nxt, cur, n)
-            movers = [i for i in active if nxt[i] != cur[i]]
+            self._resolve_conflicts(d.nxt, d.cur, len(d.cur))
+            movers = [i for i in d.active if d.nxt[i] != d.cur[i]]
             if not movers:
                 break
-            lost = exposed(nxt)
+            lost = d.exposed(d.nxt)
             if not lost.any():
                 break
-            scores = [int(lost[now_sets[i]].sum()) for i in movers]
+            scores = [int(lost[d.now_sets[i]].sum()) for i in movers]
             worst = movers[int(np.argmax(scores))]
-            nxt[worst] = cur[worst]
+            d.nxt[worst] = d.cur[worst]
             held.append(worst)
-
-        for i in range(n):
-            actions[i] = slot_to(o.neighbors, int(cur[i]), int(nxt[i]))
-        self.last_info = {"views": views, "guards": guard_of, "pinned": [i for i, r in role.items() if r == "pinned"], "held": held,
-                          "required_cells": int(required.sum()), "refusals": refusals}
-        return actions
+        return held
 
     @staticmethod
     def _now_sets(view: BeliefView, covered_now: np.ndarray, failed) -> list[np.ndarray]:
@@ -238,3 +180,85 @@ class DurhamPlanner(Planner):
                         nxt[i] = cur[i]
                         changed = True
                         break
+
+
+class _Decision:
+    """What one Durham decision works on: the team's state now, the moves planned so far
+    (``nxt``, node ids) and the checks of rules 4 and 5 against them."""
+
+    def __init__(self, view: BeliefView, observations: Sequence, active: list[int], sight, pin_threshold: int) -> None:
+        self.view, self.obs0, self.active, self.sight = view, observations[0], active, sight
+        self.pin_threshold = pin_threshold
+        self.cur = np.array([int(ob.current) for ob in observations], dtype=np.int64)
+        self.nxt = self.cur.copy()
+        self.free = set(active)  # agents without a guard role yet
+        self.refusals = {"taken": 0, "alone_guards": 0, "exposes": 0}
+        frontier = view.frontier
+        self.n_cells = frontier.size
+        # frontier cells some agent sees now: the ones a move could expose
+        covered_now = frontier.ravel() & ~view.uncovered_frontier.ravel()
+        self.node_cells = view.node_cells(self.obs0.node_ids)
+        self.now_sets = DurhamPlanner._now_sets(view, covered_now, view.failed_agents)
+        in_view = np.zeros(self.n_cells, dtype=bool)
+        for i in active:
+            in_view[self.now_sets[i]] = True
+        # Rule 5 acts on frontier cells next to free space the team KNOWS is contaminated
+        # (the belief's copy of the world's recontamination rule: unknown cells are not known free).
+        self.required = frontier_mask(view.cleared, view.belief == BELIEF_FREE).ravel() & in_view
+        # Rule 4 counts the world's frontier points (one per frontier_block tile, as utility does).
+        pts_rc, pts_unc = frontier_points(frontier, view.uncovered_frontier, view.frontier_block)
+        is_point = np.zeros(self.n_cells, dtype=bool)
+        is_point[(pts_rc[:, 0] * frontier.shape[1] + pts_rc[:, 1])[~pts_unc]] = True
+        self.now_pts = [s_[is_point[s_]] for s_ in self.now_sets]
+        self.paths = GraphPaths(self.obs0.node_xy, self.obs0.neighbors, self.cur)
+
+    def coverage(self, plan: np.ndarray, exclude: int | None = None) -> np.ndarray:
+        """Cells the working agents (but ``exclude``) would keep in view after ``plan``."""
+        cov = np.zeros(self.n_cells, dtype=bool)
+        movers = [j for j in self.active if j != exclude and plan[j] != self.cur[j]]
+        for j in self.active:
+            if j != exclude and plan[j] == self.cur[j]:
+                cov[self.now_sets[j]] = True
+        if movers:
+            for fp in self.sight.certain(self.node_cells[plan[movers]]):
+                cov[fp] = True
+        return cov
+
+    def lost_alone(self, i: int, to: int, plan: np.ndarray) -> int:
+        """Rule 4's count: frontier points agent i sees now that, after its move to ``to`` and the
+        others' planned moves, no agent would keep in view (it alone keeps them)."""
+        pts = self.now_pts[i]
+        if len(pts) == 0:
+            return 0
+        keep = self.coverage(plan, exclude=i)
+        keep[self.sight.certain(self.node_cells[to])[0]] = True
+        return int((~keep[pts]).sum())
+
+    def exposed(self, plan: np.ndarray) -> np.ndarray:
+        """Rule 5's cells no agent would keep in view after ``plan`` (bool, flat)."""
+        return self.required & ~self.coverage(plan)
+
+    def may_move(self, i: int, hop: int) -> bool:
+        """Rules 4 and 5 for one more move on top of the moves planned so far."""
+        if hop == self.cur[i]:
+            return True
+        if any(int(self.nxt[j]) == hop for j in range(len(self.cur)) if j != i):
+            self.refusals["taken"] += 1
+            return False  # another agent is at or heading for that node
+        if self.lost_alone(i, hop, self.nxt) > self.pin_threshold:
+            self.refusals["alone_guards"] += 1
+            return False
+        trial = self.nxt.copy()
+        trial[i] = hop
+        if self.exposed(trial).any():
+            self.refusals["exposes"] += 1
+            return False
+        return True
+
+    def first_allowed_hop(self, i: int, target: int) -> int | None:
+        """One hop toward ``target``: the first hop of a shortest path, or else the best detour
+        that still gets closer, that the rules allow (None: none does)."""
+        for hop in self.paths.hops_toward(int(self.cur[i]), int(target)):
+            if self.may_move(i, hop):
+                return hop
+        return None

@@ -10,7 +10,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from viper_sim.planners.base import STAY
+from viper_sim.pursuit.graph import STAY_SLOT
 
 
 class GraphPaths:
@@ -79,9 +79,9 @@ class GraphPaths:
 
 
 def slot_to(neighbors: np.ndarray, current: int, target: int) -> int:
-    """Action slot that moves from node ``current`` to its neighbour ``target`` (STAY if target is current)."""
+    """Action slot that moves from node ``current`` to its neighbour ``target`` (STAY_SLOT if target is current)."""
     if target == current:
-        return STAY
+        return STAY_SLOT
     slots = np.flatnonzero(neighbors[current] == target)
     if len(slots) == 0:
         raise ValueError(f"node {target} is not a neighbour of node {current}")

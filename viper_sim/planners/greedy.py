@@ -14,10 +14,12 @@ from typing import Sequence
 
 import numpy as np
 
-from viper_sim.planners.base import STAY, BeliefView, Planner
+from viper_sim.planners.base import BeliefView, Planner
 from viper_sim.planners.belief_sight import sight_for
 from viper_sim.planners.graph_paths import GraphPaths, slot_to
 from viper_sim.pursuit import BELIEF_OCCUPIED
+from viper_sim.pursuit.graph import STAY_SLOT
+from viper_sim.pursuit.observation import COL_GUIDEPOST, COL_UTILITY
 
 
 class GreedyPlanner(Planner):
@@ -30,7 +32,7 @@ class GreedyPlanner(Planner):
     def plan(self, observations: Sequence, belief: BeliefView | None = None) -> np.ndarray:
         view = self._require_belief(belief)
         n = len(observations)
-        actions = np.full(n, STAY, dtype=np.int64)
+        actions = np.full(n, STAY_SLOT, dtype=np.int64)
         o = observations[0]
         failed = view.failed_agents
         if not view.frontier.any():
@@ -45,7 +47,7 @@ class GreedyPlanner(Planner):
         claimed_nodes = {int(cur[i]) for i in failed}
         # Nodes worth going to: those with utility (they see frontier points).
         paths = GraphPaths(o.node_xy, o.neighbors, cur)
-        candidates = np.flatnonzero(o.features[:, 2] > 0)
+        candidates = np.flatnonzero(o.features[:, COL_UTILITY] > 0)
         cand_sets = {int(c): fp[gain_mask[fp]] for c, fp in zip(candidates, sight.optimistic(node_cells[candidates]))}
         for i in range(n):
             if i in failed:
@@ -54,7 +56,7 @@ class GreedyPlanner(Planner):
             c = int(cur[i])
             nb = ob.neighbors[c]
             # staying adds nothing: the agent already sees all it can from there
-            slots = [k for k in range(25) if k != STAY and nb[k] >= 0 and int(nb[k]) not in claimed_nodes]
+            slots = [k for k in range(25) if k != STAY_SLOT and nb[k] >= 0 and int(nb[k]) not in claimed_nodes]
             if not slots:
                 continue
             targets = np.array([int(nb[k]) for k in slots])
@@ -86,6 +88,7 @@ class GreedyPlanner(Planner):
             if hop not in claimed_nodes:
                 return slot_to(ob.neighbors, c, hop)
         # fall back on the guidepost: a neighbour on the A* path to the nearest node with utility
-        guide = [k for k in range(25) if ob.neighbors[c, k] >= 0 and k != STAY and ob.features[ob.neighbors[c, k], 4] > 0]
+        guide = [k for k in range(25)
+                 if ob.neighbors[c, k] >= 0 and k != STAY_SLOT and ob.features[ob.neighbors[c, k], COL_GUIDEPOST] > 0]
         guide = [k for k in guide if int(ob.neighbors[c, k]) not in claimed_nodes]
-        return guide[0] if guide else STAY
+        return guide[0] if guide else STAY_SLOT

@@ -49,7 +49,13 @@ def export_onnx(policy: PolicyNet, path: str | os.PathLike, opset: int = 17) -> 
     """Write the policy as an ONNX file (atomically), dynamic batch and node count."""
     path = Path(path)
     model = _ProbsWrapper(policy).eval()
-    dynamic = {"features": {0: "batch", 1: "nodes"}, "neighbors": {0: "batch", 1: "nodes"}, "node_mask": {0: "batch", 1: "nodes"}, "current": {0: "batch"}, "probs": {0: "batch"}}
+    dynamic = {
+        "features": {0: "batch", 1: "nodes"},
+        "neighbors": {0: "batch", 1: "nodes"},
+        "node_mask": {0: "batch", 1: "nodes"},
+        "current": {0: "batch"},
+        "probs": {0: "batch"},
+    }
     with atomic_path(path) as tmp, torch.no_grad(), warnings.catch_warnings():
         # The TorchScript exporter (dynamo=False) needs no onnxscript; its deprecation notice is noise here.
         warnings.simplefilter("ignore", DeprecationWarning)

@@ -35,8 +35,8 @@ Where the agent-specific features enter (``agent_features``):
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
-from typing import Sequence
+from dataclasses import dataclass, field
+from typing import Literal, Sequence
 
 import numpy as np
 import torch
@@ -44,11 +44,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from viper_sim.errors import ConfigError
-from viper_sim.pursuit.observation import AGENT_COLUMNS, TEAM_COLUMNS
+from viper_sim.pursuit.graph import N_SLOTS, STAY_SLOT
+from viper_sim.pursuit.observation import AGENT_COLUMNS, N_FEATURES, TEAM_COLUMNS
+from viper_sim.typed_config import bounds, from_dict, to_dict
 
-N_SLOTS = 25
-STAY_SLOT = 12
-N_FEATURES = 8
 # Finite instead of -inf: softmax still gives exactly 0.0, and 0 * log(0)-style terms stay finite.
 MASKED_LOGIT = -1e9
 POINTER_CLIP = 10.0  # logits = C * tanh(score), as in attention-model pointers: keeps early training sane
@@ -58,28 +57,31 @@ POINTER_CLIP = 10.0  # logits = C * tanh(score), as in attention-model pointers:
 class PolicyNetConfig:
     """Sizes of the policy (and critic) network. Defaults are the paper's (about 1.45 M parameters)."""
 
-    embed_dim: int = 128
-    n_layers: int = 6
-    n_heads: int = 4
-    ff_dim: int = 512
-    n_features: int = N_FEATURES
-    attention: str = "gather"  # "gather" (O(N*25)), "dense" (O(N^2) reference) or "auto" (see resolve_form)
-    agent_features: str = "encoder"  # "encoder" (paper) or "decoder" (team-shared encoder; module docstring)
+    embed_dim: int = field(default=128, metadata=bounds(1, 4096))
+    n_layers: int = field(default=6, metadata=bounds(0, 64))
+    n_heads: int = field(default=4, metadata=bounds(1, 64))
+    ff_dim: int = field(default=512, metadata=bounds(1, 16384))
+    n_features: int = field(default=N_FEATURES, metadata=bounds(1, 1024))
+    # attention: gather O(N*25), dense O(N^2) reference, auto: resolve_form
+    attention: Literal["gather", "dense", "auto"] = "gather"
+    # agent_features: encoder (paper) or decoder (team-shared; module docstring)
+    agent_features: Literal["encoder", "decoder"] = "encoder"
 
     def __post_init__(self) -> None:
-        if self.embed_dim % self.n_heads:
-            raise ConfigError(f"network.embed_dim ({self.embed_dim}) must be divisible by network.n_heads ({self.n_heads}).")
-        if self.attention not in ("gather", "dense", "auto"):
-            raise ConfigError(f"network.attention must be 'gather', 'dense' or 'auto', got {self.attention!r}.")
-        if self.agent_features not in ("encoder", "decoder"):
-            raise ConfigError(f"network.agent_features must be 'encoder' or 'decoder', got {self.agent_features!r}.")
-        if self.agent_features == "decoder" and self.n_features != N_FEATURES:
-            raise ConfigError(f"network.agent_features 'decoder' needs the world's {N_FEATURES} features, got n_features {self.n_features}.")
         for name in ("embed_dim", "n_heads", "ff_dim", "n_features"):
             if int(getattr(self, name)) <= 0:
                 raise ConfigError(f"network.{name} must be positive, got {getattr(self, name)}.")
         if self.n_layers < 0:
             raise ConfigError(f"network.n_layers must be >= 0, got {self.n_layers}.")
+        if self.embed_dim % self.n_heads:
+            raise ConfigError(f"embed_dim ({self.embed_dim}) must be divisible by n_heads ({self.n_heads}).")
+        if self.attention not in ("gather", "dense", "auto"):
+            raise ConfigError(f"network.attention must be 'gather', 'dense' or 'auto', got {self.attention!r}.")
+        if self.agent_features not in ("encoder", "decoder"):
+            raise ConfigError(f"network.agent_features must be 'encoder' or 'decoder', got {self.agent_features!r}.")
+        if self.agent_features == "decoder" and self.n_features != N_FEATURES:
+            raise ConfigError(f"agent_features 'decoder' needs the world's {N_FEATURES} features, "
+                              f"got n_features {self.n_features}.")
 
     @property
     def team_encoder(self) -> bool:
@@ -87,16 +89,12 @@ class PolicyNetConfig:
         return self.agent_features == "decoder"
 
     @classmethod
-    def from_dict(cls, d: dict | None) -> "PolicyNetConfig":
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ConfigError(f"network: unknown field(s) {unknown}; expected some of {sorted(known)}.")
-        return cls(**d)
+    def from_dict(cls, d: dict | None, where: str = "network") -> "PolicyNetConfig":
+        """Through :func:`viper_sim.typed_config.from_dict`: unknown keys and wrong types name ``where.field``."""
+        return from_dict(cls, d, where)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return to_dict(self)
 
 
 # ----------------------------------------------------------------------------- attention
@@ -211,7 +209,8 @@ class MultiHeadAttention(nn.Module):
         additive mask (B, 1 or H, N, N) for 'dense'."""
         if form == "gather":
             nbrs, bias = graph
-            return self.wo(neighbour_attention_gather(self.wq(h), self.wk(h), self.wv(h), nbrs, self.n_heads, self.scale, bias))
+            return self.wo(neighbour_attention_gather(self.wq(h), self.wk(h), self.wv(h), nbrs, self.n_heads,
+                                                      self.scale, bias))
         return self.wo(neighbour_attention_dense(self.wq(h), self.wk(h), self.wv(h), graph, self.n_heads, self.scale))
 
     def cross(self, query: torch.Tensor, keys: torch.Tensor, key_mask: torch.Tensor) -> torch.Tensor:
@@ -267,7 +266,8 @@ class GraphEncoder(nn.Module):
         if form == "gather":
             nbrs, slots = neighbors, None
             if not (torch.jit.is_tracing() or torch.onnx.is_in_onnx_export()):
-                nbrs, slots = compact_neighbors(neighbors, return_slots=True)  # data-dependent width: skipped when exporting
+                # data-dependent width: skipped when exporting
+                nbrs, slots = compact_neighbors(neighbors, return_slots=True)
             bias = None
             if self.slot_bias is not None:
                 table = self.slot_bias.t()  # (S, H)
@@ -278,7 +278,8 @@ class GraphEncoder(nn.Module):
             if self.slot_bias is None:
                 # Additive mask, built once for all layers (a bool mask would be converted in every layer).
                 adj = adjacency_from_neighbors(neighbors, N).unsqueeze(1)
-                graph = torch.zeros(adj.shape, dtype=features.dtype, device=features.device).masked_fill(~adj, MASKED_LOGIT)
+                graph = (torch.zeros(adj.shape, dtype=features.dtype, device=features.device)
+                         .masked_fill(~adj, MASKED_LOGIT))
             else:
                 H, B = self.cfg.n_heads, features.shape[0]
                 masked = torch.full((H, 1), MASKED_LOGIT, dtype=features.dtype, device=features.device)
@@ -338,7 +339,8 @@ class PolicyNet(nn.Module):
         self.decoder = CurrentNodeDecoder(self.cfg)
         self.pointer = Pointer(self.cfg.embed_dim)
 
-    def forward(self, features, neighbors, node_mask, current, form: str | None = None, graph_of: torch.Tensor | None = None):
+    def forward(self, features, neighbors, node_mask, current, form: str | None = None,
+                graph_of: torch.Tensor | None = None):
         """``graph_of`` (B,) int64, team-shared encoder only: row r's encoder input (neighbours,
         mask, team columns) equals row ``graph_of[r]``'s, so the encoder runs once per distinct
         graph (zeros for one team's decision). The caller guarantees the equality
@@ -367,7 +369,8 @@ def encoder_input_key(features: np.ndarray, neighbors: np.ndarray) -> tuple:
     """What a team-shared encoder reads of one graph (neighbour lists and team columns), as
     a hashable key: rows with equal keys get equal encoder outputs."""
     nb = np.asarray(neighbors)
-    return (nb.shape, np.ascontiguousarray(nb, dtype=np.int16).tobytes(), np.ascontiguousarray(np.asarray(features)[:, list(TEAM_COLUMNS)], dtype=np.float32).tobytes())
+    return (nb.shape, np.ascontiguousarray(nb, dtype=np.int16).tobytes(),
+            np.ascontiguousarray(np.asarray(features)[:, list(TEAM_COLUMNS)], dtype=np.float32).tobytes())
 
 
 def encoder_groups(graphs: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:

@@ -21,10 +21,12 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from viper_sim.errors import CheckpointError
+from viper_sim.errors import CheckpointError, ConfigError
 from viper_sim.io_atomic import atomic_path
 from viper_sim.planners.base import Planner
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations, same_team_graph
+from viper_sim.torch_io import load_plain_torch_file, to_plain_data
+from viper_sim.typed_config import from_dict
 
 POLICY_FORMAT = "viper-sim-policy/1"
 POLICY_FILE = "policy.pt"
@@ -36,38 +38,71 @@ def save_policy_file(path: str | os.PathLike, policy: PolicyNet, meta: dict | No
         "format": POLICY_FORMAT,
         "network": policy.cfg.to_dict(),
         "state_dict": {k: v.detach().clone() for k, v in policy.state_dict().items()},
-        "meta": dict(meta or {}),
+        "meta": to_plain_data(dict(meta or {})),  # plain data only: the file loads with weights_only=True
     }
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
     return path
 
 
+# The name that stands for the recommended policy (``policy:recommended``); the choice itself is the
+# one line of policies/RECOMMENDED (a folder name under policies/).
+RECOMMENDED_ALIAS = "recommended"
+POLICIES_DIR = Path(__file__).resolve().parents[2] / "policies"
+
+
+def recommended_policy_dir(policies_dir: str | os.PathLike = POLICIES_DIR) -> Path:
+    """The folder of the recommended policy, as named by ``policies/RECOMMENDED``."""
+    pointer = Path(policies_dir) / "RECOMMENDED"
+    try:
+        name = pointer.read_text().strip()
+    except OSError:
+        raise CheckpointError(
+            f"{pointer}: cannot read it; 'policy:recommended' needs this file naming a folder "
+            f"under {Path(policies_dir)}."
+        ) from None
+    if not name or "/" in name or "\\" in name or name in (".", ".."):
+        raise CheckpointError(f"{pointer}: expected one policy folder name (e.g. cpu_small), got {name!r}.")
+    return Path(policies_dir) / name
+
+
 def resolve_policy_path(path: str | os.PathLike) -> Path:
-    p = Path(path)
+    p = recommended_policy_dir() if str(path) == RECOMMENDED_ALIAS else Path(path)
     if p.is_dir():
         p = p / POLICY_FILE
     if not p.is_file():
-        raise CheckpointError(f"{path}: no policy file there (expected a {POLICY_FILE} or a folder holding one).")
+        where = f"{path} ({p.parent if p.name == POLICY_FILE else p})" if str(path) == RECOMMENDED_ALIAS else path
+        raise CheckpointError(f"{where}: no policy file there (expected a {POLICY_FILE} or a folder holding one).")
     return p
 
 
 def load_policy_file(path: str | os.PathLike) -> tuple[PolicyNet, dict]:
-    """Return (policy in eval mode, meta)."""
+    """Return (policy in eval mode, meta). Loaded as plain data only (no code runs from the file)."""
     p = resolve_policy_path(path)
-    try:
-        payload = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as exc:
-        raise CheckpointError(f"{p}: cannot read the policy file ({type(exc).__name__}: {exc}).") from None
+    payload = load_plain_torch_file(p, "policy file")
     if not isinstance(payload, dict) or payload.get("format") != POLICY_FORMAT:
         raise CheckpointError(f"{p}: not a viper-sim policy file (expected format {POLICY_FORMAT!r}).")
-    net = PolicyNet(PolicyNetConfig.from_dict(payload["network"]))
+    missing = [k for k in ("network", "state_dict") if k not in payload]
+    if missing:
+        raise CheckpointError(f"{p}: the policy file lacks {' and '.join(missing)}.")
+    state, meta = payload["state_dict"], payload.get("meta", {})
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise CheckpointError(f"{p}: state_dict must map parameter names to tensors.")
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{p}: meta must be a mapping, got {type(meta).__name__}.")
     try:
-        net.load_state_dict(payload["state_dict"])
+        cfg = from_dict(PolicyNetConfig, payload["network"], where=f"{p}: network")
+    except ConfigError as exc:
+        raise CheckpointError(str(exc)) from None
+    net = PolicyNet(cfg)
+    try:
+        net.load_state_dict(state)
     except RuntimeError as exc:
-        raise CheckpointError(f"{p}: the weights do not match the network config it declares ({str(exc).splitlines()[0]}).") from None
+        raise CheckpointError(
+            f"{p}: the weights do not match the network config it declares ({str(exc).splitlines()[0]})."
+        ) from None
     net.eval()
-    return net, dict(payload.get("meta", {}))
+    return net, dict(meta)
 
 
 class PolicyPlanner(Planner):
@@ -76,7 +111,17 @@ class PolicyPlanner(Planner):
     name = "policy"
     needs_belief = False
 
-    def __init__(self, path: str | os.PathLike | None = None, *, policy: PolicyNet | None = None, sample: bool = False, seed: int | None = None, attention: str | None = None, threads: int | None = 1, **_ignored):
+    def __init__(
+        self,
+        path: str | os.PathLike | None = None,
+        *,
+        policy: PolicyNet | None = None,
+        sample: bool = False,
+        seed: int | None = None,
+        attention: str | None = None,
+        threads: int | None = 1,
+        **_ignored,
+    ):
         if policy is None:
             if path is None:
                 raise CheckpointError("PolicyPlanner needs a policy path (policies/NAME) or a policy network.")
@@ -97,9 +142,15 @@ class PolicyPlanner(Planner):
         """(n, 25) probabilities per agent; exactly 0 on slots without an edge."""
         b = collate_observations(observations)
         # A team-shared encoder runs once for the whole team when all agents see one graph.
-        graph_of = torch.zeros(len(observations), dtype=torch.int64) if self.policy.cfg.team_encoder and same_team_graph(observations) else None
+        graph_of = (
+            torch.zeros(len(observations), dtype=torch.int64)
+            if self.policy.cfg.team_encoder and same_team_graph(observations)
+            else None
+        )
         with torch.inference_mode():
-            logits = self.policy(b["features"], b["neighbors"], b["node_mask"], b["current"], form=self.attention, graph_of=graph_of)
+            logits = self.policy(
+                b["features"], b["neighbors"], b["node_mask"], b["current"], form=self.attention, graph_of=graph_of
+            )
             return torch.softmax(logits, dim=-1).numpy()
 
     def plan(self, observations: Sequence, belief=None) -> np.ndarray:
@@ -111,7 +162,10 @@ class PolicyPlanner(Planner):
         cdf = np.cumsum(probs, axis=1)
         picks = (cdf < u[:, None] * cdf[:, -1:]).sum(axis=1)
         valid = probs > 0
-        return np.array([p if valid[i, p] else int(np.flatnonzero(valid[i])[-1]) for i, p in enumerate(np.minimum(picks, 24))], np.int64)
+        return np.array(
+            [p if valid[i, p] else int(np.flatnonzero(valid[i])[-1]) for i, p in enumerate(np.minimum(picks, 24))],
+            np.int64,
+        )
 
 
 def load_policy_planner(path: str | os.PathLike, **kw) -> PolicyPlanner:

@@ -6,7 +6,8 @@ from typing import Sequence
 
 import numpy as np
 
-from viper_sim.planners.base import STAY, BeliefView, Planner
+from viper_sim.planners.base import BeliefView, Planner
+from viper_sim.pursuit.graph import STAY_SLOT
 
 
 class RandomPlanner(Planner):
@@ -18,7 +19,7 @@ class RandomPlanner(Planner):
 
     def plan(self, observations: Sequence, belief: BeliefView | None = None) -> np.ndarray:
         failed = belief.failed_agents if belief is not None else frozenset()
-        out = np.full(len(observations), STAY, dtype=np.int64)
+        out = np.full(len(observations), STAY_SLOT, dtype=np.int64)
         for i, ob in enumerate(observations):
             if i in failed:
                 continue

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field
 
 from viper_sim.errors import ConfigError
+from viper_sim.typed_config import bounds, from_dict
 
 
 @dataclass(frozen=True)
@@ -16,10 +17,10 @@ class AgentFailure:
     at_cleared / at_explored: team cleared / explored rate in [0, 1].
     """
 
-    agent: int
-    at_step: int | None = None
-    at_cleared: float | None = None
-    at_explored: float | None = None
+    agent: int = field(metadata=bounds(0, 63))
+    at_step: int | None = field(default=None, metadata=bounds(0, 100_000))
+    at_cleared: float | None = field(default=None, metadata=bounds(0, 1))
+    at_explored: float | None = field(default=None, metadata=bounds(0, 1))
 
     def triggered(self, step: int, cleared_rate: float, explored_rate: float) -> bool:
         return (
@@ -33,24 +34,30 @@ class AgentFailure:
 class WorldConfig:
     """See viper_sim/pursuit/README.md for the meaning of every field."""
 
-    n_agents: int = 4
-    sensor_range: float = 20.0
-    utility_range: float = 16.0
-    node_spacing: float = 4.0
-    evader_speed: float | None = None
+    n_agents: int = field(default=4, metadata=bounds(1, 64))
+    sensor_range: float = field(default=20.0, metadata=bounds(0, 1000, lo_open=True))
+    utility_range: float = field(default=16.0, metadata=bounds(0, 1000, lo_open=True))
+    node_spacing: float = field(default=4.0, metadata=bounds(0, 100, lo_open=True))
+    evader_speed: float | None = field(default=None, metadata=bounds(0, 1e6, lo_open=True))  # None: unbounded
     known_map: bool = False
-    max_steps: int = 128
-    max_length: float = 1000.0
-    reward_per_cell: float = 1e-3
-    reward_per_metre: float = 1.0 / 30.0
-    reward_success: float = 30.0
-    position_scale: float = 40.0
-    utility_scale: float = 30.0
-    failures: tuple = field(default_factory=tuple)
+    max_steps: int = field(default=128, metadata=bounds(1, 100_000))
+    max_length: float = field(default=1000.0, metadata=bounds(0, 1e7, lo_open=True))
+    reward_per_cell: float = field(default=1e-3, metadata=bounds(-1e6, 1e6))
+    reward_per_metre: float = field(default=1.0 / 30.0, metadata=bounds(-1e6, 1e6))
+    reward_success: float = field(default=30.0, metadata=bounds(-1e6, 1e6))
+    position_scale: float = field(default=40.0, metadata=bounds(0, 1e6, lo_open=True))
+    utility_scale: float = field(default=30.0, metadata=bounds(0, 1e6, lo_open=True))
+    failures: tuple[AgentFailure, ...] = field(default_factory=tuple)
     # extensions (not in the paper)
-    sense_spacing: float = 2.0  # m between en-route sensing points along a move
-    frontier_block: int = 3  # frontier cells are counted one point per block x block tile
-    footprint_cache: int = 4096  # ground-truth footprints remembered per map (by origin cell)
+    # sense_spacing: m between en-route sensing points
+    sense_spacing: float = field(default=2.0, metadata=bounds(0, 100, lo_open=True))
+    frontier_block: int = field(default=3, metadata=bounds(1, 64))  # frontier cells: one point per block x block tile
+    footprint_cache: int = field(default=4096, metadata=bounds(0, 1_000_000))  # ground-truth footprints kept per map
+
+    @classmethod
+    def from_dict(cls, mapping: dict | None, where: str = "world") -> "WorldConfig":
+        """Through :func:`viper_sim.typed_config.from_dict`: every problem names ``where.field``."""
+        return from_dict(cls, mapping, where)
 
     def __post_init__(self) -> None:
         def bad(name: str, value, expected: str) -> ConfigError:
@@ -58,7 +65,8 @@ class WorldConfig:
 
         if not isinstance(self.n_agents, int) or self.n_agents < 1:
             raise bad("n_agents", self.n_agents, "an integer >= 1")
-        for name in ("sensor_range", "utility_range", "node_spacing", "max_length", "position_scale", "utility_scale", "sense_spacing"):
+        for name in ("sensor_range", "utility_range", "node_spacing", "max_length", "position_scale", "utility_scale",
+                     "sense_spacing"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise bad(name, v, "a positive finite number")

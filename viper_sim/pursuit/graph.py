@@ -27,7 +27,7 @@ from viper_sim.maps.occupancy import OccupancyMap
 from viper_sim.pursuit.visibility import supercover_offsets
 
 N_SLOTS = 25
-SELF_SLOT = 12
+STAY_SLOT = 12  # the slot of the lattice offset (0, 0): stay at the current node
 SLOT_OFFSETS = np.array([(k // 5 - 2, k % 5 - 2) for k in range(N_SLOTS)], dtype=np.int64)  # (dr, dc) lattice units
 
 
@@ -95,7 +95,7 @@ class NodeLayout:
         """Every stencil pair whose segment is free in the ground truth (the only edges that can ever exist)."""
         valid_ids = np.flatnonzero(self.valid)
         a_all, b_all, slot_all = [], [], []
-        for k in range(SELF_SLOT):  # slots 0..11; slot 24 - k is the reverse
+        for k in range(STAY_SLOT):  # slots 0..11; slot 24 - k is the reverse
             dr, dc = SLOT_OFFSETS[k]
             i = self.lat_ij[valid_ids, 0] + dr
             j = self.lat_ij[valid_ids, 1] + dc
@@ -116,7 +116,7 @@ class NodeLayout:
         ukey, inv = np.unique(key, return_inverse=True)
         uniq = np.stack([ukey // (2 * span + 1) - span, ukey % (2 * span + 1) - span], axis=1)
         segs = [supercover_offsets(int(u[0]), int(u[1])) for u in uniq]
-        L = max(len(s) for s in segs)
+        L = max((len(s) for s in segs), default=1)  # a one-node lattice has no candidate edge
         seg_off = np.zeros((len(uniq), L), dtype=np.int64)
         for u, s in enumerate(segs):
             flat = s[:, 0] * self.cols + s[:, 1]
@@ -159,7 +159,7 @@ class ViewpointGraph:
         if changed:
             self.exists |= new_nodes
             ids = np.flatnonzero(new_nodes)
-            self.neighbors_lattice[ids, SELF_SLOT] = ids
+            self.neighbors_lattice[ids, STAY_SLOT] = ids
         pend = np.flatnonzero(self._pending)
         if len(pend):
             a = lay.edge_a[pend]
@@ -243,7 +243,8 @@ class ViewpointGraph:
 
             a, b, w = self.edge_list()
             n = len(self.node_ids)
-            self._adj = csr_matrix((np.concatenate([w, w]), (np.concatenate([a, b]), np.concatenate([b, a]))), shape=(n, n))
+            self._adj = csr_matrix((np.concatenate([w, w]), (np.concatenate([a, b]), np.concatenate([b, a]))),
+                                   shape=(n, n))
             self._adj_version = self._version
         return self._adj
 

@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from viper_sim.errors import ConfigError
 from viper_sim.pursuit.config import WorldConfig
-from viper_sim.pursuit.graph import N_SLOTS, SELF_SLOT
+from viper_sim.pursuit.graph import N_SLOTS, STAY_SLOT
 from viper_sim.pursuit.observation import Observation
 from viper_sim.pursuit.spaces import as_map_factory, default_max_nodes, observation_space, padded_observation
 from viper_sim.pursuit.world import World
@@ -39,13 +39,15 @@ class ViperGymEnv(gym.Env):
         super().__init__()
         self.config = config if config is not None else WorldConfig(n_agents=1)
         if self.config.n_agents > 1 and teammates is None:
-            raise ConfigError(f"ViperGymEnv: n_agents = {self.config.n_agents} needs a teammates callable (Observation -> slot) for agents 1..n-1.")
+            raise ConfigError(f"ViperGymEnv: n_agents = {self.config.n_agents} needs a teammates callable "
+                              "(Observation -> slot) for agents 1..n-1.")
         self._teammates = teammates
         self._factory = as_map_factory(maps)
         self._rng = np.random.default_rng(seed)
         first = self._factory(np.random.default_rng(seed))
         self._world = World(first, self.config, seed=seed)
-        self.max_nodes = int(max_nodes) if max_nodes is not None else default_max_nodes(maps, first, self.config.node_spacing)
+        self.max_nodes = (int(max_nodes) if max_nodes is not None
+                          else default_max_nodes(maps, first, self.config.node_spacing))
         self.observation_space = observation_space(self.max_nodes, self.config.n_agents, self.config.utility_scale)
         self.action_space = spaces.Discrete(N_SLOTS)
 
@@ -68,7 +70,7 @@ class ViperGymEnv(gym.Env):
         prev = w.observe()
         k = int(action)
         invalid = not (0 <= k < N_SLOTS and prev[0].action_mask[k])
-        acts = [SELF_SLOT if invalid else k]
+        acts = [STAY_SLOT if invalid else k]
         for o in prev[1:]:
             acts.append(int(self._teammates(o)))
         res = w.step(acts)

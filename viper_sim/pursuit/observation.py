@@ -18,15 +18,19 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from viper_sim.pursuit.graph import N_SLOTS, NodeLayout, ViewpointGraph
+from viper_sim.pursuit.graph import N_SLOTS, STAY_SLOT, NodeLayout, ViewpointGraph
 from viper_sim.pursuit.visibility import LineTable
 
 N_FEATURES = 8
-FEATURE_NAMES = ("dx", "dy", "utility", "uncovered_utility", "guidepost", "cleared", "counterfactual_cleared", "occupancy")
+FEATURE_NAMES = ("dx", "dy", "utility", "uncovered_utility", "guidepost", "cleared", "counterfactual_cleared",
+                 "occupancy")
+# The node-feature columns by name: code reads features[:, COL_UTILITY], never features[:, 2].
+(COL_DX, COL_DY, COL_UTILITY, COL_UNCOVERED, COL_GUIDEPOST, COL_CLEARED, COL_COUNTERFACTUAL,
+ COL_OCCUPANCY) = range(N_FEATURES)
 # Columns equal for every agent of the team (the shared belief) and columns that depend on
 # which agent observes (its own position, its guidepost path, the *other* agents' nodes).
-TEAM_COLUMNS = (2, 3, 5, 6)
-AGENT_COLUMNS = (0, 1, 4, 7)
+TEAM_COLUMNS = (COL_UTILITY, COL_UNCOVERED, COL_CLEARED, COL_COUNTERFACTUAL)
+AGENT_COLUMNS = (COL_DX, COL_DY, COL_GUIDEPOST, COL_OCCUPANCY)
 
 
 @dataclass
@@ -103,7 +107,8 @@ def guideposts(graph: ViewpointGraph, start_idx: np.ndarray, has_utility: np.nda
         return out
     # one multi-source search from all targets (edges are symmetric): every node learns
     # its distance to, and the first step towards, its nearest target
-    dist, pred, _ = dijkstra(graph.adjacency(), directed=False, indices=targets, return_predecessors=True, min_only=True)
+    dist, pred, _ = dijkstra(graph.adjacency(), directed=False, indices=targets, return_predecessors=True,
+                             min_only=True)
     for i, s in enumerate(np.asarray(start_idx).tolist()):
         if not np.isfinite(dist[s]):
             continue
@@ -123,30 +128,30 @@ def build_observations(
     shared: np.ndarray,
     position_scale: float,
 ) -> list[Observation]:
-    """Assemble per-agent observations from ``shared`` (N, 8) features (columns 2, 3, 5, 6
-    filled; the rest are set here per agent)."""
+    """Assemble per-agent observations from ``shared`` (N, 8) features (the TEAM_COLUMNS
+    filled; the AGENT_COLUMNS are set here per agent)."""
     ids = graph.node_ids
     xy = layout.xy[ids]
     node_xy = xy.astype(np.float32)
     node_xy.setflags(write=False)  # shared by every agent's observation
     neighbors = graph.neighbors
     idx = graph.index_of[agent_nodes]
-    has_util = shared[:, 2] > 0
+    has_util = shared[:, COL_UTILITY] > 0
     guide = guideposts(graph, idx, has_util)
     obs = []
     n = len(agent_nodes)
     for i in range(n):
         f = shared.copy()
         rel = (xy - layout.xy[agent_nodes[i]]) / position_scale
-        f[:, 0] = rel[:, 0]
-        f[:, 1] = rel[:, 1]
-        f[:, 4] = guide[i]
+        f[:, COL_DX] = rel[:, 0]
+        f[:, COL_DY] = rel[:, 1]
+        f[:, COL_GUIDEPOST] = guide[i]
         others = np.delete(idx, i)
-        f[others, 7] = 1.0
+        f[others, COL_OCCUPANCY] = 1.0
         cur = int(idx[i])
         if failed[i]:
             mask = np.zeros(N_SLOTS, dtype=bool)
-            mask[12] = True
+            mask[STAY_SLOT] = True
         else:
             mask = neighbors[cur] >= 0
         obs.append(

@@ -9,7 +9,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from viper_sim.pursuit.config import WorldConfig
-from viper_sim.pursuit.graph import N_SLOTS, SELF_SLOT
+from viper_sim.pursuit.graph import N_SLOTS, STAY_SLOT
 from viper_sim.pursuit.spaces import as_map_factory, default_max_nodes, observation_space, padded_observation
 from viper_sim.pursuit.world import World
 
@@ -27,7 +27,8 @@ class ViperParallelEnv(ParallelEnv):
 
     metadata = {"name": "viper_pursuit_v0", "render_modes": [], "is_parallelizable": True}
 
-    def __init__(self, maps, config: WorldConfig | None = None, seed: int | None = None, max_nodes: int | None = None, privileged: bool = False):
+    def __init__(self, maps, config: WorldConfig | None = None, seed: int | None = None, max_nodes: int | None = None,
+                 privileged: bool = False):
         self.config = config if config is not None else WorldConfig()
         self._factory = as_map_factory(maps)
         self._seed = seed
@@ -35,7 +36,8 @@ class ViperParallelEnv(ParallelEnv):
         first = self._factory(np.random.default_rng(seed))
         self._world = World(first, self.config, seed=seed)
         self._first_map = first
-        self.max_nodes = int(max_nodes) if max_nodes is not None else default_max_nodes(maps, first, self.config.node_spacing)
+        self.max_nodes = (int(max_nodes) if max_nodes is not None
+                          else default_max_nodes(maps, first, self.config.node_spacing))
         self.privileged = privileged
         self.possible_agents = [f"agent_{i}" for i in range(self.config.n_agents)]
         self.agents: list[str] = []
@@ -78,7 +80,7 @@ class ViperParallelEnv(ParallelEnv):
     def step(self, actions):
         w = self._world
         prev = w.observe()
-        acts = np.full(self.config.n_agents, SELF_SLOT, dtype=np.int64)
+        acts = np.full(self.config.n_agents, STAY_SLOT, dtype=np.int64)
         invalid = np.zeros(self.config.n_agents, dtype=bool)
         for i, a in enumerate(self.possible_agents):
             if a in actions:

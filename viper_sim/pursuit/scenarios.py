@@ -47,7 +47,8 @@ def corridor_rooms(n_rooms: int = 3, room: int = 18, wall: int = 2, corridor: in
     return OccupancyMap.from_free(free, cell_size=CELL, start=(2, 2), name="corridor_rooms")
 
 
-def room_slices(occ_map: OccupancyMap, n_rooms: int = 3, room: int = 18, wall: int = 2, corridor: int = 4) -> list[tuple[slice, slice]]:
+def room_slices(occ_map: OccupancyMap, n_rooms: int = 3, room: int = 18, wall: int = 2,
+                corridor: int = 4) -> list[tuple[slice, slice]]:
     """(rows, cols) slices of each room of a ``corridor_rooms`` map."""
     r0 = 1 + corridor + wall
     return [(slice(r0, r0 + room), slice(1 + k * (room + wall), 1 + k * (room + wall) + room)) for k in range(n_rooms)]

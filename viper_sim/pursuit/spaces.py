@@ -47,7 +47,8 @@ def padded_observation(obs: Observation, max_nodes: int) -> dict:
     """The observation as a dict of fixed-shape arrays (see module doc)."""
     n = obs.n_nodes
     if n > max_nodes:
-        raise ViperError(f"the graph has {n} nodes, more than max_nodes = {max_nodes}; build the environment with a larger max_nodes.")
+        raise ViperError(f"the graph has {n} nodes, more than max_nodes = {max_nodes}; "
+                         "build the environment with a larger max_nodes.")
     features = np.zeros((max_nodes, N_FEATURES), dtype=np.float32)
     features[:n] = obs.features
     node_xy = np.zeros((max_nodes, 2), dtype=np.float32)
@@ -89,7 +90,8 @@ def as_map_factory(maps) -> MapFactory:
     try:
         pool = list(maps)
     except TypeError:
-        raise ConfigError(f"map factory: expected an OccupancyMap, a list of them or a callable rng -> OccupancyMap, got {type(maps).__name__}.") from None
+        raise ConfigError("map factory: expected an OccupancyMap, a list of them or a callable rng -> OccupancyMap, "
+                          f"got {type(maps).__name__}.") from None
     if not pool or not all(isinstance(m, OccupancyMap) for m in pool):
         raise ConfigError("map factory: a map list must be non-empty and hold only OccupancyMap objects.")
     return lambda rng: pool[int(rng.integers(len(pool)))]

@@ -24,8 +24,9 @@ One decision step (``step`` or ``step_to``):
 
 from __future__ import annotations
 
+import copy
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import ndimage
@@ -35,7 +36,16 @@ from viper_sim.maps.occupancy import OccupancyMap
 from viper_sim.pursuit.clearing import frontier_mask, frontier_points, spread_bounded, spread_steps, spread_unbounded
 from viper_sim.pursuit.config import WorldConfig
 from viper_sim.pursuit.graph import N_SLOTS, NodeLayout, ViewpointGraph
-from viper_sim.pursuit.observation import N_FEATURES, Observation, build_observations, node_utilities
+from viper_sim.pursuit.observation import (
+    COL_CLEARED,
+    COL_COUNTERFACTUAL,
+    COL_UNCOVERED,
+    COL_UTILITY,
+    N_FEATURES,
+    Observation,
+    build_observations,
+    node_utilities,
+)
 from viper_sim.pursuit.visibility import LineTable, VisibilityFan, seal_diagonal_gaps
 
 UNKNOWN = np.uint8(0)
@@ -117,7 +127,8 @@ class World:
         self.config = config if config is not None else WorldConfig()
         self._rng = np.random.default_rng(seed)
         self._cache = _MapCache(occ_map, self.config)
-        self._spread_cells = None if self.config.evader_speed is None else spread_steps(self.config.evader_speed, occ_map.cell_size)
+        self._spread_cells = (None if self.config.evader_speed is None
+                              else spread_steps(self.config.evader_speed, occ_map.cell_size))
         self._ready = False
 
     # ------------------------------------------------------------------ state
@@ -151,7 +162,8 @@ class World:
     def set_map(self, occ_map: OccupancyMap) -> None:
         """Use another map from the next ``reset`` on."""
         self._cache = _MapCache(occ_map, self.config)
-        self._spread_cells = None if self.config.evader_speed is None else spread_steps(self.config.evader_speed, occ_map.cell_size)
+        self._spread_cells = (None if self.config.evader_speed is None
+                              else spread_steps(self.config.evader_speed, occ_map.cell_size))
         self._ready = False
 
     # ------------------------------------------------------------------ reset
@@ -171,8 +183,10 @@ class World:
                 raise ViperError(f"reset(start_nodes={nodes.tolist()}): node ids must be distinct.")
             bad = [int(x) for x in nodes if not (0 <= x < c.layout.n_lattice and c.layout.valid[x])]
             if bad:
-                raise ViperError(f"reset(start_nodes=...): {bad} are not nodes of map {c.map.name} (no free cell there).")
-        self.belief = c.truth_belief.reshape(c.rows, c.cols).copy() if cfg.known_map else np.zeros((c.rows, c.cols), dtype=np.uint8)
+                raise ViperError(f"reset(start_nodes=...): {bad} are not nodes of map {c.map.name} "
+                                 "(no free cell there).")
+        self.belief = (c.truth_belief.reshape(c.rows, c.cols).copy() if cfg.known_map
+                       else np.zeros((c.rows, c.cols), dtype=np.uint8))
         self.cleared = np.zeros((c.rows, c.cols), dtype=bool)
         self.agent_nodes = nodes.copy()
         self.agent_xy = c.layout.xy[nodes].copy()
@@ -214,7 +228,8 @@ class World:
         comp = c.free_labels[anchor_flat]
         cand = valid[c.free_labels[lay.cell_flat[valid]] == comp]
         if len(cand) < n:
-            raise ViperError(f"{c.map.name}: the free space around the start holds {len(cand)} nodes, fewer than the {n} agents.")
+            raise ViperError(f"{c.map.name}: the free space around the start holds {len(cand)} nodes, "
+                             f"fewer than the {n} agents.")
         anchor_xy = c.map.cell_to_world(np.divmod(anchor_flat, c.cols))
         d = np.linalg.norm(lay.xy[cand] - anchor_xy[None, :], axis=1)
         near = cand[np.argsort(d, kind="stable")[: max(2 * n, n + 2)]]
@@ -237,7 +252,8 @@ class World:
                 wanted[i] = self.agent_nodes[i]
                 continue
             if not 0 <= a < N_SLOTS or nb[self.agent_nodes[i], a] < 0:
-                raise ViperError(f"step(actions): agent {i} chose slot {a}, which has no edge from node {int(self.agent_nodes[i])} (check action_mask).")
+                raise ViperError(f"step(actions): agent {i} chose slot {a}, which has no edge from node "
+                                 f"{int(self.agent_nodes[i])} (check action_mask).")
             wanted[i] = nb[self.agent_nodes[i], a]
         return self._resolve_conflicts(wanted)
 
@@ -253,11 +269,11 @@ class World:
         they were, then snap each to the nearest graph node for the next observation.
         Failed agents stay where they are whatever is given."""
         self._check_running()
-        c = self._cache
         n = self.config.n_agents
         t = np.asarray(targets_xy, dtype=float)
         if t.shape != (n, 2) or not np.isfinite(t).all():
-            raise ViperError(f"step_to(targets_xy): expected a finite ({n}, 2) array of world metres, got shape {t.shape}.")
+            raise ViperError(f"step_to(targets_xy): expected a finite ({n}, 2) array of world metres, "
+                             f"got shape {t.shape}.")
         self._apply_failures()
         t = np.where(self.failed_agents[:, None], self.agent_xy, t)
         return self._advance(t, None)
@@ -267,6 +283,16 @@ class World:
             raise ViperError("World.step: call reset() first.")
         if self.done:
             raise ViperError("World.step: the episode is over (done); call reset().")
+
+    def apply_failures(self, also=None) -> np.ndarray:
+        """Mark the agents whose ``AgentFailure`` triggers now (what ``step`` does first), plus
+        those flagged in ``also`` (n,) bool; returns ``failed_agents``. For runners that move
+        the agents themselves before ``step_to`` (missions: a failed drone must not fly)."""
+        self._check_running()
+        self._apply_failures()
+        if also is not None:
+            self.failed_agents |= np.asarray(also, dtype=bool).reshape(-1)
+        return self.failed_agents
 
     def _apply_failures(self) -> None:
         m = self.metrics
@@ -364,11 +390,10 @@ class World:
             raise ViperError(f"preview(target_nodes={t.tolist()}): expected {n} node ids of this map.")
         end_xy = np.where(self.failed_agents[:, None], self.agent_xy, self.layout.xy[t])
         tr = self._transition(end_xy)
-        cfg = self.config
         step_length = float(tr["lengths"].max())
         n_cleared = np.count_nonzero(tr["cleared"])
         success = n_cleared == self._cache.n_free
-        reward = cfg.reward_per_cell * (tr["newly"] - tr["lost"]) - cfg.reward_per_metre * step_length + (cfg.reward_success if success else 0.0)
+        reward = self._reward(tr["newly"], tr["lost"], step_length, success)
         return {
             "newly_cleared": tr["newly"],
             "recontaminated": tr["lost"],
@@ -377,6 +402,48 @@ class World:
             "success": bool(success),
             "reward": float(reward),
         }
+
+    def _reward(self, newly: int, lost: int, step_length: float, success: bool) -> float:
+        """The team's shared reward for one step: per cell newly cleared minus recontaminated,
+        minus per metre of the longest step, plus the success bonus."""
+        cfg = self.config
+        reward = cfg.reward_per_cell * (newly - lost) - cfg.reward_per_metre * step_length
+        return reward + cfg.reward_success if success else reward
+
+    def fork(self, occ_map: OccupancyMap | None = None) -> "World":
+        """An independent copy of the current state to simulate ahead on (search planners, teachers):
+        stepping the copy never changes this world. It shares this world's map caches.
+
+        With ``occ_map`` (same shape, cell size and origin) the copy plays on that map instead, as a
+        *known* map, with no scheduled failures (the agents failed so far stay failed): e.g. the belief
+        with unknown space taken as free, for a planner that may not see the truth. The team's current
+        footprint and cleared area carry over (cleared cells must be free there)."""
+        if not self._ready:
+            raise ViperError("World.fork: call reset() first.")
+        twin = object.__new__(World)
+        twin.__dict__.update(self.__dict__)
+        twin._rng = copy.deepcopy(self._rng)
+        for name in ("belief", "cleared", "agent_nodes", "agent_xy", "failed_agents", "_agent_lengths", "_seen_now"):
+            setattr(twin, name, getattr(self, name).copy())
+        twin.agent_footprints = list(self.agent_footprints)
+        twin.metrics = dict(self.metrics)
+        if occ_map is None:
+            twin.graph = copy.copy(self.graph)  # the layout is shared; what update() changes in place is copied
+            for name in ("exists", "neighbors_lattice", "_pending"):
+                setattr(twin.graph, name, getattr(self.graph, name).copy())
+            return twin
+        c = self._cache
+        if occ_map.shape != (c.rows, c.cols) or occ_map.cell_size != c.cell or occ_map.origin != c.map.origin:
+            raise ViperError(f"World.fork: {occ_map.name} must have this world's shape {(c.rows, c.cols)}, "
+                             f"cell size {c.cell} m and origin {c.map.origin}.")
+        if (self.cleared & ~occ_map.free).any():
+            raise ViperError(f"World.fork: {occ_map.name} blocks cells this world has cleared.")
+        twin.config = replace(self.config, known_map=True, failures=())
+        twin._cache = _MapCache(occ_map, twin.config)
+        twin.belief = twin._cache.truth_belief.reshape(c.rows, c.cols).copy()
+        twin.graph = ViewpointGraph(twin._cache.layout)
+        twin._finish_update(newly=0, lost=0, step_length=float(self.metrics["step_length"]), end_nodes=self.agent_nodes)
+        return twin
 
     def _advance(self, end_xy: np.ndarray, end_nodes: np.ndarray | None) -> StepResult:
         c = self._cache
@@ -398,9 +465,7 @@ class World:
         self.step_count += 1
         self._finish_update(newly=newly, lost=lost, step_length=step_length, end_nodes=end_nodes)
         m = self.metrics
-        reward = cfg.reward_per_cell * (newly - lost) - cfg.reward_per_metre * step_length
-        if self.success:
-            reward += cfg.reward_success
+        reward = self._reward(newly, lost, step_length, self.success)
         self.done = bool(self.success or self.step_count >= cfg.max_steps or self._trajectory_length > cfg.max_length)
         info = dict(m)
         info["truncated"] = bool(self.done and not self.success)
@@ -473,12 +538,12 @@ class World:
         util[~node_cleared] = -1.0
         unc[~node_cleared] = -1.0
         shared = np.zeros((len(ids), N_FEATURES), dtype=np.float32)
-        shared[:, 2] = util / cfg.utility_scale
-        shared[:, 3] = unc / cfg.utility_scale
-        shared[:, 5] = node_cleared
+        shared[:, COL_UTILITY] = util / cfg.utility_scale
+        shared[:, COL_UNCOVERED] = unc / cfg.utility_scale
+        shared[:, COL_CLEARED] = node_cleared
         cf = self._counterfactual_cleared()
         if cf is not None:
-            shared[:, 6] = cf[cells]
+            shared[:, COL_COUNTERFACTUAL] = cf[cells]
         return build_observations(graph, lay, self.agent_nodes, self.failed_agents, shared, cfg.position_scale)
 
     # ------------------------------------------------------------------ helpers
@@ -492,10 +557,12 @@ class World:
             transparent = self.belief == BELIEF_FREE
         transparent = np.asarray(transparent, dtype=bool)
         if transparent.shape != (c.rows, c.cols):
-            raise ViperError(f"belief_footprints: transparent must have the map's shape {(c.rows, c.cols)}, got {transparent.shape}.")
+            raise ViperError(f"belief_footprints: transparent must have the map's shape {(c.rows, c.cols)}, "
+                             f"got {transparent.shape}.")
         rc = np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2)
         if not c.map.in_bounds(rc).all():
-            raise ViperError(f"belief_footprints: cells {rc[~c.map.in_bounds(rc)].tolist()} lie outside the {c.rows} x {c.cols} map.")
+            raise ViperError(f"belief_footprints: cells {rc[~c.map.in_bounds(rc)].tolist()} lie outside "
+                             f"the {c.rows} x {c.cols} map.")
         return c.fan.footprints(c.fan.padded(seal_diagonal_gaps(transparent)), rc)
 
 
@@ -503,4 +570,4 @@ class World:
         """(node_ids, utility, uncovered utility) as raw counts (-1 in contaminated space)."""
         obs = self._observations[0]
         s = self.config.utility_scale
-        return obs.node_ids, np.rint(obs.features[:, 2] * s), np.rint(obs.features[:, 3] * s)
+        return obs.node_ids, np.rint(obs.features[:, COL_UTILITY] * s), np.rint(obs.features[:, COL_UNCOVERED] * s)

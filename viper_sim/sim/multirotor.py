@@ -16,7 +16,7 @@ import numpy as np
 
 from viper_sim.errors import ConfigError
 from viper_sim.sim.scene import Scene
-from viper_sim.sim.state import DroneState, quat_to_matrix
+from viper_sim.sim.state import DroneState, body_z, quat_to_matrix
 
 ROTOR_RADIUS = {"crazyflie2": 0.0225, "x500": 0.127}  # m, for the ground-effect model
 
@@ -143,7 +143,8 @@ class MultiDroneSim:
         if hover:
             f = self.airframe.hover_thrust / 4
             self.data.ctrl[self._ctrl_idx] = f
-            self.data.act[self.model.actuator_actadr[self._ctrl_idx]] = f / self.model.actuator_gainprm[self._ctrl_idx, 0]
+            self.data.act[self.model.actuator_actadr[self._ctrl_idx]] = (
+                f / self.model.actuator_gainprm[self._ctrl_idx, 0])
         mujoco.mj_forward(self.model, self.data)
         self.crashed = np.zeros(self.n, dtype=bool)
         self.crash_events: list[CrashEvent] = []
@@ -211,8 +212,7 @@ class MultiDroneSim:
             self.gust = a * self.gust + p.gust_std * np.sqrt(1 - a * a) * self._wind_rng.standard_normal(3)
         s = self.truth()
         q = s.quaternion
-        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-        b3 = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)  # body z, world
+        b3 = body_z(q)  # body z, world
         force = np.zeros((self.n, 3))
         # drag (also the way wind pushes the drone): body-axis linear drag on air-relative velocity
         if self._drag_on:

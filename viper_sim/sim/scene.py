@@ -77,16 +77,16 @@ class Scene:
     def __post_init__(self) -> None:
         m = self.model
         name = lambda t, s: mujoco.mj_name2id(m, t, s)  # noqa: E731
-        O = mujoco.mjtObj
-        self.body_ids = np.array([name(O.mjOBJ_BODY, f"drone{i}") for i in range(self.n_drones)])
-        joints = [name(O.mjOBJ_JOINT, f"drone_joint{i}") for i in range(self.n_drones)]
+        obj = mujoco.mjtObj
+        self.body_ids = np.array([name(obj.mjOBJ_BODY, f"drone{i}") for i in range(self.n_drones)])
+        joints = [name(obj.mjOBJ_JOINT, f"drone_joint{i}") for i in range(self.n_drones)]
         self.qpos_adr = m.jnt_qposadr[joints].copy()
         self.qvel_adr = m.jnt_dofadr[joints].copy()
-        self.actuator_ids = np.array([[name(O.mjOBJ_ACTUATOR, f"motor{k}_{i}") for k in range(1, 5)]
+        self.actuator_ids = np.array([[name(obj.mjOBJ_ACTUATOR, f"motor{k}_{i}") for k in range(1, 5)]
                                       for i in range(self.n_drones)])
-        self.hull_geom_ids = np.array([name(O.mjOBJ_GEOM, f"hull{i}") for i in range(self.n_drones)])
-        self.wall_geom_ids = np.array([name(O.mjOBJ_GEOM, f"wall{j}") for j in range(self.n_walls)], dtype=int)
-        self.floor_geom_id = name(O.mjOBJ_GEOM, "floor")
+        self.hull_geom_ids = np.array([name(obj.mjOBJ_GEOM, f"hull{i}") for i in range(self.n_drones)])
+        self.wall_geom_ids = np.array([name(obj.mjOBJ_GEOM, f"wall{j}") for j in range(self.n_walls)], dtype=int)
+        self.floor_geom_id = name(obj.mjOBJ_GEOM, "floor")
 
     def sensor_adr(self, sensor: str, i: int) -> slice:
         """Slice of ``data.sensordata`` for sensor ``gyro``/``accel``/``range`` of drone i."""
@@ -118,7 +118,8 @@ def write_scene_xml(scene: Scene, path: str | os.PathLike) -> Path:
     return scene.write_xml(path)
 
 
-def default_starts(occ_map: OccupancyMap | None, n: int, spacing_map_m: float, clearance_map_m: float = 0.0) -> np.ndarray:
+def default_starts(occ_map: OccupancyMap | None, n: int, spacing_map_m: float,
+                   clearance_map_m: float = 0.0) -> np.ndarray:
     """n start points (map metres): free cells nearest the map's start cell (or its most
     open cell), at least ``spacing_map_m`` apart and ``clearance_map_m`` from any wall."""
     if occ_map is None:
@@ -128,7 +129,8 @@ def default_starts(occ_map: OccupancyMap | None, n: int, spacing_map_m: float, c
     clear = distance_transform_edt(np.pad(occ_map.free, 1, constant_values=False))[1:-1, 1:-1] * occ_map.cell_size
     ok = np.argwhere(clear - occ_map.cell_size / 2 >= clearance_map_m)
     if ok.size == 0:
-        raise ConfigError(f"{occ_map.name}: no free cell is {clearance_map_m:.3g} m (map) away from walls; pass starts explicitly.")
+        raise ConfigError(f"{occ_map.name}: no free cell is {clearance_map_m:.3g} m (map) away from walls; "
+                          "pass starts explicitly.")
     base = np.array(occ_map.start) if occ_map.start is not None else np.unravel_index(np.argmax(clear), clear.shape)
     pts = occ_map.cell_to_world(ok)
     order = np.argsort(((ok - np.asarray(base)) ** 2).sum(1), kind="stable")
@@ -138,7 +140,8 @@ def default_starts(occ_map: OccupancyMap | None, n: int, spacing_map_m: float, c
             chosen.append(pts[k])
             if len(chosen) == n:
                 return np.array(chosen)
-    raise ConfigError(f"{occ_map.name}: only {len(chosen)} start points {spacing_map_m:.3g} m apart fit; pass starts explicitly.")
+    raise ConfigError(f"{occ_map.name}: only {len(chosen)} start points {spacing_map_m:.3g} m apart fit; "
+                      "pass starts explicitly.")
 
 
 def build_scene(
@@ -166,6 +169,28 @@ def build_scene(
     floor_texture: ``noise`` (trackable by optical flow) or ``low`` (about 2 % contrast).
     texture_metres: arena metres covered by one repeat of the 512-texel texture.
     """
+    _check_options(n_drones, arena_scale, wall_height, timestep, floor_texture)
+    af = load_airframe(airframe)
+    starts_arena = _arena_starts(occ_map, int(n_drones), starts, af, arena_scale, start_spacing)
+    root = _scene_root(airframe, n_drones, timestep)
+    world = _add_floor(root, occ_map, starts_arena, arena_scale, wall_height, floor_margin, floor_texture, texture_seed,
+                       texture_metres)
+    n_walls = _add_walls(world, occ_map, arena_scale, wall_height)
+    _add_drones(root, world, af, starts_arena)
+    ET.indent(root)
+    xml = ET.tostring(root, encoding="unicode")
+    assets = {_floor_texture_name(floor_texture, texture_seed): floor_texture_png(floor_texture, texture_seed)}
+    try:
+        model = mujoco.MjModel.from_xml_string(xml, assets)
+    except ValueError as exc:  # MuJoCo reports compile errors as ValueError
+        raise ConfigError(f"scene MJCF failed to compile: {exc}") from exc
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return Scene(xml, assets, model, data, int(n_drones), af, float(arena_scale), float(wall_height), occ_map,
+                 starts_arena, n_walls)
+
+
+def _check_options(n_drones, arena_scale: float, wall_height: float, timestep: float, floor_texture: str) -> None:
     if not isinstance(n_drones, (int, np.integer)) or n_drones < 1:
         raise ConfigError(f"n_drones must be a positive integer, got {n_drones!r}.")
     if not arena_scale > 0:
@@ -176,10 +201,14 @@ def build_scene(
         raise ConfigError(f"timestep must be positive, got {timestep}.")
     if floor_texture not in FLOOR_TEXTURES:
         raise ConfigError(f"floor_texture must be one of {FLOOR_TEXTURES}, got {floor_texture!r}.")
-    af = load_airframe(airframe)
+
+
+def _arena_starts(occ_map: OccupancyMap | None, n_drones: int, starts, af: Airframe, arena_scale: float,
+                  start_spacing: float) -> np.ndarray:
+    """(n, 3) start positions in arena metres: given ones checked (shape, free cells), or the defaults."""
     rest_z = af.hull_half_height + 0.002
     if starts is None:
-        hull = float(np.hypot(*load_airframe(airframe).rotor_xy[0])) + 0.03     # rotor tips plus a margin
+        hull = float(np.hypot(*af.rotor_xy[0])) + 0.03     # rotor tips plus a margin
         starts = default_starts(occ_map, n_drones, start_spacing / arena_scale, hull / arena_scale)
     starts = np.asarray(starts, dtype=float)
     if starts.ndim != 2 or starts.shape[0] != n_drones or starts.shape[1] not in (2, 3):
@@ -190,8 +219,10 @@ def build_scene(
     starts_arena = np.empty((n_drones, 3))
     starts_arena[:, :2] = starts[:, :2] * arena_scale
     starts_arena[:, 2] = starts[:, 2] if starts.shape[1] == 3 else rest_z
+    return starts_arena
 
-    template = ET.parse(af.path).getroot()
+
+def _scene_root(airframe: str, n_drones: int, timestep: float) -> ET.Element:
     root = ET.Element("mujoco", model=f"viper_scene_{airframe}_n{n_drones}")
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     ET.SubElement(root, "option", timestep=f"{timestep:.6g}", gravity="0 0 -9.81")
@@ -199,8 +230,18 @@ def build_scene(
     ET.SubElement(vis, "global", offwidth="640", offheight="480")
     ET.SubElement(vis, "quality", shadowsize="0", offsamples="0")
     ET.SubElement(vis, "headlight", ambient="0.4 0.4 0.4", diffuse="0.5 0.5 0.5", specular="0 0 0")
+    return root
 
-    # extent of the floor: the map (scaled) plus a margin
+
+def _floor_texture_name(floor_texture: str, texture_seed: int) -> str:
+    return f"floor_{floor_texture}_{texture_seed}.png"
+
+
+def _add_floor(root: ET.Element, occ_map: OccupancyMap | None, starts_arena: np.ndarray, arena_scale: float,
+               wall_height: float, floor_margin: float, floor_texture: str, texture_seed: int,
+               texture_metres: float) -> ET.Element:
+    """The floor (the map, scaled, plus a margin; around the starts without a map), its material and
+    the light; returns the worldbody element."""
     if occ_map is not None:
         half = 0.5 * occ_map.cell_size
         lo = (np.array(occ_map.origin) - half) * arena_scale
@@ -212,10 +253,8 @@ def build_scene(
     centre, half_ext = (lo + hi) / 2, (hi - lo) / 2
     ET.SubElement(root, "statistic", center=_fmt([*centre, wall_height / 2]), extent=f"{float(half_ext.max()) * 2:.4g}")
 
-    tex_name = f"floor_{floor_texture}_{texture_seed}.png"
-    assets = {tex_name: floor_texture_png(floor_texture, texture_seed)}
     asset = ET.SubElement(root, "asset")
-    ET.SubElement(asset, "texture", name="floor_tex", type="2d", file=tex_name)
+    ET.SubElement(asset, "texture", name="floor_tex", type="2d", file=_floor_texture_name(floor_texture, texture_seed))
     ET.SubElement(asset, "material", name="floor_mat", texture="floor_tex", texuniform="true",
                   texrepeat=_fmt([1 / texture_metres, 1 / texture_metres]), specular="0", shininess="0")
     ET.SubElement(asset, "material", name="wall_mat", rgba="0.55 0.6 0.7 1", specular="0")
@@ -225,25 +264,36 @@ def build_scene(
                   diffuse="0.6 0.6 0.6", castshadow="false")
     ET.SubElement(world, "geom", name="floor", type="plane", pos=_fmt([*centre, 0]), size=_fmt([*half_ext, 0.1]),
                   material="floor_mat")
-    n_walls = 0
-    if occ_map is not None:
-        cs = occ_map.cell_size
-        for r0, c0, r1, c1 in wall_rectangles(~occ_map.free):
-            # cell centres -> rectangle edges, map metres -> arena metres
-            x0, y0 = occ_map.cell_to_world((r0, c0)) - cs / 2
-            x1, y1 = occ_map.cell_to_world((r1, c1)) + cs / 2
-            c = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) * arena_scale
-            hs = np.array([(x1 - x0) / 2, (y1 - y0) / 2]) * arena_scale
-            ET.SubElement(world, "geom", name=f"wall{n_walls}", type="box", pos=_fmt([*c, wall_height / 2]),
-                          size=_fmt([*hs, wall_height / 2]), material="wall_mat")
-            n_walls += 1
+    return world
 
+
+def _add_walls(world: ET.Element, occ_map: OccupancyMap | None, arena_scale: float, wall_height: float) -> int:
+    """One box per rectangle of occupied cells; returns how many."""
+    if occ_map is None:
+        return 0
+    n_walls = 0
+    cs = occ_map.cell_size
+    for r0, c0, r1, c1 in wall_rectangles(~occ_map.free):
+        # cell centres -> rectangle edges, map metres -> arena metres
+        x0, y0 = occ_map.cell_to_world((r0, c0)) - cs / 2
+        x1, y1 = occ_map.cell_to_world((r1, c1)) + cs / 2
+        c = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) * arena_scale
+        hs = np.array([(x1 - x0) / 2, (y1 - y0) / 2]) * arena_scale
+        ET.SubElement(world, "geom", name=f"wall{n_walls}", type="box", pos=_fmt([*c, wall_height / 2]),
+                      size=_fmt([*hs, wall_height / 2]), material="wall_mat")
+        n_walls += 1
+    return n_walls
+
+
+def _add_drones(root: ET.Element, world: ET.Element, af: Airframe, starts_arena: np.ndarray) -> None:
+    """The airframe's drone body, actuators and sensors, once per drone (renamed drone{i}), at its start."""
+    template = ET.parse(af.path).getroot()
     t_body = template.find("./worldbody/body[@name='drone0']")
     t_act = template.find("actuator")
     t_sens = template.find("sensor")
     act = ET.SubElement(root, "actuator")
     sens = ET.SubElement(root, "sensor")
-    for i in range(n_drones):
+    for i in range(len(starts_arena)):
         b = _renamed_copy(t_body, i)
         b.set("pos", _fmt(starts_arena[i]))
         world.append(b)
@@ -251,14 +301,3 @@ def build_scene(
             act.append(_renamed_copy(e, i))
         for e in t_sens:
             sens.append(_renamed_copy(e, i))
-
-    ET.indent(root)
-    xml = ET.tostring(root, encoding="unicode")
-    try:
-        model = mujoco.MjModel.from_xml_string(xml, assets)
-    except ValueError as exc:  # MuJoCo reports compile errors as ValueError
-        raise ConfigError(f"scene MJCF failed to compile: {exc}") from exc
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    return Scene(xml, assets, model, data, int(n_drones), af, float(arena_scale), float(wall_height), occ_map,
-                 starts_arena, n_walls)

@@ -41,14 +41,19 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     R = np.empty(q.shape[:-1] + (3, 3))
     R[..., 0, 0] = 1 - 2 * (y * y + z * z)
     R[..., 0, 1] = 2 * (x * y - w * z)
-    R[..., 0, 2] = 2 * (x * z + w * y)
     R[..., 1, 0] = 2 * (x * y + w * z)
     R[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    R[..., 1, 2] = 2 * (y * z - w * x)
     R[..., 2, 0] = 2 * (x * z - w * y)
     R[..., 2, 1] = 2 * (y * z + w * x)
-    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    R[..., :, 2] = body_z(q)  # the third column: body z in the world
     return R
+
+
+def body_z(q: np.ndarray) -> np.ndarray:
+    """(..., 4) unit quaternions -> (..., 3) body z axis in the world (the third column of the rotation matrix)."""
+    q = np.asarray(q, dtype=float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
 
 
 def yaw_of(q: np.ndarray) -> np.ndarray:

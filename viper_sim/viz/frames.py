@@ -62,7 +62,8 @@ class FrameRenderer:
         v = (self.rows - 1 - rc[..., 0] + 0.5) * self.scale
         return np.stack([u, v], axis=-1)
 
-    def render(self, trails: list[list] | None = None, next_xy: np.ndarray | None = None, caption: str | None = None) -> Image.Image:
+    def render(self, trails: list[list] | None = None, next_xy: np.ndarray | None = None,
+               caption: str | None = None) -> Image.Image:
         w = self.world
         img = belief_raster(w)[::-1]
         if self.scale > 1:
@@ -101,13 +102,15 @@ class FrameRenderer:
                     rr = 2.5 * s
                     d.ellipse([nu - rr, nv - rr, nu + rr, nv + rr], outline=col, width=max(1, s // 2 + 1))
             r = 4 * s
-            d.ellipse([u - r, v - r, u + r, v + r], fill=(60, 60, 60) if i in failed else col, outline=(0, 0, 0), width=1)
+            d.ellipse([u - r, v - r, u + r, v + r], fill=(60, 60, 60) if i in failed else col, outline=(0, 0, 0),
+                      width=1)
             if i in failed:
                 d.line([(u - r, v - r), (u + r, v + r)], fill=(255, 255, 255), width=max(1, s // 2 + 1))
                 d.line([(u - r, v + r), (u + r, v - r)], fill=(255, 255, 255), width=max(1, s // 2 + 1))
         if caption is None:
             m = w.metrics
-            caption = (f"step {int(m['steps'])}  length {float(m['trajectory_length']):.1f} m  cleared {100 * float(m['cleared_rate']):.1f} %"
+            caption = (f"step {int(m['steps'])}  length {float(m['trajectory_length']):.1f} m  "
+                       f"cleared {100 * float(m['cleared_rate']):.1f} %"
                        f"  explored {100 * float(m['explored_rate']):.1f} %" + ("  SUCCESS" if w.success else ""))
         d.rectangle([0, 0, pic.size[0], 12], fill=(255, 255, 255))
         d.text((3, 0), caption, fill=(0, 0, 0))

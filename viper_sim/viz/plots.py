@@ -45,11 +45,11 @@ def cleared_curves(traces: list[dict], grid: np.ndarray) -> np.ndarray:
     return out
 
 
-def plot_cleared_vs_length(eval_dirs: list[Path], out_png: str | Path, max_length: float | None = None, title: str | None = None,
-                           agents: list[int] | None = None) -> Path:
+def plot_cleared_vs_length(eval_dirs: list[Path], out_png: str | Path, max_length: float | None = None,
+                           title: str | None = None, agents: list[int] | None = None) -> Path:
     """Fig. 4: mean cleared rate (band: +-1 std over runs) versus trajectory length, per planner and team size
     (only the team sizes in ``agents`` when given)."""
-    from viper_sim.evaluation.harness import read_runs, read_traces
+    from viper_sim.evaluation.records import CSV_NAME, TRACE_NAME, read_runs, read_traces
 
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
@@ -60,9 +60,9 @@ def plot_cleared_vs_length(eval_dirs: list[Path], out_png: str | Path, max_lengt
     for d_i, d in enumerate(eval_dirs):
         d = Path(d)
         s = _summary(d)
-        rows = read_runs(d / "runs.csv")
+        rows = read_runs(d / CSV_NAME)
         keys = {(r["map"], int(r["n"]), int(r["run"])) for r in rows}
-        traces = [t for t in read_traces(d / "trace.jsonl") if (str(t["map"]), int(t["n"]), int(t["run"])) in keys
+        traces = [t for t in read_traces(d / TRACE_NAME) if (str(t["map"]), int(t["n"]), int(t["run"])) in keys
                   and (agents is None or int(t["n"]) in agents)]
         if max_length is not None:
             limit = float(max_length)
@@ -78,9 +78,11 @@ def plot_cleared_vs_length(eval_dirs: list[Path], out_png: str | Path, max_lengt
             curves = cleared_curves(tr, grid)
             mean, std = curves.mean(axis=0), curves.std(axis=0)
             rate = s["by_n"].get(str(n), {}).get("success_rate")
-            label = f"{s['planner']} n={n}" + (f" ({100 * rate:.0f} % success, {len(tr)} runs)" if rate is not None else "")
+            label = f"{s['planner']} n={n}" + (f" ({100 * rate:.0f} % success, {len(tr)} runs)"
+                                               if rate is not None else "")
             line, = ax.plot(grid, 100 * mean, styles[d_i % len(styles)], label=label, lw=1.8)
-            ax.fill_between(grid, 100 * np.clip(mean - std, 0, 1), 100 * np.clip(mean + std, 0, 1), color=line.get_color(), alpha=0.12)
+            ax.fill_between(grid, 100 * np.clip(mean - std, 0, 1), 100 * np.clip(mean + std, 0, 1),
+                            color=line.get_color(), alpha=0.12)
             drew = True
     if not drew:
         plt.close(fig)
@@ -91,7 +93,8 @@ def plot_cleared_vs_length(eval_dirs: list[Path], out_png: str | Path, max_lengt
     ax.set_xlim(0, grid[-1])
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
-    ax.set_title(title or f"Cleared rate vs trajectory length ({series[0][1]['map_mode']} maps, {series[0][1]['speed']} evader)", fontsize=10)
+    ax.set_title(title or f"Cleared rate vs trajectory length ({series[0][1]['map_mode']} maps, "
+                          f"{series[0][1]['speed']} evader)", fontsize=10)
     fig.tight_layout()
     return _save(fig, out_png)
 
@@ -102,7 +105,8 @@ def plot_robustness(failure_dir: Path, baseline_dir: Path, out_png: str | Path, 
     fail = _summary(failure_dir)
     base = _summary(baseline_dir)
     if fail.get("fail_at_explored") is None:
-        raise ConfigError(f"{failure_dir}: this evaluation has no agent failure; run viper-sim eval with --fail-at-explored.")
+        raise ConfigError(f"{failure_dir}: this evaluation has no agent failure; "
+                          "run viper-sim eval with --fail-at-explored.")
     ns = [int(n) for n in fail["by_n"]]
     groups = []
     for n in ns:
@@ -111,7 +115,8 @@ def plot_robustness(failure_dir: Path, baseline_dir: Path, out_png: str | Path, 
         b_n = base["by_n"].get(str(n))
         groups.append((n, f, b_lo, b_n))
     if not any(g[2] or g[3] for g in groups):
-        raise ConfigError(f"{baseline_dir}: holds no runs for team sizes {', '.join(str(n - 1) + '/' + str(n) for n in ns)}.")
+        raise ConfigError(f"{baseline_dir}: holds no runs for team sizes "
+                          f"{', '.join(str(n - 1) + '/' + str(n) for n in ns)}.")
     fig, axes = plt.subplots(1, 2, figsize=(9, 4), dpi=110)
     width = 0.26
     labels = ["n → n−1 (one fails)", "n − 1", "n"]

@@ -1,0 +1,71 @@
+"""The one place that maps the planner's 2D world onto the flying arena and each vehicle's own frame.
+
+Three frames, all metres:
+
+- **map ENU**: the 2D map's coordinates (``OccupancyMap`` cell <-> world), x east, y north;
+  z is the flying height, which is physical (arena metres) because the map has no vertical extent;
+- **arena ENU**: ``(x, y) = scale * map (x, y)``, z the same height: where the drones really fly
+  (``scale`` 1 for a full-size building, e.g. 0.04 for a 100 m map flown in a 4 m lab);
+- **local NED of vehicle i**: what that vehicle's autopilot calls position: north-east-down metres
+  from its own take-off point ``origins_enu[i]`` (where its estimator started).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from viper_sim.errors import ConfigError
+from viper_sim.mavlink.frames import enu_to_ned, ned_to_enu
+
+
+class ArenaFrame:
+    """Arena scale and each vehicle's take-off point (arena ENU), and the conversions between the frames."""
+
+    def __init__(self, scale: float, origins_enu) -> None:
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not math.isfinite(scale) or scale <= 0:
+            raise ConfigError(f"arena scale must be a positive number (arena metres per map metre), got {scale!r}.")
+        origins = np.asarray(origins_enu, dtype=float)
+        if origins.ndim != 2 or origins.shape[1] != 3 or len(origins) < 1 or not np.isfinite(origins).all():
+            raise ConfigError(f"arena origins must be a finite (n, 3) array of arena ENU metres, got shape "
+                              f"{origins.shape}.")
+        self.scale = float(scale)
+        self.origins_enu = origins.copy()
+        self.origins_enu.setflags(write=False)
+
+    @property
+    def n(self) -> int:
+        return len(self.origins_enu)
+
+    # map <-> arena
+    def map_to_arena(self, p_map) -> np.ndarray:
+        """(..., 2|3) map ENU -> arena ENU (z, the height, is not scaled)."""
+        p = np.array(p_map, dtype=float)
+        p[..., :2] *= self.scale
+        return p
+
+    def arena_to_map(self, p_arena) -> np.ndarray:
+        p = np.array(p_arena, dtype=float)
+        p[..., :2] /= self.scale
+        return p
+
+    # arena <-> local NED of one vehicle
+    def arena_to_local_ned(self, i: int, p_arena) -> np.ndarray:
+        return enu_to_ned(np.asarray(p_arena, dtype=float) - self.origins_enu[i])
+
+    def local_ned_to_arena(self, i: int, p_ned) -> np.ndarray:
+        return self.origins_enu[i] + ned_to_enu(p_ned)
+
+    # map <-> local NED
+    def map_to_local_ned(self, i: int, p_map) -> np.ndarray:
+        return self.arena_to_local_ned(i, self.map_to_arena(p_map))
+
+    def local_ned_to_map(self, i: int, p_ned) -> np.ndarray:
+        return self.arena_to_map(self.local_ned_to_arena(i, p_ned))
+
+    def __repr__(self) -> str:
+        return f"ArenaFrame(scale={self.scale:g}, origins_enu={self.origins_enu.round(3).tolist()})"
+
+
+__all__ = ["ArenaFrame"]

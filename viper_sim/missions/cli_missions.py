@@ -1,0 +1,71 @@
+"""``viper-sim run FILE``, ``viper-sim validate FILE`` and ``viper-sim report DIR``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("run", help="run a mission file (map, team, planner, flight) and write its report",
+                              description="Run a mission from the dungeon map through the planner's decisions and the "
+                              "flight to a report folder; Ctrl-C stops cleanly with a partial report.")
+    p.add_argument("mission", help="mission YAML file (see missions/README.md)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a field, e.g. --set team.size=4 --set flight.fidelity=ideal (repeatable)")
+    p.add_argument("--out", default=None, help="report folder (default: the mission's outputs.dir)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=run_cmd)
+
+    v = subparsers.add_parser("validate", help="check a mission file without running it (exit 2, one line, when bad)")
+    v.add_argument("mission")
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    v.set_defaults(func=validate_cmd)
+
+    r = subparsers.add_parser("report", help="print the summary of a mission report folder (finished or cut off)")
+    r.add_argument("folder")
+    r.set_defaults(func=report_cmd)
+
+
+def _mission(path: str, overrides: list[str]):
+    from viper_sim.missions.mission import Mission
+    from viper_sim.missions.spec import parse_set_option
+
+    return Mission.from_file(path, dict(parse_set_option(o) for o in overrides))
+
+
+def run_mission_and_print(mission, out, quiet: bool = False) -> int:
+    """Run, print the summary and where the report is; 130 when interrupted (the partial report is written)."""
+    from viper_sim.missions.report import format_summary
+
+    result = mission.run(out=out, progress=False if quiet else None)
+    print(format_summary(result.summary))
+    print(f"report: {result.out}/ (summary.json, steps.csv, trajectories.csv, plots, GIFs)")
+    if result.summary["end"] == "interrupted":
+        print("viper-sim: interrupted; the partial report above is complete up to the last finished step",
+              file=sys.stderr)
+        return 130
+    return 0
+
+
+def run_cmd(args: argparse.Namespace) -> int:
+    return run_mission_and_print(_mission(args.mission, args.overrides), args.out, args.quiet)
+
+
+def validate_cmd(args: argparse.Namespace) -> int:
+    m = _mission(args.mission, args.overrides)
+    checked = m.validate()
+    sp = m.spec
+    occ = checked.occ
+    print(f"{Path(args.mission).name}: valid: {sp.team.size} x {sp.team.airframe} on {occ.name} "
+          f"({occ.size_m[0]:g} x {occ.size_m[1]:g} m), planner {sp.planner}, fidelity {sp.flight.fidelity}, "
+          f"report into {sp.outputs.dir}")
+    return 0
+
+
+def report_cmd(args: argparse.Namespace) -> int:
+    from viper_sim.missions.report import format_summary, read_report
+
+    print(format_summary(read_report(args.folder)))
+    return 0

@@ -1,0 +1,437 @@
+"""The scripting API: load or build a mission, override fields, run it whole or one decision at a time.
+
+    from viper_sim.missions import Mission
+
+    mission = Mission.from_file("missions/demo.yaml", overrides={"team.size": 4})
+    result = mission.run(out="out/demo")                # progress on a terminal, report folder
+    print(result.summary["true_cleared_rate"])
+
+    m = Mission.from_dict({"map": {"seed": 3, "tiles": 6}, "planner": "greedy"})
+    m.add_callback(lambda mission, info: mission.fail_agent(1) if info.step == 5 else None)
+    info = m.reset(out="out/scripted")                  # step it yourself, gymnasium style
+    while not m.done:
+        info = m.step()
+    result = m.finish()
+
+Callbacks ``fn(mission, info)`` run after every decision step (``info`` is a
+:class:`StepInfo`); they may call :meth:`Mission.fail_agent`, :meth:`Mission.steer_evader`
+or :meth:`Mission.stop`, log, or read ``mission.world`` / ``mission.truth_world`` /
+``mission.mover`` (``mover.sim`` is the MuJoCo simulation of the flight fidelities).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from viper_sim.errors import ConfigError
+from viper_sim.missions import report as rep
+from viper_sim.missions.runner import EpisodeRunner, StepOutcome, planner_decider, truth_config
+from viper_sim.missions.spec import (
+    CheckedMission,
+    MissionSpec,
+    apply_overrides,
+    check_mission,
+    load_mission,
+    mission_to_dict,
+)
+from viper_sim.typed_config import from_dict
+
+
+@dataclass
+class StepInfo:
+    """What a callback (and ``Mission.step``) gets after a decision step (step 0: after the reset)."""
+
+    step: int
+    believed_cleared_rate: float
+    true_cleared_rate: float
+    false_clear_cells: int
+    trajectory_length_m: float
+    flight_time_s: float
+    detections: list = field(default_factory=list)  # new detections at this step
+    outcome: StepOutcome | None = None
+    done: bool = False
+
+
+@dataclass
+class MissionResult:
+    summary: dict
+    out: Path
+
+    @property
+    def success(self) -> bool:
+        return bool(self.summary["success"])
+
+
+class ProgressPrinter:
+    """Decision steps, cleared rate, flight time: one rewritten line on a terminal, else a line every 10 steps."""
+
+    def __init__(self, stream=None, max_steps: int = 128):
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.max_steps = max_steps
+        self.t0 = time.perf_counter()
+
+    def __call__(self, mission: "Mission", info: StepInfo) -> None:
+        line = (f"step {info.step:>3}/{self.max_steps} | cleared {100 * info.believed_cleared_rate:5.1f} % believed, "
+                f"{100 * info.true_cleared_rate:5.1f} % true | length {info.trajectory_length_m:6.1f} m | "
+                f"flight {info.flight_time_s:6.1f} s | {time.perf_counter() - self.t0:5.1f} s wall")
+        if self.tty:
+            self.stream.write("\r" + line + ("\n" if info.done else ""))
+            self.stream.flush()
+        elif info.done or info.step % 10 == 0:
+            print(line, file=self.stream, flush=True)
+
+
+class Mission:
+    """One mission: a validated :class:`MissionSpec` plus the state of its run."""
+
+    def __init__(self, spec: MissionSpec, base_dir: str | Path = ".", where: str = "mission"):
+        if not isinstance(spec, MissionSpec):
+            raise ConfigError(f"Mission(spec): expected a MissionSpec, got {type(spec).__name__}.")
+        self.spec, self.base_dir, self.where = spec, Path(base_dir), where
+        self.callbacks: list[Callable] = []
+        self._runner: EpisodeRunner | None = None
+        self._finished: MissionResult | None = None
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def from_file(cls, path: str | Path, overrides: dict | None = None) -> "Mission":
+        path = Path(path)
+        return cls(load_mission(path, overrides), base_dir=path.resolve().parent, where=path.name)
+
+    @classmethod
+    def from_dict(cls, data: dict, overrides: dict | None = None, where: str = "mission") -> "Mission":
+        spec = from_dict(MissionSpec, data, where)
+        return cls(apply_overrides(spec, overrides or {}, where), where=where)
+
+    def override(self, key: str, value) -> "Mission":
+        """A new Mission with the dotted field ``key`` set (``m.override("flight.fidelity", "ideal")``)."""
+        m = Mission(apply_overrides(self.spec, {key: value}, self.where), self.base_dir, self.where)
+        m.callbacks = list(self.callbacks)
+        return m
+
+    def validate(self) -> CheckedMission:
+        """Every schema and cross-field rule (files, starts, checkpoint), with nothing run or written."""
+        return check_mission(self.spec, self.base_dir, self.where)
+
+    def add_callback(self, fn: Callable) -> None:
+        self.callbacks.append(fn)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def world(self):
+        return self._runner.world if self._runner else None
+
+    @property
+    def truth_world(self):
+        """The world stepped on the true positions (the planner's world when agents teleport)."""
+        if self._runner is None:
+            return None
+        return self._runner.truth_world if self._runner.truth_world is not None else self._runner.world
+
+    @property
+    def mover(self):
+        return self._runner.mover if self._runner else None
+
+    @property
+    def evaders(self):
+        return self._evaders
+
+    @property
+    def done(self) -> bool:
+        return self._runner is None or self._runner.done
+
+    # ------------------------------------------------------------------ running
+    def reset(self, out: str | Path | None = None) -> StepInfo:
+        """Validate, create the report folder, build the worlds, planner and mover, and take off."""
+        from viper_sim.evaluation.map_sources import default_max_length
+        from viper_sim.io_atomic import check_output_path
+        from viper_sim.missions.evaders import SimulatedEvaders
+        from viper_sim.missions.movers import make_mover
+        from viper_sim.planners import make_planner
+        from viper_sim.pursuit import World, WorldConfig
+
+        self._t0 = time.perf_counter()
+        sp = self.spec
+        self.out = check_output_path(out if out is not None else sp.outputs.dir, "dir")
+        checked = self.validate()  # before anything is created
+        self.checked = checked
+        planner = make_planner(checked.planner_spec)
+        planner.reset(sp.seed)
+        occ = checked.occ
+        max_length = sp.limits.max_length_m if sp.limits.max_length_m is not None else default_max_length(occ)
+        world_kw = {} if sp.map.sensor_range_m is None else {"sensor_range": sp.map.sensor_range_m}
+        cfg = WorldConfig(n_agents=sp.team.size, evader_speed=sp.evader.speed_m_per_step, known_map=sp.map.known,
+                          max_length=float(max_length), max_steps=sp.limits.max_steps, failures=tuple(sp.failures),
+                          **world_kw)
+        world = World(occ, cfg, seed=sp.seed)
+        flight = sp.flight.fidelity != "ideal"
+        truth = World(occ, truth_config(cfg), seed=sp.seed) if flight else None
+        self.report = rep.ReportWriter(self.out, mission_to_dict(sp))
+        self._render_s = 0.0
+        self._recorder = None
+        if sp.outputs.gif_2d:
+            from viper_sim.viz.episode_gif import EpisodeRecorder
+
+            self._recorder = EpisodeRecorder(scale=max(1, 420 // max(occ.shape)), draw_graph=True)
+        mover = make_mover(checked, sp.seed, record_video=sp.outputs.video_3d and flight, tlog_dir=self.out / "tlogs")
+        self._runner = EpisodeRunner(world, planner_decider(planner, world), mover, truth,
+                                     on_decision=self._record_frame if self._recorder else None)
+        self._evaders = SimulatedEvaders(sp.evader.simulated, occ, sp.seed)
+        self._flight_s = self._plan_s = self._world_s = 0.0
+        self._false_union = np.zeros(occ.shape, dtype=bool)
+        self._agent_paths = []  # ideal: agent positions after every step
+        self._finished = None
+        try:
+            self._runner.reset(start_nodes=checked.start_nodes, seed=sp.seed)
+        except BaseException:
+            mover.close()
+            raise
+        if self._runner.start_arrival is not None:
+            self._flight_s += self._runner.start_arrival.flight_s
+        self._evaders.place(self.truth_world)
+        self._agent_paths.append(np.asarray(world.agent_xy, float).copy())
+        self._start_rates = (float(world.metrics["cleared_rate"]), float(self.truth_world.metrics["cleared_rate"]))
+        info = StepInfo(0, *self._start_rates, 0, 0.0, self._flight_s, done=self.done)
+        self._write_status()
+        return info
+
+    def _record_frame(self, world, obs, actions) -> None:
+        t0 = time.perf_counter()
+        self._recorder(world, obs, actions)
+        self._render_s += time.perf_counter() - t0
+
+    def step(self) -> StepInfo:
+        """One decision step: plan, move, update both worlds, detect evaders, record the row, run callbacks."""
+        if self._runner is None:
+            raise ConfigError("Mission.step: call reset() first.")
+        if self.done:
+            raise ConfigError("Mission.step: the mission is over; call finish() for the report.")
+        r = self._runner
+        out = r.step()
+        self._plan_s += out.plan_s
+        self._world_s += out.world_s
+        truth = self.truth_world
+        m, tm = r.world.metrics, truth.metrics
+        if out.arrival is not None:
+            self._flight_s += out.arrival.flight_s
+            err = float(np.max(np.linalg.norm(out.arrival.believed_xy - out.arrival.true_xy, axis=1)))
+        else:
+            err = 0.0
+        if out.false_clear_mask is not None:
+            self._false_union |= out.false_clear_mask
+        self._agent_paths.append(np.asarray(truth.agent_xy, float).copy())
+        new = self._evaders.update(truth, out.step)
+        if self.spec.limits.wall_time_s is not None and time.perf_counter() - self._t0 > self.spec.limits.wall_time_s:
+            r.stop("wall_time", f"limits.wall_time_s = {self.spec.limits.wall_time_s:g} s passed")
+        row = {
+            "step": out.step,
+            "trajectory_length_m": round(float(m["trajectory_length"]), 4),
+            "true_trajectory_length_m": round(float(tm["trajectory_length"]), 4),
+            "believed_cleared_rate": round(float(m["cleared_rate"]), 6),
+            "true_cleared_rate": round(float(tm["cleared_rate"]), 6),
+            "false_clear_cells": out.false_clear_cells,
+            "explored_rate": round(float(m["explored_rate"]), 6),
+            "recontaminated_cells": int(m["recontaminated"]),
+            "flight_s": round(out.arrival.flight_s, 3) if out.arrival is not None else 0.0,
+            "max_position_error_m": round(err, 4),
+            "failed_agents": " ".join(str(i) for i in np.flatnonzero(r.world.failed_agents)),
+            "detections": " ".join(str(d["evader"]) for d in new),
+            "end": r.end or "",
+        }
+        self.report.add_step(row, self._status())
+        info = StepInfo(out.step, float(m["cleared_rate"]), float(tm["cleared_rate"]), out.false_clear_cells,
+                        float(m["trajectory_length"]), self._flight_s, new, out, self.done)
+        for fn in self.callbacks:
+            fn(self, info)
+        return info
+
+    def run(self, out: str | Path | None = None, progress: bool | Callable | None = None) -> MissionResult:
+        """Reset, step to the end, write the report. Ctrl-C stops cleanly with a partial report (end: interrupted)."""
+        self.reset(out)
+        if progress is None or progress is True:
+            progress = ProgressPrinter(max_steps=self.spec.limits.max_steps)
+        try:
+            while not self.done:
+                info = self.step()
+                if progress:
+                    progress(self, info)
+        except KeyboardInterrupt:
+            if isinstance(progress, ProgressPrinter) and progress.tty:
+                progress.stream.write("\n")  # end the rewritten progress line
+            self.stop("interrupted", "stopped by Ctrl-C (SIGINT); the report holds the steps finished before it")
+        return self.finish()
+
+    # ------------------------------------------------------------------ events
+    def fail_agent(self, agent: int) -> None:
+        """Agent ``agent`` is lost from the next step on: it neither moves nor senses (a lost drone hovers)."""
+        n = self.spec.team.size
+        if not 0 <= int(agent) < n:
+            raise ConfigError(f"fail_agent({agent}): expected an agent index in 0..{n - 1}.")
+        mask = np.zeros(n, dtype=bool)
+        mask[int(agent)] = True
+        self._runner.world.apply_failures(also=mask)
+        if self._runner.truth_world is not None and not self._runner.truth_world.done:
+            self._runner.truth_world.apply_failures(also=mask)
+
+    def steer_evader(self, index: int, xy) -> None:
+        self._evaders.steer(index, xy, self.truth_world)
+
+    def stop(self, reason: str = "stopped", detail: str = "") -> None:
+        if self._runner is not None:
+            self._runner.stop(reason, detail)
+
+    # ------------------------------------------------------------------ the report
+    def _status(self) -> dict:
+        w = self._runner.world
+        return {"state": "running", "steps": int(w.metrics["steps"]), "end": self._runner.end,
+                "believed_cleared_rate": float(w.metrics["cleared_rate"]),
+                "true_cleared_rate": float(self.truth_world.metrics["cleared_rate"])}
+
+    def _write_status(self) -> None:
+        from viper_sim.io_atomic import write_json_atomic
+
+        write_json_atomic(self.out / rep.STATUS, self._status())
+
+    def finish(self) -> MissionResult:
+        """Close the mover and write the rest of the report, ``summary.json`` last. Safe to call twice."""
+        if self._finished is not None:
+            return self._finished
+        if self._runner is None:
+            raise ConfigError("Mission.finish: the mission was never started (call reset() or run()).")
+        r, sp = self._runner, self.spec
+        if r.end is None:
+            r.stop("stopped", "finished before the world's end")
+        if r.on_decision is not None:
+            r.on_decision(r.world, r.observations, None)  # the last frame of the 2D GIF
+        mover = r.mover
+        t_render = time.perf_counter()
+        traj_rows, paths_true, paths_believed, drift = self._trajectories(mover)
+        self.report.write_trajectories(traj_rows)
+        self.report.write_detections(self._evaders.detections)
+        files = {"steps": rep.STEPS, "trajectories": rep.TRAJECTORIES, "detections": rep.DETECTIONS,
+                 "mission": rep.MISSION}
+        title = f"{sp.name}: {sp.planner}, {sp.flight.fidelity}, seed {sp.seed}"
+        if sp.outputs.plots:
+            rep.plot_cleared(self.report.rows, self._start_rates, self.out / rep.PLOT_CLEARED, title)
+            rep.plot_map(self.checked.occ, paths_true, paths_believed,
+                         self._false_union if r.truth_world is not None else None, self.out / rep.PLOT_MAP, title,
+                         self._evaders.detections)
+            files.update(plot_cleared=rep.PLOT_CLEARED, plot_map=rep.PLOT_MAP)
+        if self._recorder is not None and self._recorder.frames:
+            from viper_sim.viz.episode_gif import save_gif
+
+            save_gif(self._recorder.frames, self.out / rep.GIF_2D)
+            files["gif_2d"] = rep.GIF_2D
+        self._render_s += time.perf_counter() - t_render
+        if hasattr(mover, "render_video") and sp.outputs.video_3d:
+            frames = mover.render_video(sp.outputs.video_frames, sp.outputs.video_size)
+            if frames:
+                t0 = time.perf_counter()
+                rep.save_rgb_gif(frames, self.out / rep.GIF_3D)
+                mover.timings["rendering"] = mover.timings.get("rendering", 0.0) + time.perf_counter() - t0
+                files["video_3d"] = rep.GIF_3D
+        for name in getattr(mover, "tlog_files", lambda: [])():
+            files.setdefault("tlogs", []).append(name)
+        mover.close()
+        summary = self._summary(files, drift)
+        self.report.write_summary(summary)
+        self._finished = MissionResult(summary, self.out)
+        return self._finished
+
+    def _trajectories(self, mover):
+        """Trajectory CSV rows, per-agent true / believed paths (map metres) for the plot, and drift statistics."""
+        n = self.spec.team.size
+        rows = []
+        if getattr(mover, "traj_t", None):
+            t = np.asarray(mover.traj_t)
+            pt, pb = np.asarray(mover.traj_true), np.asarray(mover.traj_believed)  # (T, n, 3) arena metres
+            scale = self.spec.flight.arena_scale
+            for k in range(len(t)):
+                for i in range(n):
+                    rows.append({"t_s": round(float(t[k]), 3), "agent": i,
+                                 "true_x": round(pt[k, i, 0] / scale, 4), "true_y": round(pt[k, i, 1] / scale, 4),
+                                 "true_z": round(pt[k, i, 2], 4), "believed_x": round(pb[k, i, 0] / scale, 4),
+                                 "believed_y": round(pb[k, i, 1] / scale, 4), "believed_z": round(pb[k, i, 2], 4)})
+            paths_true = [pt[:, i, :2] / scale for i in range(n)]
+            paths_believed = [pb[:, i, :2] / scale for i in range(n)]
+            err = np.linalg.norm(pb[:, :, :2] - pt[:, :, :2], axis=2)  # (T, n) arena metres
+            dist = np.linalg.norm(np.diff(pt[:, :, :2], axis=0), axis=2).sum(0)
+            final = err[-1]
+            drift = {"final_error_m": final.tolist(), "final_error_m_mean": float(final.mean()),
+                     "final_error_m_max": float(final.max()), "rms_error_m": float(np.sqrt(np.mean(err ** 2))),
+                     "distance_flown_m": float(dist.sum()), "distance_flown_m_per_agent": dist.tolist(),
+                     "error_pct_of_distance": float(100 * final.sum() / max(dist.sum(), 1e-9)),
+                     "units": "arena metres (map metres x flight.arena_scale)"}
+            return rows, paths_true, paths_believed, drift
+        paths = np.asarray(self._agent_paths)  # (steps + 1, n, 2): the agents' nodes after every step
+        for k in range(len(paths)):
+            for i in range(n):
+                rows.append({"t_s": k, "agent": i,
+                             "true_x": round(paths[k, i, 0], 4), "true_y": round(paths[k, i, 1], 4),
+                             "true_z": 0.0, "believed_x": round(paths[k, i, 0], 4),
+                             "believed_y": round(paths[k, i, 1], 4), "believed_z": 0.0})
+        return rows, [paths[:, i] for i in range(n)], [paths[:, i] for i in range(n)], None
+
+    def _summary(self, files: dict, drift: dict | None) -> dict:
+        r, sp = self._runner, self.spec
+        w, truth = r.world, self.truth_world
+        m, tm = w.metrics, truth.metrics
+        rows = self.report.rows
+        false_steps = [int(row["step"]) for row in rows if int(row["false_clear_cells"]) > 0]
+        mover = r.mover
+        crashes = [{"drone": int(e.drone), "time_s": float(e.time), "other": str(e.other)}
+                   for e in getattr(mover, "crash_events", [])]
+        t = {"planning": self._plan_s, "world_2d": self._world_s}
+        t.update({k: float(v) for k, v in getattr(mover, "timings", {}).items()})
+        t["rendering"] = t.get("rendering", 0.0) + self._render_s
+        t.setdefault("mavlink", 0.0)
+        t["total"] = time.perf_counter() - self._t0
+        map_name = self.spec.map.file or f"generated seed {sp.map.seed} ({sp.map.tiles} x {sp.map.tiles} tiles)"
+        return {
+            "mission": sp.name,
+            "complete": r.end != "interrupted",
+            "success": bool(w.success),
+            "true_success": bool(truth.success),
+            "end": r.end,
+            "end_detail": r.end_detail,
+            "map": map_name,
+            "team_size": sp.team.size,
+            "airframe": sp.team.airframe,
+            "planner": sp.planner,
+            "fidelity": sp.flight.fidelity,
+            "seed": sp.seed,
+            "steps": int(m["steps"]),
+            "trajectory_length_m": float(m["trajectory_length"]),
+            "true_trajectory_length_m": float(tm["trajectory_length"]),
+            "believed_cleared_rate": float(m["cleared_rate"]),
+            "true_cleared_rate": float(tm["cleared_rate"]),
+            "explored_rate": float(m["explored_rate"]),
+            "false_clearance_steps": false_steps,
+            "max_false_clear_cells": max((int(row["false_clear_cells"]) for row in rows), default=0),
+            "false_clear_cells_ever": int(self._false_union.sum()),
+            "failed_agents": np.flatnonzero(w.failed_agents).tolist(),
+            "drift": drift,
+            "flight_time_s": self._flight_s,
+            "crashes": crashes,
+            "evaders": len(self._evaders),
+            "detections": list(self._evaders.detections),
+            "undetected_evaders": [e.index for e in self._evaders.evaders if e.detected_step is None],
+            "timing_s": t,
+            "files": files,
+        }
+
+    def __enter__(self) -> "Mission":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._runner is not None and self._finished is None:
+            if exc[0] is KeyboardInterrupt:
+                self.stop("interrupted", "stopped by Ctrl-C (SIGINT)")
+            self.finish()

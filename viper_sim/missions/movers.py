@@ -1,0 +1,414 @@
+"""The ways agents move between viewpoints (``flight.fidelity``), behind one interface (``runner.Mover``).
+
+- ``ideal``: ``runner.IdealMover``, the world teleports the agents.
+- ``mujoco``: :class:`FlightMover` on the truth: every drone flies to its next viewpoint
+  in the extruded MuJoCo scene with the waypoint follower and the controller reading
+  the true state; believed = true positions.
+- ``mujoco+flow``: the same drones, each controller flying on its own flow/IMU/range
+  EKF estimate (``estimation.EstimatorSource``); believed = the estimates, so the true
+  paths drift away from the plan as a flow-deck drone's do.
+- ``mavlink``: :class:`MavlinkMover`, the next viewpoints go through the MAVLink
+  hand-off to simulated or real vehicles; positions come back from telemetry.
+
+Frames: the planner's positions are map metres; the arena is the map scaled by
+``flight.arena_scale`` (``sim.Scene.map_to_arena``); altitude and speeds are arena units.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from viper_sim.errors import ConfigError
+from viper_sim.missions.runner import Arrival, IdealMover
+
+# seconds of flight between two checks of arrival, crashes and the step timeout
+FLIGHT_CHUNK_S = 0.2
+# trajectory samples kept per second of flight (the flight log runs at 100 Hz)
+TRAJECTORY_HZ = 10
+
+
+def make_mover(checked, seed: int, record_video: bool = False, tlog_dir=None):
+    """The mover of ``checked.spec.flight.fidelity`` (a ``spec.CheckedMission``)."""
+    fid = checked.spec.flight.fidelity
+    if fid == "ideal":
+        return IdealMover()
+    if fid in ("mujoco", "mujoco+flow"):
+        return FlightMover(checked, seed, on_estimate=fid == "mujoco+flow", record_video=record_video)
+    if fid == "mavlink":
+        return MavlinkMover(checked, seed, tlog_dir)
+    raise ConfigError(f"flight.fidelity {fid!r}: expected ideal, mujoco, mujoco+flow or mavlink.")
+
+
+def sensor_suite(sensors):
+    """The estimation layer's SensorSuite for a mission's ``sensors`` block (drift off: no scale error, no biases)."""
+    from viper_sim.estimation.odometry import SensorSuite
+
+    suite = SensorSuite.preset(sensors.noise, flow_mode=sensors.flow, attitude=sensors.attitude)
+    if not sensors.drift:
+        suite = replace(suite, flow=replace(suite.flow, scale_sigma=0.0, scale_error=0.0),
+                        imu=replace(suite.imu, gyro_bias_walk=0.0, gyro_bias_sigma=0.0,
+                                    accel_bias_walk=0.0, accel_bias_sigma=0.0))
+    return suite
+
+
+class _TimedSource:
+    """Wraps an ``EstimatorSource`` so the time its sensor + EKF updates take is counted as estimation."""
+
+    def __init__(self, source, timings: dict):
+        self.source, self.timings = source, timings
+
+    def state(self, i):
+        return self.source.state(i)
+
+    def reset(self, sim):
+        self.source.reset(sim)
+
+    def step(self, sim):
+        t0 = time.perf_counter()
+        self.source.step(sim)
+        self.timings["estimation"] += time.perf_counter() - t0
+
+
+class FlightMover:
+    """Drones in MuJoCo, flown by the waypoint follower and the project's controller."""
+
+    teleports = False
+
+    def __init__(self, checked, seed: int, on_estimate: bool, record_video: bool = False):
+        self.spec = checked.spec
+        self.occ = checked.occ
+        self.gains = checked.gains_path
+        self.seed = int(seed)
+        self.on_estimate = bool(on_estimate)
+        self.name = "mujoco+flow" if on_estimate else "mujoco"
+        self.record_video = record_video
+        self.timings = {"physics": 0.0, "estimation": 0.0, "rendering": 0.0}
+        # trajectories at TRAJECTORY_HZ: time (s), true and believed arena positions (n, 3)
+        self.traj_t: list[float] = []
+        self.traj_true: list[np.ndarray] = []
+        self.traj_believed: list[np.ndarray] = []
+        self.video_qpos: list[np.ndarray] = []  # one qpos snapshot per flight chunk
+        self.crash_events: list = []
+        self.sim = None
+
+    # ---------------------------------------------------------------- set-up
+    def start(self, start_xy: np.ndarray) -> Arrival:
+        from viper_sim.control.config import make_controller
+        from viper_sim.control.flight import Flight
+        from viper_sim.estimation.estimator_source import EstimatorSource
+        from viper_sim.sim.multirotor import MultiDroneSim, PhysicsOptions
+        from viper_sim.sim.scene import build_scene
+
+        sp, fl = self.spec, self.spec.flight
+        n = sp.team.size
+        t0 = time.perf_counter()
+        self.altitudes = fl.altitude_m + fl.altitude_step_m * np.arange(n)
+        # the drones start hovering at their flight altitudes above the start nodes (take-off is not
+        # part of the mission: on the floor a drone at a node beside a wall would touch it)
+        starts = np.c_[np.asarray(start_xy, float), self.altitudes]
+        self.scene = build_scene(self.occ, n, starts=starts, airframe=sp.team.airframe,
+                                 wall_height=fl.wall_height_m, arena_scale=fl.arena_scale, floor_texture=fl.floor,
+                                 texture_seed=self.seed)
+        physics = PhysicsOptions(drag=fl.drag, ground_effect=fl.ground_effect, gust_std=fl.gust_std_mps,
+                                 seed=self.seed)
+        self.sim = MultiDroneSim(self.scene, physics=physics)
+        self.sim.reset(hover=True)
+        ctrl = make_controller(sp.team.airframe, fl.controller, n, self.sim.dt, gains=self.gains)
+        self.estimator = None
+        sources = {}
+        if self.on_estimate:
+            self.estimator = EstimatorSource(self.sim, list(range(n)), sensor_suite(sp.sensors), seed=self.seed,
+                                             texture_quality=1.0 if fl.floor == "noise" else 0.05)
+            timed = _TimedSource(self.estimator, self.timings)
+            sources = {i: timed for i in range(n)}
+        self.flight = Flight(self.sim, ctrl, sources=sources)
+        self._first = True
+        self.timings["physics"] += time.perf_counter() - t0
+        # settle: hold the start position until every drone is within the acceptance radius
+        return self._fly(self._believed_arena(), what="start hover")
+
+    # ---------------------------------------------------------------- state
+    def _true_arena(self) -> np.ndarray:
+        return self.sim.truth().position
+
+    def _believed_arena(self) -> np.ndarray:
+        if self.estimator is None:
+            return self._true_arena()
+        return np.stack([self.estimator.state(i).position for i in range(self.sim.n)])
+
+    def _arrival(self, flight_s: float, end: str | None = None, detail: str = "") -> Arrival:
+        to_map = self.scene.arena_to_map
+        return Arrival(to_map(self._true_arena())[:, :2], to_map(self._believed_arena())[:, :2], flight_s, end, detail)
+
+    # ---------------------------------------------------------------- flying
+    def move(self, targets_xy: np.ndarray, hold: np.ndarray) -> Arrival:
+        targets = np.c_[self.scene.map_to_arena(np.asarray(targets_xy, float))[:, :2], self.altitudes]
+        held = np.asarray(hold, bool)
+        if held.any():  # a lost agent hovers where it believes it is
+            targets[held] = self._believed_arena()[held]
+        return self._fly(targets, what="decision step")
+
+    def _fly(self, targets_arena: np.ndarray, what: str) -> Arrival:
+        from viper_sim.control.waypoints import WaypointFollower
+
+        fl = self.spec.flight
+        sim, flight = self.sim, self.flight
+        follower = WaypointFollower([t[None, :] for t in targets_arena], speed=fl.speed_mps, accel=fl.accel_mps2,
+                                    acceptance_radius=fl.acceptance_radius_m, yaw_mode="fixed")
+        t_start = sim.time
+        crashes_before = len(sim.crash_events)
+        every = max(1, int(round(100 / TRAJECTORY_HZ)))
+        while True:
+            t0 = time.perf_counter()
+            est0 = self.timings["estimation"]
+            log = flight.run(FLIGHT_CHUNK_S, follower, reset_controller=self._first)
+            self._first = False
+            # the estimator's share was counted inside the flight; physics is the rest
+            self.timings["physics"] += time.perf_counter() - t0 - (self.timings["estimation"] - est0)
+            for k in range(0, len(log.t), every):
+                self.traj_t.append(float(log.t[k]))
+                self.traj_true.append(log.position[k].copy())
+                self.traj_believed.append(log.flown_position[k].copy())
+            if self.record_video:
+                self.video_qpos.append(sim.data.qpos.copy())
+            if len(sim.crash_events) > crashes_before:
+                ev = sim.crash_events[crashes_before]
+                self.crash_events.extend(sim.crash_events[crashes_before:])
+                p = self.scene.arena_to_map(np.asarray(ev.position, float)[None, :])[0]
+                return self._arrival(sim.time - t_start, "crash",
+                                     f"drone {ev.drone} hit {ev.other} at t = {ev.time:.2f} s during the {what}, "
+                                     f"map ({p[0]:.1f}, {p[1]:.1f}) m")
+            if follower.done.all():
+                return self._arrival(sim.time - t_start)
+            if sim.time - t_start > fl.step_timeout_s:
+                late = np.flatnonzero(~follower.done).tolist()
+                return self._arrival(sim.time - t_start, "timeout",
+                                     f"drones {late} did not reach their viewpoints within flight.step_timeout_s = "
+                                     f"{fl.step_timeout_s:g} s during the {what}")
+
+    @property
+    def sim_time(self) -> float:
+        return float(self.sim.time) if self.sim is not None else 0.0
+
+    # ---------------------------------------------------------------- the 3D video
+    def render_video(self, max_frames: int, size: tuple[int, int]) -> list[np.ndarray]:
+        """Frames (H, W, 3) of the recorded flight from a tilted overview camera (no physics is run)."""
+        import mujoco
+
+        if self.sim is None or not self.video_qpos:
+            return []
+        t0 = time.perf_counter()
+        m = self.scene.model
+        data = mujoco.MjData(m)
+        width, height = int(size[0]), int(size[1])
+        m.vis.global_.offwidth = max(m.vis.global_.offwidth, width)
+        m.vis.global_.offheight = max(m.vis.global_.offheight, height)
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        w, h = self.occ.size_m
+        ox, oy = self.occ.origin
+        s = self.scene.arena_scale
+        cam.lookat[:] = [(ox + w / 2) * s, (oy + h / 2) * s, 0.0]
+        cam.distance = 1.25 * max(w, h) * s
+        cam.elevation = -55.0
+        cam.azimuth = 90.0
+        picks = np.unique(np.linspace(0, len(self.video_qpos) - 1, max_frames).round().astype(int))
+        from viper_sim.viz.frames import agent_colour
+
+        # a Crazyflie is a few pixels from this far: mark each drone with a sphere in its agent colour
+        radius = 0.02 * max(w, h) * s
+        opt = mujoco.MjvOption()
+        opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False  # no yellow range rays
+        colours = [np.r_[np.asarray(agent_colour(i)) / 255.0, 1.0].astype(np.float32) for i in range(self.sim.n)]
+        frames = []
+        with mujoco.Renderer(m, height, width) as renderer:
+            for k in picks:
+                data.qpos[:] = self.video_qpos[k]
+                mujoco.mj_forward(m, data)
+                renderer.update_scene(data, camera=cam, scene_option=opt)
+                scn = renderer.scene
+                for i in range(self.sim.n):
+                    if scn.ngeom >= scn.maxgeom:
+                        break
+                    adr = int(self.scene.qpos_adr[i])
+                    mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE,
+                                        np.array([radius, 0.0, 0.0]), data.qpos[adr:adr + 3].copy(),
+                                        np.eye(3).ravel(), colours[i])
+                    scn.geoms[scn.ngeom].emission = 0.7  # bright whatever the light
+                    scn.ngeom += 1
+                frames.append(renderer.render().copy())
+        self.timings["rendering"] += time.perf_counter() - t0
+        return frames
+
+    def close(self) -> None:
+        if self.estimator is not None:
+            self.estimator.close()
+            self.estimator = None
+
+
+# ----------------------------------------------------------------------------- MAVLink
+
+
+def mavlink_available() -> bool:
+    import importlib.util
+
+    return all(importlib.util.find_spec(f"viper_sim.mavlink.{m}") is not None
+               for m in ("vehicle", "handoff", "arena", "safety"))
+
+
+def check_mavlink(spec, where: str) -> None:
+    """Rules for ``flight.fidelity: mavlink`` checked before anything starts."""
+    if not mavlink_available():
+        raise ConfigError(f"{where}: flight.fidelity mavlink needs viper_sim.mavlink (vehicle, handoff, arena, "
+                          "safety), "
+                          "not available in this install.")
+    v = spec.vehicles
+    if v.kind == "real" and len(v.endpoints) != spec.team.size:
+        raise ConfigError(f"{where}: vehicles.endpoints lists {len(v.endpoints)} endpoints but team.size is "
+                          f"{spec.team.size}; real vehicles need one endpoint per agent.")
+    if v.alt_min_m > spec.flight.altitude_m or spec.flight.altitude_m > v.alt_max_m:
+        raise ConfigError(f"{where}: flight.altitude_m = {spec.flight.altitude_m:g} lies outside the vehicles' "
+                          f"safety band [{v.alt_min_m:g}, {v.alt_max_m:g}] m.")
+
+
+class MavlinkMover:
+    """The next viewpoints go through ``viper_sim.mavlink.handoff`` to simulated or real vehicles.
+
+    ``vehicles.kind: simulated`` starts a fleet of simulated MAVLink vehicles (``model``: kinematic
+    or mujoco) on local UDP ports from ``vehicles.port_base``; ``real`` connects to
+    ``vehicles.endpoints``. Positions come back from telemetry (believed); for simulated vehicles
+    the true positions come from the simulator, for real ones telemetry is all there is.
+    ``vehicles.dry_run``: every step's plan is checked against the safety limits
+    (``safety.check_plan``) and nothing is flown: the agents are then taken to be where they were sent.
+    """
+
+    teleports = False
+    name = "mavlink"
+
+    def __init__(self, checked, seed: int, tlog_dir=None):
+        if not mavlink_available():
+            raise ConfigError("flight.fidelity mavlink needs viper_sim.mavlink, not available.")
+        self.spec, self.occ, self.seed = checked.spec, checked.occ, int(seed)
+        self.tlog_dir = None if tlog_dir is None else Path(tlog_dir)
+        self.timings = {"mavlink": 0.0}
+        self.fleet = self.handoff = None
+        self.traj_t: list[float] = []
+        self.traj_true: list[np.ndarray] = []
+        self.traj_believed: list[np.ndarray] = []
+        self._t_flown = 0.0
+
+    def _key(self) -> bytes | None:
+        k = self.spec.vehicles.signing_key
+        if k is None:
+            return None
+        try:
+            return bytes.fromhex(k)
+        except ValueError:
+            raise ConfigError(f"vehicles.signing_key must be hex digits (32 bytes: 64 digits), got {k!r}.") from None
+
+    def start(self, start_xy: np.ndarray) -> Arrival:
+        from viper_sim.errors import LinkError
+        from viper_sim.mavlink.arena import ArenaFrame
+        from viper_sim.mavlink.handoff import Handoff
+        from viper_sim.mavlink.safety import SafetyLimits
+
+        sp, v, fl = self.spec, self.spec.vehicles, self.spec.flight
+        n = sp.team.size
+        t0 = time.perf_counter()
+        starts = np.c_[np.asarray(start_xy, float) * fl.arena_scale, np.zeros(n)]
+        key = self._key()
+        if self.tlog_dir is not None:
+            self.tlog_dir.mkdir(parents=True, exist_ok=True)
+        if v.kind == "simulated" and not v.dry_run:
+            from viper_sim.mavlink.vehicle import start_fleet
+
+            self.fleet = start_fleet(n, airframe=sp.team.airframe, model=v.model, port_base=v.port_base,
+                                     occupancy_map=self.occ, starts_enu=starts, speed="max", gcs_port=v.gcs_port,
+                                     signing_key=key, seed=self.seed, arena_scale=fl.arena_scale,
+                                     wall_height=fl.wall_height_m, alt_max_m=v.alt_max_m)
+            endpoints = [f"udpin:127.0.0.1:{p}" for p in self.fleet.ports()]
+            origins = self.fleet.origins_enu
+        else:
+            endpoints = list(v.endpoints) if v.kind == "real" else [f"udpin:127.0.0.1:{v.port_base + i}"
+                                                                      for i in range(n)]
+            origins = starts
+        self.frame = ArenaFrame(fl.arena_scale, origins)
+        limits = SafetyLimits(margin_m=v.safety_margin_m, alt_min_m=v.alt_min_m, alt_max_m=v.alt_max_m)
+        self.handoff = Handoff(endpoints, occupancy_map=self.occ, frame=self.frame, limits=limits, mode=v.mode,
+                               altitude_m=fl.altitude_m, acceptance_radius_m=fl.acceptance_radius_m,
+                               step_timeout_s=fl.step_timeout_s, signing_key=key, tlog_dir=self.tlog_dir)
+        self._here = np.asarray(start_xy, float).copy()
+        try:
+            if not v.dry_run:
+                self.handoff.connect(fl.step_timeout_s)
+                self.handoff.takeoff()
+        except LinkError as exc:
+            return self._arrival(t0, "link_lost", str(exc))
+        finally:
+            self.timings["mavlink"] += time.perf_counter() - t0
+        return self._arrival(t0)
+
+    def _arrival(self, t0: float, end: str | None = None, detail: str = "", sent=None) -> Arrival:
+        v = self.spec.vehicles
+        if v.dry_run or self.handoff is None:
+            believed = true = self._here if sent is None else np.asarray(sent, float)
+        else:
+            try:
+                believed = self.handoff.positions_map_enu()[:, :2]
+            except Exception:  # no telemetry yet (a link lost before the first position)
+                believed = self._here
+            true = self.frame.arena_to_map(self.fleet.truth_positions_enu())[:, :2] if self.fleet else believed
+        dt = time.perf_counter() - t0
+        self._t_flown += dt
+        s = self.spec.flight.arena_scale
+        self.traj_t.append(self._t_flown)
+        self.traj_true.append(np.c_[np.asarray(true) * s, np.full(len(true), self.spec.flight.altitude_m)])
+        self.traj_believed.append(np.c_[np.asarray(believed) * s, np.full(len(believed), self.spec.flight.altitude_m)])
+        self._here = np.asarray(believed, float).copy()
+        return Arrival(np.asarray(true, float).copy(), np.asarray(believed, float).copy(), dt, end, detail)
+
+    def move(self, targets_xy: np.ndarray, hold: np.ndarray) -> Arrival:
+        from viper_sim.errors import LinkError, PlanRefused
+
+        targets = np.asarray(targets_xy, float).copy()
+        targets[np.asarray(hold, bool)] = self._here[np.asarray(hold, bool)]
+        t0 = time.perf_counter()
+        alt = self.spec.flight.altitude_m
+        try:
+            if self.spec.vehicles.dry_run:
+                plan = [np.array([[*self._here[i], alt], [*targets[i], alt]]) for i in range(len(targets))]
+                self.handoff.dry_run(plan)
+                return self._arrival(t0, sent=targets)
+            self.handoff.fly_to(targets)
+            return self._arrival(t0)
+        except PlanRefused as exc:
+            return self._arrival(t0, "refused", f"the hand-off refused the plan: {exc}")
+        except LinkError as exc:
+            return self._arrival(t0, "link_lost", str(exc))
+        finally:
+            self.timings["mavlink"] += time.perf_counter() - t0
+
+    def tlog_files(self) -> list[str]:
+        if self.tlog_dir is None or not self.tlog_dir.is_dir():
+            return []
+        return sorted(str(p.relative_to(self.tlog_dir.parent)) for p in self.tlog_dir.glob("*.tlog"))
+
+    def close(self) -> None:
+        t0 = time.perf_counter()
+        try:
+            if self.handoff is not None and not self.spec.vehicles.dry_run:
+                try:
+                    self.handoff.land()
+                except Exception:  # the mission report must still be written when landing fails
+                    pass
+            if self.handoff is not None:
+                self.handoff.close()
+        finally:
+            if self.fleet is not None:
+                self.fleet.stop()
+            self.handoff = self.fleet = None
+            self.timings["mavlink"] += time.perf_counter() - t0

@@ -1,0 +1,236 @@
+"""The mission report: one folder per run, every file written atomically, ``summary.json`` last.
+
+While the mission runs, ``mission.yaml`` (the resolved mission), ``steps.csv`` and
+``status.json`` are rewritten atomically after every decision step, so a run killed at
+any moment leaves readable files. At the end (or on Ctrl-C) come ``trajectories.csv``,
+``detections.csv``, the plots, the 2D decision GIF, the 3D flight GIF, and finally
+``summary.json``: a folder with ``summary.json`` holds a finished report.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from viper_sim.errors import ConfigError
+from viper_sim.io_atomic import atomic_path, json_ready, output_error, write_json_atomic, write_text_atomic
+
+SUMMARY = "summary.json"
+STATUS = "status.json"
+STEPS = "steps.csv"
+TRAJECTORIES = "trajectories.csv"
+DETECTIONS = "detections.csv"
+MISSION = "mission.yaml"
+PLOT_CLEARED = "cleared_vs_length.png"
+PLOT_MAP = "map_paths.png"
+GIF_2D = "decisions.gif"
+GIF_3D = "flight.gif"
+
+STEP_FIELDS = [
+    "step", "trajectory_length_m", "true_trajectory_length_m", "believed_cleared_rate", "true_cleared_rate",
+    "false_clear_cells", "explored_rate", "recontaminated_cells", "flight_s", "max_position_error_m",
+    "failed_agents", "detections", "end",
+]
+
+
+def rows_to_csv(fields: list[str], rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k, "") for k in fields})
+    return buf.getvalue()
+
+
+class ReportWriter:
+    def __init__(self, out: str | Path, mission_dict: dict):
+        self.out = Path(out)
+        if self.out.exists() and not self.out.is_dir():
+            raise ConfigError(f"outputs.dir {str(self.out)!r} is a file; expected a folder for the report.")
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise output_error(self.out, exc) from None
+        stale = self.out / SUMMARY
+        if stale.exists():  # a new run in an old folder: the old summary must not pass for this run's
+            stale.unlink()
+        write_text_atomic(self.out / MISSION, yaml.safe_dump(json_ready(mission_dict), sort_keys=False))
+        self.rows: list[dict] = []
+
+    def add_step(self, row: dict, status: dict) -> None:
+        self.rows.append(row)
+        write_text_atomic(self.out / STEPS, rows_to_csv(STEP_FIELDS, self.rows))
+        write_json_atomic(self.out / STATUS, status)
+
+    def write_trajectories(self, rows: list[dict]) -> Path:
+        fields = ["t_s", "agent", "true_x", "true_y", "true_z", "believed_x", "believed_y", "believed_z"]
+        path = self.out / TRAJECTORIES
+        write_text_atomic(path, rows_to_csv(fields, rows))
+        return path
+
+    def write_detections(self, detections: list[dict]) -> Path:
+        path = self.out / DETECTIONS
+        write_text_atomic(path, rows_to_csv(["evader", "kind", "step", "x", "y", "nearest_agent"], detections))
+        return path
+
+    def write_summary(self, summary: dict) -> Path:
+        write_json_atomic(self.out / STATUS, {"state": "finished", "steps": summary.get("steps")})
+        return write_json_atomic(self.out / SUMMARY, summary)
+
+
+# ----------------------------------------------------------------------------- plots
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    _plt().close(fig)
+    return path
+
+
+def plot_cleared(rows: list[dict], start_rates: tuple[float, float], path: Path, title: str) -> Path:
+    """Cleared rate against trajectory length, believed (planner's world) and true (truth world), from the start."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    length = [0.0] + [float(r["trajectory_length_m"]) for r in rows]
+    true_length = [0.0] + [float(r["true_trajectory_length_m"]) for r in rows]
+    believed = [start_rates[0]] + [float(r["believed_cleared_rate"]) for r in rows]
+    true = [start_rates[1]] + [float(r["true_cleared_rate"]) for r in rows]
+    ax.plot(length, 100 * np.asarray(believed, float), "-o", ms=2.5, color="C0", label="believed (estimated positions)")
+    ax.plot(true_length, 100 * np.asarray(true, float), "--", color="C3", label="true (true positions)")
+    bad = [r for r in rows if int(r["false_clear_cells"]) > 0]
+    if bad:
+        ax.plot([float(r["trajectory_length_m"]) for r in bad], [100 * float(r["believed_cleared_rate"]) for r in bad],
+                "x", color="k", label="false clearance at this step")
+    ax.set_xlabel("trajectory length (m, sum of the longest move per step)")
+    ax.set_ylabel("cleared (% of free space)")
+    ax.set_ylim(0, 102)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_map(occ, paths_true: list[np.ndarray], paths_believed: list[np.ndarray], false_cells: np.ndarray | None,
+             path: Path, title: str, evaders: list[dict] | None = None) -> Path:
+    """Top-down map: walls, true (solid) and estimated (dashed) paths, false-clearance cells in magenta."""
+    from viper_sim.viz.frames import agent_colour
+
+    plt = _plt()
+    w, h = occ.size_m
+    ox, oy = occ.origin
+    cs = occ.cell_size
+    extent = (ox - cs / 2, ox + w - cs / 2, oy - cs / 2, oy + h - cs / 2)
+    fig, ax = plt.subplots(figsize=(6.2, 6.2 * h / max(w, 1e-9) + 0.4))
+    ax.imshow(np.where(occ.free, 1.0, 0.25), origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1)
+    if false_cells is not None and false_cells.any():
+        over = np.zeros(false_cells.shape + (4,))
+        over[false_cells] = (1.0, 0.0, 1.0, 0.75)
+        ax.imshow(over, origin="lower", extent=extent, interpolation="nearest")
+        ax.plot([], [], "s", color="magenta", label=f"believed cleared, truly not ({int(false_cells.sum())} cells)")
+    for i, (pt, pb) in enumerate(zip(paths_true, paths_believed)):
+        col = np.asarray(agent_colour(i)) / 255.0
+        ax.plot(pt[:, 0], pt[:, 1], "-", color=col, lw=1.5, label="true paths (a colour per agent)" if i == 0 else None)
+        ax.plot(pb[:, 0], pb[:, 1], "--", color=col, lw=1.0, label="estimated paths" if i == 0 else None)
+        ax.plot(pt[0, 0], pt[0, 1], "o", color=col, ms=5)
+        ax.plot(pt[-1, 0], pt[-1, 1], "s", color=col, ms=5)
+    for d in evaders or []:
+        ax.plot(d["x"], d["y"], "*", color="gold", ms=12, mec="k")
+    ax.set_xlabel("x (m, map)")
+    ax.set_ylabel("y (m, map)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def save_rgb_gif(frames: list[np.ndarray], path: Path, frame_ms: int = 120) -> Path:
+    from PIL import Image
+
+    from viper_sim.viz.episode_gif import save_gif
+
+    return save_gif([Image.fromarray(f) for f in frames], path, frame_ms=frame_ms, hold_last_ms=1500)
+
+
+# ----------------------------------------------------------------------------- reading a report
+
+
+def read_report(folder: str | Path) -> dict:
+    """The summary of a report folder; for a run cut off before its summary, what its files say so far."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ConfigError(f"{folder}: no such report folder.")
+    summary = folder / SUMMARY
+    if summary.exists():
+        try:
+            return json.loads(summary.read_text())
+        except ValueError:
+            raise ConfigError(f"{summary}: not valid JSON (the file was not written by viper-sim).") from None
+    steps = folder / STEPS
+    if not steps.exists():
+        raise ConfigError(f"{folder}: neither {SUMMARY} nor {STEPS}; not a mission report folder.")
+    with open(steps, newline="") as f:
+        rows = list(csv.DictReader(f))
+    last = rows[-1] if rows else {}
+    return {"complete": False, "steps": len(rows),
+            "end": "incomplete (the run stopped before writing summary.json)",
+            "believed_cleared_rate": float(last["believed_cleared_rate"]) if last else None,
+            "true_cleared_rate": float(last["true_cleared_rate"]) if last else None,
+            "trajectory_length_m": float(last["trajectory_length_m"]) if last else None,
+            "false_clearance_steps": [int(r["step"]) for r in rows if int(r["false_clear_cells"] or 0) > 0]}
+
+
+def format_summary(s: dict) -> str:
+    """A few lines a person can read."""
+    if not s.get("complete", True) and "mission" not in s:
+        lines = [f"INCOMPLETE report: {s['steps']} decision steps recorded ({s['end']})"]
+        if s["steps"]:
+            lines.append(f"last step: cleared {100 * s['believed_cleared_rate']:.1f} % believed, "
+                         f"{100 * s['true_cleared_rate']:.1f} % true; "
+                         f"trajectory length {s['trajectory_length_m']:.1f} m")
+        return "\n".join(lines)
+    outcome = "SUCCESS" if s["success"] else f"FAILURE ({s['end']})"
+    if s["end"] == "interrupted":
+        outcome = "INTERRUPTED (partial report)"
+    lines = [
+        f"mission {s['mission']}: {s['map']}, {s['team_size']} x {s['airframe']}, planner {s['planner']}, "
+        f"fidelity {s['fidelity']}",
+        f"outcome: {outcome}" + (f": {s['end_detail']}" if s.get("end_detail") else ""),
+        f"  truly successful: {'yes' if s['true_success'] else 'no'}; {s['steps']} decision steps; trajectory length "
+        f"{s['trajectory_length_m']:.1f} m believed, {s['true_trajectory_length_m']:.1f} m true",
+        f"  cleared: {100 * s['believed_cleared_rate']:.1f} % believed, {100 * s['true_cleared_rate']:.1f} % true; "
+        f"false clearance at {len(s['false_clearance_steps'])} steps"
+        + (f" (first at step {s['false_clearance_steps'][0]}, at most {s['max_false_clear_cells']} cells)"
+           if s["false_clearance_steps"] else ""),
+    ]
+    d = s.get("drift")
+    if d:
+        lines.append(f"  drift: final {d['final_error_m_mean']:.3f} m mean / {d['final_error_m_max']:.3f} m max, RMS "
+                     f"{d['rms_error_m']:.3f} m, {d['error_pct_of_distance']:.2f} % of {d['distance_flown_m']:.1f} m "
+                     f"flown (arena metres)")
+    if s.get("flight_time_s"):
+        lines.append(f"  flight time {s['flight_time_s']:.1f} s simulated; crashes: {len(s['crashes'])}")
+    if s.get("evaders"):
+        lines.append(f"  evaders: {len(s['detections'])} of {s['evaders']} detected"
+                     + "".join(f"; #{d['evader']} ({d['kind']}) at step {d['step']} near agent {d['nearest_agent']}"
+                               for d in s["detections"][:4]))
+    t = s.get("timing_s", {})
+    if t:
+        lines.append("  wall time " + f"{t.get('total', 0):.1f} s: " + ", ".join(
+            f"{k} {v:.1f}" for k, v in t.items() if k != "total" and v > 0.005))
+    return "\n".join(lines)

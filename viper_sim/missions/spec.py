@@ -1,0 +1,312 @@
+"""The mission schema: one YAML file says which map, team, planner, how real the flight is, and where outputs go.
+
+Built with the project's one config style (``viper_sim.typed_config``): unknown keys,
+wrong types and out-of-range values are refused with one sentence naming the dotted
+field. :func:`check_mission` adds the rules across fields and files (a start in a wall,
+a missing map file or checkpoint, a team size that does not match the starts) before
+anything runs or is written. Every field is described in ``missions/README.md``.
+
+Frames and units: map metres (ENU, the map's own frame) for starts; arena metres =
+map metres x ``flight.arena_scale`` for everything that flies (altitude, speeds,
+acceptance radius, wall height).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from viper_sim.errors import CheckpointError, ConfigError, MapError, ViperError
+from viper_sim.pursuit.config import AgentFailure
+from viper_sim.typed_config import bounds, from_dict, read_yaml_mapping, replace_path, to_dict
+
+FIDELITIES = ("ideal", "mujoco", "mujoco+flow", "mavlink")
+FLIGHT_FIDELITIES = ("mujoco", "mujoco+flow")
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    file: str | None = None  # a map file (ViPER PNG, PNG, NPY); None: the project's dungeon generator
+    seed: int = field(default=0, metadata=bounds(0, 2**31 - 1))  # generator seed
+    tiles: int = field(default=8, metadata=bounds(3, 40))  # generated map: tiles x tiles of 5 m
+    islands: int = field(default=1, metadata=bounds(0, 8))  # generated map: obstacle islands (loops)
+    known: bool = False  # True: the belief starts as the ground truth
+    sensor_range_m: float | None = field(default=None, metadata=bounds(0, 1000, lo_open=True))  # None: 20 m
+
+
+@dataclass(frozen=True)
+class TeamSpec:
+    size: int = field(default=3, metadata=bounds(1, 16))
+    airframe: Literal["crazyflie2", "x500"] = "crazyflie2"
+    # (x, y) map metres per agent, each snapped to the nearest viewpoint node; None: drawn near the start marker
+    starts: tuple[tuple[float, float], ...] | None = None
+
+
+@dataclass(frozen=True)
+class SimulatedEvader:
+    kind: Literal["random_walk", "worst_case"] = "worst_case"
+    count: int = field(default=1, metadata=bounds(1, 100))
+    speed_m_per_step: float = field(default=8.0, metadata=bounds(0, 1000, lo_open=True))  # random walk only
+
+
+@dataclass(frozen=True)
+class EvaderSpec:
+    speed_m_per_step: float | None = field(default=None, metadata=bounds(0, 1000, lo_open=True))  # None: unbounded
+    simulated: tuple[SimulatedEvader, ...] = ()
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    fidelity: Literal["ideal", "mujoco", "mujoco+flow", "mavlink"] = "ideal"
+    arena_scale: float = field(default=0.1, metadata=bounds(0, 10, lo_open=True))  # arena metres per map metre
+    altitude_m: float = field(default=0.3, metadata=bounds(0.1, 50))  # arena metres, of drone 0
+    altitude_step_m: float = field(default=0.0, metadata=bounds(0, 10))  # drone i flies at altitude_m + i x this
+    # walls taller than the flight are solid obstacles (a touch is a crash); lower ones are a mock-up
+    # arena's markers the drones fly over (the 2D world still treats them as blocking sight)
+    wall_height_m: float = field(default=0.5, metadata=bounds(0.01, 50))
+    speed_mps: float = field(default=0.5, metadata=bounds(0.05, 15))
+    accel_mps2: float = field(default=1.0, metadata=bounds(0.1, 20))
+    acceptance_radius_m: float = field(default=0.05, metadata=bounds(0.005, 5))
+    step_timeout_s: float = field(default=20.0, metadata=bounds(1, 600))  # simulated seconds per decision step
+    controller: Literal["pid", "lee"] = "pid"
+    gains: str | None = None  # a gains YAML; None: controllers/<airframe>_<controller>.yaml
+    floor: Literal["noise", "low"] = "noise"  # floor texture (low: flow drops out)
+    gust_std_mps: float = field(default=0.0, metadata=bounds(0, 20))
+    drag: bool = False
+    ground_effect: bool = False
+
+
+@dataclass(frozen=True)
+class SensorsSpec:
+    noise: Literal["full", "white", "off"] = "full"
+    drift: bool = True  # flow scale error and IMU biases (off: white noise at most)
+    flow: Literal["analytic", "rendered"] = "analytic"
+    attitude: Literal["true", "gyro"] = "true"
+
+
+@dataclass(frozen=True)
+class VehiclesSpec:
+    kind: Literal["simulated", "real"] = "simulated"
+    model: Literal["kinematic", "mujoco"] = "kinematic"  # simulated MAVLink vehicles
+    endpoints: tuple[str, ...] = ()  # real vehicles: one MAVLink endpoint per agent (udpin:..., tcp:...)
+    port_base: int = field(default=14540, metadata=bounds(1024, 65000))
+    gcs_port: int | None = field(default=None, metadata=bounds(1024, 65535))
+    signing_key: str | None = None  # hex key for MAVLink 2 signing
+    mode: Literal["offboard", "mission"] = "offboard"
+    dry_run: bool = False  # check the plan against the safety limits; fly nothing
+    safety_margin_m: float = field(default=0.1, metadata=bounds(0, 10))
+    alt_min_m: float = field(default=0.1, metadata=bounds(0, 100))
+    alt_max_m: float = field(default=2.0, metadata=bounds(0, 500))
+
+
+@dataclass(frozen=True)
+class LimitsSpec:
+    max_length_m: float | None = field(default=None, metadata=bounds(0, 1e6, lo_open=True))  # None: 1000 m (3000 m)
+    max_steps: int = field(default=128, metadata=bounds(1, 100_000))
+    wall_time_s: float | None = field(default=None, metadata=bounds(0, 1e6, lo_open=True))
+
+
+@dataclass(frozen=True)
+class OutputsSpec:
+    dir: str = "out/mission"
+    plots: bool = True
+    gif_2d: bool = True
+    video_3d: bool = True  # flight fidelities only
+    video_frames: int = field(default=40, metadata=bounds(2, 400))
+    video_size: tuple[int, int] = field(default=(320, 240), metadata=bounds(32, 1920))
+
+
+@dataclass(frozen=True)
+class MissionSpec:
+    name: str = "mission"
+    description: str = ""
+    seed: int = field(default=0, metadata=bounds(0, 2**31 - 1))
+    map: MapSpec = field(default_factory=MapSpec)
+    team: TeamSpec = field(default_factory=TeamSpec)
+    evader: EvaderSpec = field(default_factory=EvaderSpec)
+    planner: str = "durham"  # durham | greedy | random | policy:PATH | policy:recommended
+    flight: FlightSpec = field(default_factory=FlightSpec)
+    sensors: SensorsSpec = field(default_factory=SensorsSpec)
+    vehicles: VehiclesSpec = field(default_factory=VehiclesSpec)
+    failures: tuple[AgentFailure, ...] = ()
+    limits: LimitsSpec = field(default_factory=LimitsSpec)
+    outputs: OutputsSpec = field(default_factory=OutputsSpec)
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def load_mission(path: str | Path, overrides: dict | None = None) -> MissionSpec:
+    """Read and validate a mission file; ``overrides`` maps dotted fields to values (``--set``)."""
+    path = Path(path)
+    spec = from_dict(MissionSpec, read_yaml_mapping(path, "mission"), path.name)
+    return apply_overrides(spec, overrides or {}, path.name)
+
+
+def apply_overrides(spec: MissionSpec, overrides: dict, where: str = "mission") -> MissionSpec:
+    for key, value in overrides.items():
+        try:
+            spec = replace_path(spec, key, value)
+        except ConfigError as exc:
+            msg = str(exc)
+            msg = msg.removeprefix("config.").removeprefix("config: ")
+            raise ConfigError(f"{where}: --set {key}={value!r}: {msg}") from None
+    return spec
+
+
+def parse_set_option(text: str) -> tuple[str, object]:
+    """``key=value`` from ``--set``; the value is read as YAML (``3``, ``true``, ``[1, 2]``, ``null``)."""
+    import yaml
+
+    key, sep, raw = str(text).partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. --set team.size=4.")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError:
+        raise ConfigError(f"--set {text!r}: the value is not valid YAML.") from None
+    return key.strip(), value
+
+
+# ----------------------------------------------------------------------------- cross-field rules
+
+
+@dataclass
+class CheckedMission:
+    """A mission whose files exist and whose rules across fields hold; what the runner needs resolved."""
+
+    spec: MissionSpec
+    occ: object  # OccupancyMap
+    start_nodes: np.ndarray | None  # lattice node ids, or None: drawn by the world
+    planner_spec: str
+    gains_path: Path | None
+    base_dir: Path
+
+
+def resolve_file(name: str, base_dir: Path) -> Path:
+    """A relative path is looked up in the current folder first, then beside the mission file."""
+    p = Path(name).expanduser()
+    if p.is_absolute() or p.exists():
+        return p
+    beside = base_dir / p
+    return beside if beside.exists() else p
+
+
+def load_mission_map(spec: MissionSpec, base_dir: Path, where: str = "mission"):
+    if spec.map.file is None:
+        from viper_sim.maps.dungeon import generate_dungeon
+
+        if spec.map.tiles % 2:
+            raise ConfigError(f"{where}: map.tiles = {spec.map.tiles} must be even (5 m tiles on a 0.4 m grid).")
+        try:
+            return generate_dungeon(spec.map.seed, tiles=spec.map.tiles, islands=spec.map.islands)
+        except (ConfigError, MapError) as exc:
+            raise ConfigError(f"{where}: map (seed {spec.map.seed}, tiles {spec.map.tiles}, islands "
+                              f"{spec.map.islands}): {exc}") from None
+    from viper_sim.maps.io import load_map
+
+    path = resolve_file(spec.map.file, base_dir)
+    if not path.is_file():
+        raise ConfigError(f"{where}: map.file {spec.map.file!r} does not exist (looked in the current folder "
+                          f"and {base_dir}).")
+    try:
+        return load_map(path)
+    except MapError as exc:
+        raise ConfigError(f"{where}: map.file {spec.map.file!r}: {exc}") from None
+
+
+def check_mission(spec: MissionSpec, base_dir: str | Path = ".", where: str = "mission") -> CheckedMission:
+    """Every rule that needs more than one field or a file; raises one ConfigError naming the field and value."""
+    base_dir = Path(base_dir)
+    n = spec.team.size
+    occ = load_mission_map(spec, base_dir, where)
+    for k, f in enumerate(spec.failures):
+        if f.agent >= n:
+            raise ConfigError(f"{where}: failures[{k}].agent = {f.agent} is not an agent of a team of {n} "
+                              f"(0..{n - 1}).")
+        if f.at_step is None and f.at_cleared is None and f.at_explored is None:
+            raise ConfigError(f"{where}: failures[{k}] needs at_step, at_cleared or at_explored.")
+    start_nodes = None
+    if spec.team.starts is not None:
+        start_nodes = _start_nodes(spec, occ, where)
+    planner_spec = _check_planner(spec.planner, base_dir, where)
+    fl = spec.flight
+    gains = None
+    if fl.fidelity in FLIGHT_FIDELITIES:
+        top = fl.altitude_m + (n - 1) * fl.altitude_step_m
+        if top > 3.5 and spec.flight.fidelity == "mujoco+flow":
+            raise ConfigError(f"{where}: flight.altitude_m + (team.size - 1) x flight.altitude_step_m = {top:g} m is "
+                              "above the 3.5 m the rangefinder of the flow fidelity can measure.")
+        if fl.gains is not None:
+            gains = resolve_file(fl.gains, base_dir)
+            if not gains.is_file():
+                raise ConfigError(f"{where}: flight.gains {fl.gains!r} does not exist.")
+            from viper_sim.control.config import load_gains
+
+            g = load_gains(gains)
+            if g["airframe"] != spec.team.airframe or g["controller"] != fl.controller:
+                raise ConfigError(f"{where}: flight.gains {fl.gains!r} is for {g['airframe']}/{g['controller']}, "
+                                  f"not team.airframe {spec.team.airframe} with flight.controller {fl.controller}.")
+    if fl.fidelity == "mavlink":
+        from viper_sim.missions.movers import check_mavlink
+
+        check_mavlink(spec, where)
+    return CheckedMission(spec, occ, start_nodes, planner_spec, gains, base_dir)
+
+
+def _start_nodes(spec: MissionSpec, occ, where: str) -> np.ndarray:
+    from viper_sim.pursuit import World, WorldConfig
+
+    starts = spec.team.starts
+    n = spec.team.size
+    if len(starts) != n:
+        raise ConfigError(f"{where}: team.starts has {len(starts)} positions but team.size is {n}.")
+    layout = World(occ, WorldConfig(n_agents=n)).layout
+    valid = np.flatnonzero(layout.valid)
+    nodes = []
+    for k, xy in enumerate(starts):
+        rc = occ.world_to_cell(np.asarray(xy, float))
+        r, c = int(rc[0]), int(rc[1])
+        if not (0 <= r < occ.rows and 0 <= c < occ.cols):
+            raise ConfigError(f"{where}: team.starts[{k}] = {list(xy)} lies outside the map ({occ.size_m[0]:g} x "
+                              f"{occ.size_m[1]:g} m from its origin {list(occ.origin)}).")
+        if not occ.free[r, c]:
+            raise ConfigError(f"{where}: team.starts[{k}] = {list(xy)} lies in a wall of map {occ.name}; "
+                              "expected free space.")
+        d = np.linalg.norm(layout.xy[valid] - np.asarray(xy, float)[None, :], axis=1)
+        nodes.append(int(valid[int(np.argmin(d))]))
+    if len(set(nodes)) != n:
+        raise ConfigError(f"{where}: team.starts {[list(s) for s in starts]} snap to the same viewpoint node; "
+                          f"keep starts at least {layout.step * occ.cell_size:g} m apart.")
+    return np.asarray(nodes, dtype=np.int64)
+
+
+def _check_planner(name: str, base_dir: Path, where: str) -> str:
+    """The planner spec with a policy path resolved; a missing checkpoint is an error now, not mid-mission."""
+    if name in ("durham", "greedy", "random"):
+        return name
+    if not name.startswith("policy:"):
+        raise ConfigError(f"{where}: planner {name!r} is not known; expected durham, greedy, random, policy:PATH or "
+                          "policy:recommended.")
+    path = name[len("policy:"):]
+    if not path:
+        raise ConfigError(f"{where}: planner 'policy:' needs a checkpoint path, e.g. policy:recommended.")
+    from viper_sim.planners import policy_planner
+
+    resolver = getattr(policy_planner, "resolve_policy_path", None)
+    target = path if path == getattr(policy_planner, "RECOMMENDED_ALIAS", None) else str(resolve_file(path, base_dir))
+    try:
+        if resolver is not None:
+            resolver(target)
+        elif not Path(target).exists():
+            raise CheckpointError(f"{path}: no policy file there.")
+    except (CheckpointError, ViperError) as exc:
+        raise ConfigError(f"{where}: planner {name!r}: {exc}") from None
+    return f"policy:{target}"
+
+
+def mission_to_dict(spec: MissionSpec) -> dict:
+    return to_dict(spec)

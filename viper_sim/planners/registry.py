@@ -1,0 +1,81 @@
+"""The planner registry: a planner spec (``NAME`` or ``NAME:ARGUMENT``) -> a planner.
+
+``PLANNERS`` maps each name to a factory ``factory(argument, **kw) -> Planner``; the
+argument is the text after the first colon (``None`` without one). Factories import their
+planner module when called, so a spec costs only the planner it names (the policy
+planner needs torch). Add a planner by adding one factory here.
+
+Specs: ``durham``, ``greedy``, ``random``, ``search[:depth=D,beam=B,branch=K,pull=P]``,
+``policy:PATH`` (a policy file or a ``policies/NAME`` folder; ``policy:recommended`` is
+the policy ``policies/RECOMMENDED`` names).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from viper_sim.errors import ConfigError
+from viper_sim.planners.base import Planner
+
+PlannerFactory = Callable[..., Planner]
+
+
+def _no_argument(name: str, argument: str | None) -> None:
+    if argument is not None:
+        raise ConfigError(f"planner {name!r} takes no argument, got {name}:{argument}.")
+
+
+def _durham(argument: str | None, **kw) -> Planner:
+    from viper_sim.planners.durham import DurhamPlanner
+
+    _no_argument("durham", argument)
+    return DurhamPlanner(**kw)
+
+
+def _greedy(argument: str | None, **kw) -> Planner:
+    from viper_sim.planners.greedy import GreedyPlanner
+
+    _no_argument("greedy", argument)
+    return GreedyPlanner(**kw)
+
+
+def _random(argument: str | None, **kw) -> Planner:
+    from viper_sim.planners.random_planner import RandomPlanner
+
+    _no_argument("random", argument)
+    return RandomPlanner(**kw)
+
+
+def _search(argument: str | None, **kw) -> Planner:
+    from viper_sim.planners.search import SearchPlanner, parse_search_spec
+
+    spec = "search" if argument is None else f"search:{argument}"
+    return SearchPlanner(parse_search_spec(spec, "search"), **kw)
+
+
+def _policy(argument: str | None, **kw) -> Planner:
+    from viper_sim.planners.policy_planner import PolicyPlanner
+
+    if not argument:
+        raise ConfigError("planner 'policy:' needs a checkpoint path, e.g. policy:policies/NAME.")
+    return PolicyPlanner(argument, **kw)
+
+
+PLANNERS: dict[str, PlannerFactory] = {
+    "durham": _durham,
+    "greedy": _greedy,
+    "random": _random,
+    "search": _search,
+    "policy": _policy,
+}
+
+
+def make_planner(spec: str, **kw) -> Planner:
+    """Build the planner a spec names (see the module docstring); keyword arguments go to its constructor."""
+    spec = str(spec).strip()
+    name, sep, argument = spec.partition(":")
+    factory = PLANNERS.get(name)
+    if factory is None:
+        raise ConfigError(f"unknown planner {spec!r}; expected durham, greedy, random, search[:OPTIONS] "
+                          "or policy:PATH.")
+    return factory(argument if sep else None, **kw)

@@ -112,7 +112,10 @@ def test_kill_at_any_moment_then_resume_gives_identical_next_update(tmp_path):
 
     resumed = Trainer(load_train_config(cfg_path), resume=True)
     assert resumed.rounds_done == k
+    at_checkpoint = {name: t.clone() for name, t in _learner_tensors(resumed).items()}
     resumed.run(max_rounds=1)
+    # the round after the checkpoint really updates the learner, so the equality below is not vacuous
+    assert any(not torch.equal(t, at_checkpoint[name]) for name, t in _learner_tensors(resumed).items())
 
     reference = Trainer(load_train_config(tiny_config(tmp_path, "reference", sac={"episodes": 400})))
     reference.run(max_rounds=k + 1)
@@ -125,6 +128,12 @@ def test_kill_at_any_moment_then_resume_gives_identical_next_update(tmp_path):
     assert strip(resumed.history[-1]) == strip(reference.history[-1])
     assert resumed.history[-1]["phase"] == "sac" and "loss/critic" in resumed.history[-1]
     assert resumed.rng.bit_generator.state == reference.rng.bit_generator.state
+    # Determinism can only be checked against a second run; that it can fail: another seed, other weights.
+    other = Trainer(load_train_config(tiny_config(tmp_path, "other_seed", seed=4, sac={"episodes": 400})))
+    other.run(max_rounds=k + 1)
+    c = _learner_tensors(other)
+    assert any(not torch.equal(c[name], b[name]) for name in b)
+    assert other.rng.bit_generator.state != reference.rng.bit_generator.state
 
 
 def test_ray_workers_play_the_same_episodes_as_in_process(tmp_path):

@@ -153,6 +153,23 @@ tiny_map = lambda d: _map(d, "tiny.npy", 15, 15)  # noqa: E731 - 6 m x 6 m: a fe
 one_cell = lambda d: _map(d, "one.npy", 1, 1)  # noqa: E731
 evil = _evil_policy
 run_with_evil_best = lambda d: (d / "run").mkdir() or _evil_policy(d, "run/policy_best.pt")  # noqa: E731
+HIL = "hil --autopilot px4"
+MISSION = REPO / "missions" / "demo.yaml"
+STEPS_NAN = (  # a cut-off run's steps table whose last rate is NaN
+    "step,trajectory_length_m,true_trajectory_length_m,believed_cleared_rate,true_cleared_rate,false_clear_cells\n"
+    "1,2.0,2.0,nan,0.1,0\n"
+)
+
+
+def _report_dir(**over):
+    """A mission report folder whose summary.json is a finished run's, with ``over`` replacing fields."""
+    summary = {"mission": "m", "map": "dungeon", "team_size": 2, "airframe": "crazyflie2", "planner": "durham",
+               "fidelity": "ideal", "success": True, "end": "cleared", "true_success": True, "steps": 3,
+               "trajectory_length_m": 10.0, "true_trajectory_length_m": 10.0, "believed_cleared_rate": 1.0,
+               "true_cleared_rate": 1.0, "false_clearance_steps": [], "max_false_clear_cells": 0, **over}
+    return _file("rep/summary.json", json.dumps(summary))  # json writes NaN as the bare NaN Python reads back
+
+
 EVAL = "eval --maps tiny.npy --agents 2 --max-steps 2 --no-plot --quiet"
 RENDER = "render-episode --map tiny.npy --agents 2 --max-steps 2"
 READ_ONLY = pytest.mark.skipif(IS_ROOT, reason="root writes into read-only folders")
@@ -419,6 +436,46 @@ CASES = [
     # ---- 8. unreachable services
     ("eval-ray-unreachable", tiny_map, f"{EVAL} --ray-address 127.0.0.1:1 --out o", "127.0.0.1:1"),
     ("train-ray-unreachable", _train_yaml, "train --config train.yaml --ray-address 127.0.0.1:1", "127.0.0.1:1"),
+    # ---- 9. the MAVLink and mission commands: ranges at parse time, output paths, mission fields, reports
+    ("hil-count-zero", None, f"{HIL} --count 0", "--count"),
+    ("hil-count-too-many", None, f"{HIL} --count 17", "--count"),
+    ("hil-arena-scale-nan", None, f"{HIL} --arena-scale nan", "--arena-scale"),
+    ("hil-wall-height-negative", None, f"{HIL} --wall-height -1", "--wall-height"),
+    ("hil-port-base-privileged", None, f"{HIL} --port-base 80", "--port-base"),
+    ("hil-port-base-huge", None, f"{HIL} --port-base 65530", "--port-base"),
+    ("hil-late-timeout-nan", None, f"{HIL} --late-timeout nan", "--late-timeout"),
+    ("hil-status-every-negative", None, f"{HIL} --status-every -1", "--status-every"),
+    ("hil-duration-inf", None, f"{HIL} --duration inf", "--duration"),
+    ("hil-seed-negative", None, f"{HIL} --seed -1", "--seed"),
+    ("hil-tiles-huge", None, f"{HIL} --seed 1 --tiles 1000", "--tiles"),
+    ("vehicle-count-too-many", None, "vehicle --count 65", "--count"),
+    ("vehicle-speed-nan", None, "vehicle --speed nan", "--speed"),
+    ("vehicle-speed-negative", None, "vehicle --speed -2", "--speed"),
+    ("vehicle-arena-scale-negative", None, "vehicle --arena-scale -1", "--arena-scale"),
+    ("vehicle-port-base-huge", None, "vehicle --port-base 70000", "--port-base"),
+    ("vehicle-gcs-port-privileged", None, "vehicle --gcs-port 1", "--gcs-port"),
+    ("vehicle-every-nan", None, "vehicle --every nan", "--every"),
+    ("vehicle-duration-negative", None, "vehicle --duration -1", "--duration"),
+    ("vehicle-seed-negative", None, "vehicle --seed -1", "--seed"),
+    ("vehicle-tlog-dir-is-file", a_file, "vehicle --tlog-dir afile", "afile"),
+    ("vehicle-tlog-dir-under-file", a_file, "vehicle --tlog-dir afile/logs", "afile"),
+    ("run-out-under-file", a_file, f"run {MISSION} --out afile/report", "afile"),
+    ("run-out-is-file", a_file, f"run {MISSION} --out afile", "afile"),
+    ("run-out-too-long", None, f"run {MISSION} --out {LONG}", "too long"),
+    ("run-arena-scale-nan", None, f"run {MISSION} --set flight.arena_scale=nan --out r", "flight.arena_scale"),
+    ("run-team-size-negative", None, f"run {MISSION} --set team.size=-1 --out r", "team.size"),
+    ("run-team-size-too-big", None, f"run {MISSION} --set team.size=99 --out r", "team.size"),
+    ("validate-wall-height-nan", None, f"validate {MISSION} --set flight.wall_height_m=nan", "wall_height_m"),
+    ("validate-map-seed-negative", None, f"validate {MISSION} --set map.seed=-1", "map.seed"),
+    ("validate-map-tiles-huge", None, f"validate {MISSION} --set map.tiles=1000", "map.tiles"),
+    ("report-rate-nan", _report_dir(believed_cleared_rate=float("nan")), "report rep", "believed_cleared_rate"),
+    ("report-length-negative", _report_dir(trajectory_length_m=-1.0), "report rep", "trajectory_length_m"),
+    ("report-rate-out-of-range", _report_dir(true_cleared_rate=1.5), "report rep", "true_cleared_rate"),
+    ("report-steps-fraction", _report_dir(steps=2.5), "report rep", "steps"),
+    ("report-summary-not-object", _file("rep/summary.json", "[1, 2]"), "report rep", "summary.json"),
+    ("report-summary-missing-keys", _file("rep/summary.json", '{"complete": true}'), "report rep", "missing"),
+    ("report-steps-binary", _file("rep/steps.csv", GARBAGE), "report rep", "steps.csv"),
+    ("report-steps-rate-nan", _file("rep/steps.csv", STEPS_NAN), "report rep", "believed_cleared_rate"),
 ]
 
 # --------------------------------------------------------------------------- the driver
@@ -595,6 +652,11 @@ def test_the_table_covers_every_command():
         "plot-cleared",
         "plot-robustness",
         "demo",
+        "hil",
+        "vehicle",
+        "run",
+        "validate",
+        "report",
     }
 
 

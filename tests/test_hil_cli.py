@@ -29,7 +29,7 @@ def test_hil_ardupilot_with_a_peer(capsys):
 
 def test_hil_bad_values_exit_2(capsys):
     assert main(["hil", "--autopilot", "px4", "--count", "0"]) == 2
-    assert "--count must be in 1..16" in capsys.readouterr().err
+    assert "--count must be an integer in [1, 16]" in capsys.readouterr().err
     assert main(["hil", "--autopilot", "ardupilot", "--realtime"]) == 2
     assert "--realtime is for PX4" in capsys.readouterr().err
     assert main(["hil", "--autopilot", "px4", "--home", "47,8"]) == 2

@@ -40,18 +40,22 @@ class Client:
                 return m
         raise AssertionError(f"no {kind} within {timeout_s} s")
 
-    def command(self, cmd: int, *params, timeout_s: float = 2.0, attempts: int = 3) -> int:
+    def command(self, cmd: int, *params, timeout_s: float = 2.0, attempts: int = 3, stream_ned=None) -> int:
         """COMMAND_LONG as a ground station sends it: resent (confirmation 1, 2, ...) when no ACK came in time,
         as the MAVLink command protocol expects over a lossy link (a loaded machine's full socket buffer drops
-        datagrams on loopback too)."""
+        datagrams on loopback too). stream_ned: keep streaming this position setpoint while waiting, as an
+        offboard ground station does (its stream never pauses for a command)."""
         p = list(params) + [0.0] * (7 - len(params))
         for confirmation in range(attempts):
             self.link.mav.command_long_send(self.sysid, 1, cmd, confirmation, *p)
-            try:
-                return self.recv("COMMAND_ACK", timeout_s, lambda m: m.command == cmd).result
-            except AssertionError:
-                if confirmation == attempts - 1:
-                    raise
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                if stream_ned is not None:
+                    _send_setpoint(self, stream_ned)
+                m = self.link.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.02)
+                if m is not None and m.command == cmd:
+                    return m.result
+        raise AssertionError(f"no COMMAND_ACK for command {cmd} after {attempts} attempt(s) of {timeout_s} s")
 
     def mode(self) -> int:
         return self.recv("HEARTBEAT", 3.0).custom_mode
@@ -200,11 +204,15 @@ def test_params_list_read_set_and_refuse_out_of_range(vehicle):
     assert ts.tc1 > 0
 
 
+def _send_setpoint(c: Client, ned) -> None:
+    c.link.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000, *ned,
+                                                  0, 0, 0, 0, 0, 0, 0, 0)
+
+
 def _stream(c: Client, ned, seconds: float, hz: float = 50.0) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        c.link.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000, *ned,
-                                                      0, 0, 0, 0, 0, 0, 0, 0)
+        _send_setpoint(c, ned)
         time.sleep(1 / hz)
 
 
@@ -213,7 +221,8 @@ def test_offboard_needs_a_stream_flies_it_and_falls_back_to_hold_when_it_stops(v
     assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
     assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD) == mavlink.MAV_RESULT_DENIED   # no stream
     _stream(c, (0.4, 0.2, -0.5), 0.3)
-    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD) == mavlink.MAV_RESULT_ACCEPTED
+    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD,
+                     stream_ned=(0.4, 0.2, -0.5)) == mavlink.MAV_RESULT_ACCEPTED
     _stream(c, (0.4, 0.2, -0.5), 1.5)
     assert fleet.truth_positions_enu()[0] == pytest.approx([0.2, 0.4, 0.5], abs=0.03)
     assert c.mode() == px4.OFFBOARD == 393216
@@ -225,7 +234,8 @@ def test_offboard_needs_a_stream_flies_it_and_falls_back_to_hold_when_it_stops(v
     assert fleet.truth_positions_enu()[0] == pytest.approx([0.2, 0.4, 0.5], abs=0.03)   # holding, not falling
     # back to offboard; a setpoint outside the fence is refused: the vehicle keeps the last good one
     _stream(c, (0.4, 0.2, -0.5), 0.3)
-    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD) == mavlink.MAV_RESULT_ACCEPTED
+    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD,
+                     stream_ned=(0.4, 0.2, -0.5)) == mavlink.MAV_RESULT_ACCEPTED
     c.link.mav.param_set_send(1, 1, b"GF_ALT_MAX", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
     c.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == "GF_ALT_MAX")
     _stream(c, (0.4, 0.2, -3.0), 0.3)

@@ -12,21 +12,28 @@ from __future__ import annotations
 
 import math
 
+from viper_sim.cli_args import float_in, int_in, positive_float, seed
 from viper_sim.errors import ConfigError
 from viper_sim.sim.airframe import AIRFRAMES
+
+MAX_VEHICLES = 16
+# The bridges' own limit on port_base; the highest port used, port_base + 10 * 15 (ArduPilot), stays below 65536.
+PORT_BASE_MAX = 65000
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("hil", help="HIL/SITL bridge: PX4 or ArduPilot flies the MuJoCo drones (lockstep)")
     p.add_argument("--autopilot", required=True, choices=("px4", "ardupilot"))
-    p.add_argument("--count", type=int, default=1, help="drones in the scene, one autopilot each")
+    p.add_argument("--count", type=int_in(1, MAX_VEHICLES), default=1, help="drones in the scene, one autopilot each")
     p.add_argument("--airframe", default="x500", choices=AIRFRAMES)
     src = p.add_mutually_exclusive_group()
     src.add_argument("--map", help="map file (.png or .npy) whose walls go into the scene (default: open floor)")
-    src.add_argument("--seed", type=int, help="generate a dungeon map with this seed")
-    p.add_argument("--tiles", type=int, default=8, help="generated map: tiles x tiles of 5 m (a mission's map.tiles)")
-    p.add_argument("--arena-scale", type=float, default=0.2, help="arena metres per map metre")
-    p.add_argument("--wall-height", type=float, default=0.5, help="arena metres (lower than the flight: mock-up walls)")
+    src.add_argument("--seed", type=seed, help="generate a dungeon map with this seed")
+    p.add_argument("--tiles", type=int_in(5, 40), default=8,
+                   help="generated map: tiles x tiles of 5 m (a mission's map.tiles)")
+    p.add_argument("--arena-scale", type=float_in(1e-3, 10), default=0.2, help="arena metres per map metre")
+    p.add_argument("--wall-height", type=float_in(0.01, 100), default=0.5,
+                   help="arena metres (lower than the flight: mock-up walls)")
     p.add_argument("--starts", help="drone starts in map metres, 'x,y;x,y;...' (as a mission's team.starts); "
                                     "default: near the map's start cell")
     mode = p.add_mutually_exclusive_group()
@@ -35,14 +42,17 @@ def register(subparsers) -> None:
     mode.add_argument("--realtime", dest="lockstep", action="store_false",
                       help="paced by the wall clock (a flight controller over serial)")
     p.add_argument("--serial", help="PX4 HITL serial device, e.g. /dev/ttyACM0:921600 (implies --realtime)")
-    p.add_argument("--port-base", type=int, help="first port (default 4560 for PX4, 9002 for ArduPilot)")
+    p.add_argument("--port-base", type=int_in(1024, PORT_BASE_MAX),
+                   help="first port (default 4560 for PX4, 9002 for ArduPilot)")
     p.add_argument("--host", default="127.0.0.1", help="address the bridge listens on")
-    p.add_argument("--late-timeout", type=float, default=0.25, help="s to wait for an answer before going on")
+    p.add_argument("--late-timeout", type=float_in(0, 60, lo_open=True), default=0.25,
+                   help="s to wait for an answer before going on")
     p.add_argument("--no-gps", action="store_true", help="indoor flight: no HIL_GPS (flow and range only)")
     p.add_argument("--noise", default="full", choices=("full", "white", "off"))
     p.add_argument("--home", help="geodetic home LAT,LON,ALT (deg, deg, m AMSL); default PX4 SITL's Zurich")
-    p.add_argument("--duration", type=float, help="stop after this many seconds of simulated time")
-    p.add_argument("--status-every", type=float, default=1.0, help="wall-clock seconds between status lines")
+    p.add_argument("--duration", type=positive_float, help="stop after this many seconds of simulated time")
+    p.add_argument("--status-every", type=float_in(0, 3600), default=1.0,
+                   help="wall-clock seconds between status lines")
     p.set_defaults(func=_hil)
 
 
@@ -75,12 +85,6 @@ def _hil(args) -> int:
     from viper_sim.mavlink.hil_sensors import HilSensorConfig
     from viper_sim.mavlink.px4_bridge import Px4Bridge, Px4BridgeConfig
 
-    if not 1 <= args.count <= 16:
-        raise ConfigError(f"--count must be in 1..16, got {args.count}.")
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise ConfigError(f"--duration must be a positive number of seconds, got {args.duration}.")
-    if not (math.isfinite(args.arena_scale) and args.arena_scale > 0):
-        raise ConfigError(f"--arena-scale must be positive, got {args.arena_scale}.")
     if args.serial and args.autopilot != "px4":
         raise ConfigError("--serial (HITL) is for PX4; ArduPilot SITL talks JSON over UDP.")
     home = _home(args.home)

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from viper_sim.cli_args import output_dir
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("run", help="run a mission file (map, team, planner, flight) and write its report",
@@ -14,7 +16,7 @@ def register(subparsers) -> None:
     p.add_argument("mission", help="mission YAML file (see missions/README.md)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a field, e.g. --set team.size=4 --set flight.fidelity=ideal (repeatable)")
-    p.add_argument("--out", default=None, help="report folder (default: the mission's outputs.dir)")
+    p.add_argument("--out", type=output_dir, default=None, help="report folder (default: the mission's outputs.dir)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run_cmd)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -178,21 +179,57 @@ def read_report(folder: str | Path) -> dict:
     summary = folder / SUMMARY
     if summary.exists():
         try:
-            return json.loads(summary.read_text())
-        except ValueError:
+            loaded = json.loads(summary.read_text())
+        except (ValueError, UnicodeDecodeError):
             raise ConfigError(f"{summary}: not valid JSON (the file was not written by viper-sim).") from None
+        return _checked_summary(summary, loaded)
     steps = folder / STEPS
     if not steps.exists():
         raise ConfigError(f"{folder}: neither {SUMMARY} nor {STEPS}; not a mission report folder.")
-    with open(steps, newline="") as f:
-        rows = list(csv.DictReader(f))
-    last = rows[-1] if rows else {}
-    return {"complete": False, "steps": len(rows),
-            "end": "incomplete (the run stopped before writing summary.json)",
-            "believed_cleared_rate": float(last["believed_cleared_rate"]) if last else None,
-            "true_cleared_rate": float(last["true_cleared_rate"]) if last else None,
-            "trajectory_length_m": float(last["trajectory_length_m"]) if last else None,
-            "false_clearance_steps": [int(r["step"]) for r in rows if int(r["false_clear_cells"] or 0) > 0]}
+    try:
+        with open(steps, newline="") as f:
+            rows = list(csv.DictReader(f))
+        last = rows[-1] if rows else {}
+        partial = {"complete": False, "steps": len(rows),
+                   "end": "incomplete (the run stopped before writing summary.json)",
+                   "believed_cleared_rate": float(last["believed_cleared_rate"]) if last else None,
+                   "true_cleared_rate": float(last["true_cleared_rate"]) if last else None,
+                   "trajectory_length_m": float(last["trajectory_length_m"]) if last else None,
+                   "false_clearance_steps": [int(r["step"]) for r in rows if int(r["false_clear_cells"] or 0) > 0]}
+    except (ValueError, TypeError, KeyError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{steps}: not a steps table written by viper-sim ({type(exc).__name__}: {exc}).") from None
+    return _checked_summary(steps, partial)
+
+
+_SUMMARY_KEYS = ("mission", "map", "team_size", "airframe", "planner", "fidelity", "success", "end", "true_success",
+                 "steps", "trajectory_length_m", "true_trajectory_length_m", "believed_cleared_rate",
+                 "true_cleared_rate", "false_clearance_steps", "max_false_clear_cells")
+_PARTIAL_KEYS = ("steps", "end", "believed_cleared_rate", "true_cleared_rate", "trajectory_length_m")
+# (lowest, highest) of each number a summary holds (JSON lets NaN through; these do not).
+_SUMMARY_RANGES = {"steps": (0, math.inf), "team_size": (1, math.inf), "max_false_clear_cells": (0, math.inf),
+                   "believed_cleared_rate": (0.0, 1.0), "true_cleared_rate": (0.0, 1.0),
+                   "trajectory_length_m": (0.0, math.inf), "true_trajectory_length_m": (0.0, math.inf)}
+
+_INTEGER_KEYS = {"steps", "team_size", "max_false_clear_cells"}
+
+
+def _checked_summary(path: Path, s) -> dict:
+    """``s`` if it is a summary :func:`format_summary` can print: the keys it reads, numbers in range."""
+    if not isinstance(s, dict):
+        raise ConfigError(f"{path}: expected a JSON object (a mission summary), got {type(s).__name__}.")
+    full = s.get("complete", True) or "mission" in s
+    missing = [k for k in (_SUMMARY_KEYS if full else _PARTIAL_KEYS) if k not in s]
+    if missing:
+        raise ConfigError(f"{path}: not a mission summary, missing {', '.join(missing)}.")
+    for key, (lo, hi) in _SUMMARY_RANGES.items():
+        if key not in s or (s[key] is None and not full):
+            continue  # not in this kind of summary, or a partial run with no finished step
+        value = s[key]
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not (number and lo <= value <= hi and (key not in _INTEGER_KEYS or float(value).is_integer())):  # NaN too
+            what = "an integer" if key in _INTEGER_KEYS else "a number"
+            raise ConfigError(f"{path}: {key} must be {what} in [{lo:g}, {hi:g}], got {value!r}.")
+    return s
 
 
 def format_summary(s: dict) -> str:

@@ -468,6 +468,7 @@ CASES = [
     ("validate-wall-height-nan", None, f"validate {MISSION} --set flight.wall_height_m=nan", "wall_height_m"),
     ("validate-map-seed-negative", None, f"validate {MISSION} --set map.seed=-1", "map.seed"),
     ("validate-map-tiles-huge", None, f"validate {MISSION} --set map.tiles=1000", "map.tiles"),
+    ("validate-outputs-dir-under-file", a_file, f"validate {MISSION} --set outputs.dir=afile/report", "afile"),
     ("report-rate-nan", _report_dir(believed_cleared_rate=float("nan")), "report rep", "believed_cleared_rate"),
     ("report-length-negative", _report_dir(trajectory_length_m=-1.0), "report rep", "trajectory_length_m"),
     ("report-rate-out-of-range", _report_dir(true_cleared_rate=1.5), "report rep", "true_cleared_rate"),

@@ -56,9 +56,12 @@ def run_cmd(args: argparse.Namespace) -> int:
 
 
 def validate_cmd(args: argparse.Namespace) -> int:
+    from viper_sim.io_atomic import check_output_path
+
     m = _mission(args.mission, args.overrides)
     checked = m.validate()
     sp = m.spec
+    check_output_path(sp.outputs.dir, "dir")  # the same check `run` makes before it starts
     occ = checked.occ
     print(f"{Path(args.mission).name}: valid: {sp.team.size} x {sp.team.airframe} on {occ.name} "
           f"({occ.size_m[0]:g} x {occ.size_m[1]:g} m), planner {sp.planner}, fidelity {sp.flight.fidelity}, "

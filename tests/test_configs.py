@@ -48,6 +48,17 @@ def _with(section: str, key: str | None, value) -> dict:
 
 
 @pytest.mark.parametrize("path", SHIPPED_TRAIN, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_shipped_configs_train_below_3881_and_choose_checkpoints_on_3881_to_3900(path):
+    cfg = load_train_config(path)
+    for stage in cfg.curriculum:
+        if stage.maps == "viper":
+            assert stage.ids[1] <= 3880, stage
+    for spec in cfg.validation.maps:
+        kind, _, n = spec.partition(":")
+        assert kind == "viper" and 3881 <= int(n) <= 3900, spec
+
+
+@pytest.mark.parametrize("path", SHIPPED_TRAIN, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_shipped_training_configs_load(path):
     cfg = load_train_config(path)
     assert isinstance(cfg, TrainConfig) and isinstance(cfg.network, PolicyNetConfig)
@@ -114,6 +125,9 @@ BAD_TRAIN = [
      "train.yaml: curriculum[0] uses ViPER maps but maps.viper_dir is not set."),
     (_with("curriculum", None, []), "train.yaml: curriculum must be a non-empty list of stages."),
     (_with("validation", "maps", ["viper:3950"]), "train.yaml: validation: map viper:3950 is in the held-out test set"),
+    (dict(_with("curriculum", None, [{"maps": "viper", "ids": [1, 3880]}]), maps={"viper_dir": "m"},
+          validation={"maps": ["viper:3890", "viper:12"]}),
+     "train.yaml: validation.maps[1] viper:12 is also a training map (curriculum[0] ids 1..3880)"),
     (_with("imitation", "warm_start_updates", 5), "train.yaml: imitation: warm_start_updates is 5 but warm_start_from"),
     (_with("train_attention", None, "fast"), "train.yaml: train_attention must be one of 'auto', 'dense', 'gather'"),
 ]

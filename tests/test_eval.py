@@ -234,3 +234,21 @@ def test_cli_eval_prints_the_table_and_writes_the_plot(tmp_path, capsys):
     assert "planner random" in text and "%" in text
     assert (out / "fig4_cleared_vs_length.png").stat().st_size > 10_000
     assert len(read_runs(out / "runs.csv")) == 2
+
+
+def test_resolve_maps_from_several_specs(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for folder, names in ((a, ["3", "12", "x"]), (b, ["4"])):
+        folder.mkdir()
+        for n in names:
+            np.save(folder / f"{n}.npy", np.zeros((4, 4), dtype=np.uint8))
+    refs = resolve_maps([str(a), str(b / "4.npy"), "generated:1"])
+    assert [m.key for m in refs] == ["3", "12", "x", "4", "generated:0"]
+    # --map-range filters the folders only; --limit-maps counts across all specs
+    assert [m.key for m in resolve_maps([str(a), str(b / "4.npy")], map_range="10-20")] == ["12", "4"]
+    assert [m.key for m in resolve_maps([str(a), str(b)], limit=4)] == ["3", "12", "x", "4"]
+    np.save(b / "3.npy", np.zeros((4, 4), dtype=np.uint8))
+    with pytest.raises(ConfigError, match="the map name '3' comes twice"):
+        resolve_maps([str(a), str(b)])
+    with pytest.raises(ConfigError, match="--map-range applies to a folder"):
+        resolve_maps([str(b / "4.npy"), "generated:2"], map_range="1-5")

@@ -269,3 +269,60 @@ def test_team_step_groups_follow_consecutive_equal_encoder_inputs():
              + [item(g, gnb, i) for i in range(7)])
     groups = [list(x) for x in team_step_groups(items, max_size=5)]
     assert groups == [[0, 1, 2], [3, 4], [5], [6, 7, 8, 9, 10], [11, 12]]
+
+
+def test_init_policy_starts_the_actor_from_a_shipped_file_and_refuses_another_network(tmp_path):
+    from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig
+    from viper_sim.planners.policy_planner import save_policy_file
+
+    net_cfg = {"embed_dim": 16, "n_layers": 1, "n_heads": 2, "ff_dim": 32}
+    torch.manual_seed(123)  # weights unlike the trainer's own seed-3 initialisation
+    shipped = PolicyNet(PolicyNetConfig(**net_cfg))
+    save_policy_file(tmp_path / "shipped" / "policy.pt", shipped)
+    fresh = Trainer(load_train_config(tiny_config(tmp_path, "fresh")))
+    started = Trainer(load_train_config(tiny_config(tmp_path, "init", imitation={
+        "init_policy": str(tmp_path / "shipped")})))
+    for name, value in shipped.state_dict().items():
+        assert torch.equal(started.learner.policy.state_dict()[name], value), name
+    assert not all(torch.equal(fresh.learner.policy.state_dict()[k], v) for k, v in shipped.state_dict().items())
+    # A resumed run keeps its own weights: the checkpoint, not the file, is where it stands.
+    started.run(max_rounds=1)
+    trained = {k: v.clone() for k, v in started.learner.policy.state_dict().items()}
+    resumed = Trainer(load_train_config(tiny_config(tmp_path, "init", imitation={
+        "init_policy": str(tmp_path / "shipped")})), resume=True)
+    for name, value in trained.items():
+        assert torch.equal(resumed.learner.policy.state_dict()[name], value), name
+    wrong = tiny_config(tmp_path, "wrong", network=dict(net_cfg, embed_dim=32),
+                        imitation={"init_policy": str(tmp_path / "shipped")})
+    with pytest.raises(CheckpointError, match="init_policy: .* must be the same"):
+        Trainer(load_train_config(wrong))
+    assert not (tmp_path / "wrong").exists()
+
+
+def test_the_best_policy_is_chosen_by_the_validation_maps_alone(tmp_path):
+    """policy_best.pt follows the scripted validation scores, whatever the training episodes did."""
+    cfg = load_train_config(tiny_config(tmp_path, "choice", sac={"episodes": 0}, imitation={"episodes": 8},
+                                        validation={"every_rounds": 2, "maps": ["generated:5:8", "generated:6:8"]}))
+    trainer = Trainer(cfg)
+    real_pool = trainer._pool()
+    scripted = iter([0.5, 1.0, 0.5, 1.0])  # success of each validation: best at the second, tie later
+    seen_maps: list[set] = []
+
+    class ScriptedValidation:
+        def run(self, state_dict, specs):
+            if all(s.episode >= 10_000_000 for s in specs):
+                seen_maps.append({s.map_spec for s in specs})
+                ok = next(scripted)
+                return [{"stats": {"success": ok, "length": 100.0, "cleared_rate": ok}} for _ in specs]
+            return real_pool.run(state_dict, specs)
+
+        def close(self):
+            real_pool.close()
+
+    trainer.pool = ScriptedValidation()
+    trainer.run()
+    assert trainer.rounds_done == 8 and len(trainer.validations) == 4
+    assert seen_maps == [{"generated:5:8", "generated:6:8"}] * 4  # only the validation maps decide
+    best = make_planner(f"policy:{Path(cfg.run_dir) / 'policy_best.pt'}")
+    assert best.meta["rounds"] == 4  # the first 1.0, not the later tie nor the last round
+    assert [v.get("best", False) for v in trainer.validations] == [True, True, False, False]

@@ -14,7 +14,7 @@ world: {evader_speed: 20.0, max_steps: 128, max_length: 1000.0}
 maps:
   viper_dir: ../shared/maps/viper_train
 curriculum:
-  - {until_episode: 1000000000, maps: viper, ids: [1, 3900], n_agents: [4, 4]}
+  - {until_episode: 1000000000, maps: viper, ids: [1, 3880], n_agents: [4, 4]}  # 3881..3900 validate
 imitation: {episodes: 0}
 sac:
   episodes: 40000

@@ -26,7 +26,8 @@ def register(subparsers) -> None:
         "teacher:search / teacher:lookahead (privileged DAgger teachers, measured as planners) (default durham)",
     )
     p.add_argument("--agents", type=int_in(1, 64), nargs="+", default=[3, 4, 5], help="team sizes (default 3 4 5)")
-    p.add_argument("--maps", required=True, help="folder of .png/.npy maps, one map file, or generated:N")
+    p.add_argument("--maps", required=True, nargs="+",
+                   help="one or more of: a folder of .png/.npy maps, a map file, generated:N")
     p.add_argument("--map-range", default=None, help="keep only numbered map files FIRST-LAST (e.g. 3901-4000)")
     p.add_argument("--limit-maps", type=int_in(1), default=None, help="use only the first M maps")
     p.add_argument(
@@ -117,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
         out=Path(args.out),
         workers=args.workers,
         ray_address=args.ray_address,
-        maps_spec=args.maps,
+        maps_spec=" ".join(args.maps),
         progress=not args.quiet,
     )
     summary = ev.run()

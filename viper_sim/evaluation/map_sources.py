@@ -1,10 +1,11 @@
 """Which maps an evaluation runs on: a folder of map files, one file, or generated dungeons.
 
-``--maps`` accepts a directory (every ``.png`` / ``.npy`` in it, numeric names in
+``--maps`` accepts one or more of: a directory (every ``.png`` / ``.npy`` in it, numeric names in
 numeric order, then the rest by name), a single map file, or ``generated:N`` (the
 dungeons ``generate_dungeon(seed)`` for seeds 0..N-1). ``map_range`` ("A-B") keeps
 only files whose numeric name lies in A..B (e.g. the held-out ViPER maps
-3901-4000); ``limit`` keeps the first M maps.
+3901-4000) and applies to the directories; ``limit`` keeps the first M maps of them all.
+Map names (file stems) must be unique across the specs: they key the CSV rows.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Sequence
 
 from viper_sim.errors import ConfigError
 from viper_sim.maps import OccupancyMap, load_map
@@ -40,9 +42,35 @@ def _parse_range(map_range: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
-def resolve_maps(spec: str, *, limit: int | None = None, map_range: str | None = None) -> list[MapRef]:
-    """The maps named by ``spec`` (see module docstring); ConfigError when there are none."""
-    spec = str(spec)
+def resolve_maps(spec: str | Sequence[str], *, limit: int | None = None, map_range: str | None = None) -> list[MapRef]:
+    """The maps named by ``spec`` or by each of several specs, in order (see module docstring)."""
+    if isinstance(spec, (list, tuple)) and len(spec) == 1:
+        spec = spec[0]
+    if isinstance(spec, (list, tuple)):
+        if not spec:
+            raise ConfigError("--maps: expected at least one folder, map file or generated:N.")
+        if map_range is not None and not any(Path(str(s)).is_dir() for s in spec):
+            raise ConfigError("--map-range applies to a folder of numbered map files; --maps names none.")
+        refs: list[MapRef] = []
+        seen: dict[str, str] = {}
+        for one in spec:
+            for ref in _resolve_one(str(one), map_range if Path(str(one)).is_dir() else None):
+                if ref.key in seen:
+                    raise ConfigError(f"--maps: the map name {ref.key!r} comes twice ({seen[ref.key]} and "
+                                      f"{ref.source}); map names must be unique in one evaluation.")
+                seen[ref.key] = ref.source
+                refs.append(ref)
+    else:
+        refs = _resolve_one(str(spec), map_range)
+    if limit is not None:
+        if limit < 1:
+            raise ConfigError(f"--limit-maps {limit}: expected a positive number of maps.")
+        refs = refs[:limit]
+    return refs
+
+
+def _resolve_one(spec: str, map_range: str | None) -> list[MapRef]:
+    """The maps of one spec; ConfigError when there are none."""
     if spec.startswith("generated:"):
         count = spec[len("generated:"):]
         if not count.isdigit() or int(count) < 1:
@@ -68,10 +96,6 @@ def resolve_maps(spec: str, *, limit: int | None = None, map_range: str | None =
             refs = [MapRef(path.stem, str(path))]
         else:
             raise ConfigError(f"--maps {spec}: no such folder or map file (or use generated:N).")
-    if limit is not None:
-        if limit < 1:
-            raise ConfigError(f"--limit-maps {limit}: expected a positive number of maps.")
-        refs = refs[:limit]
     return refs
 
 

@@ -66,6 +66,8 @@ class ImitationConfig:
     # Warm start: behaviour-clone on the labelled dataset of another run's checkpoint first.
     warm_start_from: str | None = None
     warm_start_updates: int = field(default=0, metadata=bounds(0, 100_000_000))
+    # Or start the actor from a shipped policy file (policy.pt or its folder) with the same network.
+    init_policy: str | None = None
 
     def __post_init__(self) -> None:
         if self.warm_start_updates > 0 and not self.warm_start_from:
@@ -152,6 +154,15 @@ class TrainConfig:
         for i, stage in enumerate(self.curriculum):
             if stage.maps == "viper" and not self.maps.viper_dir:
                 raise ConfigError(f"curriculum[{i}] uses ViPER maps but maps.viper_dir is not set.")
+        # Checkpoints are chosen on the validation maps: they must be maps the run never trains on.
+        for j, spec in enumerate(self.validation.maps):
+            kind, _, rest = spec.partition(":")
+            if kind != "viper" or not rest.isdigit():
+                continue
+            for i, stage in enumerate(self.curriculum):
+                if stage.maps == "viper" and stage.ids[0] <= int(rest) <= stage.ids[1]:
+                    raise ConfigError(f"validation.maps[{j}] {spec} is also a training map (curriculum[{i}] ids "
+                                      f"{stage.ids[0]}..{stage.ids[1]}); validate on maps the run never trains on.")
 
     @property
     def total_episodes(self) -> int:
@@ -181,7 +192,8 @@ def train_config_from_dict(mapping: dict, where: str = "config", config_dir: Pat
         cfg,
         maps=dataclasses.replace(cfg.maps, viper_dir=_resolve(cfg.maps.viper_dir, config_dir)),
         imitation=dataclasses.replace(cfg.imitation,
-                                      warm_start_from=_resolve(cfg.imitation.warm_start_from, config_dir)),
+                                      warm_start_from=_resolve(cfg.imitation.warm_start_from, config_dir),
+                                      init_policy=_resolve(cfg.imitation.init_policy, config_dir)),
     )
 
 

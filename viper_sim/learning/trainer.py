@@ -49,7 +49,7 @@ from viper_sim.learning.config import TrainConfig, train_config_from_dict
 from viper_sim.learning.replay import ReplayBuffer, collate_transitions, team_step_groups
 from viper_sim.learning.rollout import EpisodeSpec, RolloutPool
 from viper_sim.learning.sac import SACConfig, SACLearner
-from viper_sim.planners.policy_planner import save_policy_file
+from viper_sim.planners.policy_planner import load_policy_file, save_policy_file
 from viper_sim.typed_config import to_dict
 
 SAC_KEYS = ("gamma", "tau", "lr_actor", "lr_critic", "lr_alpha", "init_alpha", "target_entropy_scale", "bc_weight",
@@ -86,8 +86,18 @@ class Trainer:
         elif self.ckpt_path.exists():
             raise CheckpointError(f"{self.ckpt_path} already exists; pass --resume to continue that run "
                                   "or choose another run_dir.")
+        elif cfg.imitation.init_policy:
+            self._init_from_policy(cfg.imitation.init_policy)
         self.pool = None
         self.writer = None
+
+    def _init_from_policy(self, path: str) -> None:
+        """Start the actor from a shipped policy file; only a fresh run does (a resumed one has its own weights)."""
+        net, _ = load_policy_file(path)
+        if net.cfg != self.policy_cfg:
+            raise CheckpointError(f"imitation.init_policy: {path} holds the network {net.cfg.to_dict()!r}, but the "
+                                  f"config's network is {self.policy_cfg.to_dict()!r}; they must be the same.")
+        self.learner.policy.load_state_dict(net.state_dict())
 
     # ------------------------------------------------------------------ episodes
     @property

@@ -144,3 +144,37 @@ def test_dry_run_needs_no_link_and_names_agent_waypoint_rule():
     with pytest.raises(ConfigError, match="outside the safety limits"):
         Handoff(["udpin:127.0.0.1:9"], occupancy_map=occ, frame=ArenaFrame(1.0, [[0, 0, 0]]),
                 limits=SafetyLimits(0.1, 0.1, 1.0), altitude_m=3.0)
+
+
+def test_the_ground_side_parses_each_udp_datagram_on_its_own():
+    """A datagram that ends inside a frame must not swallow the next one (as a byte-stream parse would)."""
+    import socket
+    import time
+
+    from viper_sim.mavlink.link import open_link, recv_next
+
+    def heartbeat_bytes() -> bytes:
+        enc = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        enc.robust_parsing = True
+        return enc.heartbeat_encode(mavutil.mavlink.MAV_TYPE_QUADROTOR, mavutil.mavlink.MAV_AUTOPILOT_PX4,
+                                    0, 0, 0).pack(enc)
+
+    def received(read) -> list[str]:
+        port = free_udp_ports(1)
+        link = open_link(f"udpin:{HOST}:{port}", source_system=255)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.sendto(b"\xfd\xff\x00\x00\x00", (HOST, port))  # a header promising 255 bytes that never come
+            sock.sendto(heartbeat_bytes(), (HOST, port))
+            kinds: list[str] = []
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline and "HEARTBEAT" not in kinds:
+                kinds += [m.get_type() for m in (read(link) or [])]
+                time.sleep(0.01)
+            return kinds
+        finally:
+            sock.close()
+            link.close()
+
+    assert "HEARTBEAT" in received(recv_next)
+    assert "HEARTBEAT" not in received(lambda link: [m] if (m := link.recv_msg()) else None)  # the old way

@@ -30,7 +30,7 @@ from viper_sim.errors import ConfigError, LinkError
 from viper_sim.mavlink import px4
 from viper_sim.mavlink.arena import ArenaFrame
 from viper_sim.mavlink.frames import GeodeticHome, ned_to_enu
-from viper_sim.mavlink.link import mavutil, open_link, parse_endpoint
+from viper_sim.mavlink.link import mavutil, open_link, parse_endpoint, recv_next
 from viper_sim.mavlink.safety import SafetyLimits, check_plan
 
 mavlink = mavutil.mavlink
@@ -156,13 +156,14 @@ class Handoff:
                 for _ in range(200):
                     try:
                         with v.lock:
-                            msg = v.link.recv_msg()
+                            messages = recv_next(v.link)  # per datagram on UDP: garbage cannot swallow the next
                     except Exception:  # noqa: BLE001 - garbage on the line: skip it
                         continue
-                    if msg is None:
+                    if messages is None:
                         break
                     busy = True
-                    self._on_message(v, msg)
+                    for msg in messages:
+                        self._on_message(v, msg)
                 if v.setpoint_ned is not None and time.monotonic() - v.last_stream >= STREAM_PERIOD_S:
                     self._stream(v)
             if not busy:

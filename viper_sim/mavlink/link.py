@@ -188,6 +188,15 @@ def recv_datagram(conn) -> list | None:
     return messages
 
 
+def recv_next(conn) -> list | None:
+    """The messages waiting next on ``conn``: one UDP datagram's worth on a UDP link (see :func:`recv_datagram`),
+    else one message parsed from the byte stream (serial, TCP); None when nothing complete waits."""
+    if isinstance(conn, mavutil.mavudp):
+        return recv_datagram(conn)
+    msg = conn.recv_msg()
+    return None if msg is None else [msg]
+
+
 def open_link(conn: str, *, source_system: int, source_component: int = 1, tlog_path=None,
               signing_key: bytes | str | None = None, link_id: int = 0):
     """Open a MAVLink 2 connection (a pymavlink ``mavfile``) from a connection string.
@@ -227,4 +236,4 @@ def open_link(conn: str, *, source_system: int, source_component: int = 1, tlog_
 
 
 __all__ = ["Endpoint", "KINDS", "TlogWriter", "UNSIGNED_ALLOWED", "attach_tlog", "open_link", "parse_endpoint",
-           "recv_datagram", "setup_signing", "signing_key_bytes"]
+           "recv_datagram", "recv_next", "setup_signing", "signing_key_bytes"]

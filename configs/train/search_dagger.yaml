@@ -8,6 +8,11 @@
 # Maps: training 1..3880 only; checkpoints are chosen on 3881..3900 (validation below);
 # 3901..4000 are evaluated once, with the shipped file.
 # Run: viper-sim train --config configs/train/search_dagger.yaml   (add --resume to continue)
+#
+# Run once (2026-12-16), stopped after 24 rounds (48 episodes, 2,299 s, 9,942 labelled agent-states):
+# the student agreed with the teacher on 57-65 % of the labels in every round, without a trend (bc loss
+# 1.1-1.2 throughout), and its in-run validation (the 20 episodes below) fell from 0.85 for the
+# starting cpu_team weights to 0.75, 0.70 and 0.65 at rounds 8, 16 and 24. Nothing was shipped from it.
 name: search_dagger
 seed: 2
 run_dir: runs/search_dagger

@@ -56,6 +56,10 @@ def test_registry_builds_each_baseline_and_rejects_bad_specs():
         make_planner("policy:")
     with pytest.raises(ConfigError, match="checkpoint path"):
         make_planner("policy")
+    with pytest.raises(ConfigError, match="'policy-sampled:' needs a checkpoint path"):
+        make_planner("policy-sampled:")
+    argmax, sampled = make_planner("policy:policies/cpu_small"), make_planner("policy-sampled:policies/cpu_small")
+    assert not argmax.sample and sampled.sample and sampled.path == argmax.path
     with pytest.raises(ConfigError, match="'durham' takes no argument"):
         make_planner("durham:3")
     from viper_sim.planners import PLANNERS

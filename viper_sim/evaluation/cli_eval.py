@@ -22,7 +22,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--planner",
         default="durham",
-        help="durham | greedy | random | search[:OPTIONS] | policy:PATH | policy:recommended | "
+        help="durham | greedy | random | search[:OPTIONS] | policy:PATH | policy:recommended | policy-sampled:PATH | "
         "teacher:search / teacher:lookahead (privileged DAgger teachers, measured as planners) (default durham)",
     )
     p.add_argument("--agents", type=int_in(1, 64), nargs="+", default=[3, 4, 5], help="team sizes (default 3 4 5)")

@@ -7,7 +7,9 @@ planner needs torch). Add a planner by adding one factory here.
 
 Specs: ``durham``, ``greedy``, ``random``, ``search[:depth=D,beam=B,branch=K,pull=P]``,
 ``policy:PATH`` (a policy file or a ``policies/NAME`` folder; ``policy:recommended`` is
-the policy ``policies/RECOMMENDED`` names).
+the policy ``policies/RECOMMENDED`` names; each agent takes its most likely move) and
+``policy-sampled:PATH`` (the same network, each move drawn from its probabilities with the
+generator :meth:`Planner.reset` seeds, so a run is still repeatable).
 """
 
 from __future__ import annotations
@@ -61,12 +63,19 @@ def _policy(argument: str | None, **kw) -> Planner:
     return PolicyPlanner(argument, **kw)
 
 
+def _policy_sampled(argument: str | None, **kw) -> Planner:
+    if not argument:
+        raise ConfigError("planner 'policy-sampled:' needs a checkpoint path, e.g. policy-sampled:policies/NAME.")
+    return _policy(argument, sample=True, **kw)
+
+
 PLANNERS: dict[str, PlannerFactory] = {
     "durham": _durham,
     "greedy": _greedy,
     "random": _random,
     "search": _search,
     "policy": _policy,
+    "policy-sampled": _policy_sampled,
 }
 
 
@@ -76,6 +85,6 @@ def make_planner(spec: str, **kw) -> Planner:
     name, sep, argument = spec.partition(":")
     factory = PLANNERS.get(name)
     if factory is None:
-        raise ConfigError(f"unknown planner {spec!r}; expected durham, greedy, random, search[:OPTIONS] "
-                          "or policy:PATH.")
+        raise ConfigError(f"unknown planner {spec!r}; expected durham, greedy, random, search[:OPTIONS], "
+                          "policy:PATH or policy-sampled:PATH.")
     return factory(argument if sep else None, **kw)

@@ -297,6 +297,11 @@ def test_init_policy_starts_the_actor_from_a_shipped_file_and_refuses_another_ne
     with pytest.raises(CheckpointError, match="init_policy: .* must be the same"):
         Trainer(load_train_config(wrong))
     assert not (tmp_path / "wrong").exists()
+    under_a_file = tiny_config(tmp_path, "nofile",
+                               imitation={"init_policy": str(tmp_path / "shipped" / "policy.pt" / "x")})
+    with pytest.raises(CheckpointError, match=r"^imitation.init_policy: .*no policy file there"):
+        Trainer(load_train_config(under_a_file))
+    assert not (tmp_path / "nofile").exists()
 
 
 def test_the_best_policy_is_chosen_by_the_validation_maps_alone(tmp_path):

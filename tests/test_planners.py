@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -58,7 +60,8 @@ def test_registry_builds_each_baseline_and_rejects_bad_specs():
         make_planner("policy")
     with pytest.raises(ConfigError, match="'policy-sampled:' needs a checkpoint path"):
         make_planner("policy-sampled:")
-    argmax, sampled = make_planner("policy:policies/cpu_small"), make_planner("policy-sampled:policies/cpu_small")
+    shipped = Path(__file__).resolve().parents[1] / "policies" / "cpu_small"
+    argmax, sampled = make_planner(f"policy:{shipped}"), make_planner(f"policy-sampled:{shipped}")
     assert not argmax.sample and sampled.sample and sampled.path == argmax.path
     with pytest.raises(ConfigError, match="'durham' takes no argument"):
         make_planner("durham:3")

@@ -3,8 +3,8 @@
 # fast team-shared graph-attention network (the cpu_team layout, 6.9 ms per team decision), by DAgger.
 #
 # The actor starts from policies/cpu_team (imitation.init_policy): its 80 DAgger episodes with the
-# one-step teacher are not thrown away, and the search teacher's labels (about 1 s per n = 3
-# decision on these 2 cores) are spent on correcting it. beta starts at 0.5 for the same reason.
+# one-step teacher are not thrown away, and the search teacher's labels (39-77 s per n = 3 episode
+# when it was measured as a planner) are spent on correcting it. beta starts at 0.5 for the same reason.
 # Maps: training 1..3880 only; checkpoints are chosen on 3881..3900 (validation below);
 # 3901..4000 are evaluated once, with the shipped file.
 # Run: viper-sim train --config configs/train/search_dagger.yaml   (add --resume to continue)

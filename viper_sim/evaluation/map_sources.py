@@ -44,24 +44,18 @@ def _parse_range(map_range: str) -> tuple[int, int]:
 
 def resolve_maps(spec: str | Sequence[str], *, limit: int | None = None, map_range: str | None = None) -> list[MapRef]:
     """The maps named by ``spec`` or by each of several specs, in order (see module docstring)."""
-    if isinstance(spec, (list, tuple)) and len(spec) == 1:
-        spec = spec[0]
-    if isinstance(spec, (list, tuple)):
-        if not spec:
-            raise ConfigError("--maps: expected at least one folder, map file or generated:N.")
-        if map_range is not None and not any(Path(str(s)).is_dir() for s in spec):
-            raise ConfigError("--map-range applies to a folder of numbered map files; --maps names none.")
-        refs: list[MapRef] = []
-        seen: dict[str, str] = {}
-        for one in spec:
-            for ref in _resolve_one(str(one), map_range if Path(str(one)).is_dir() else None):
-                if ref.key in seen:
-                    raise ConfigError(f"--maps: the map name {ref.key!r} comes twice ({seen[ref.key]} and "
-                                      f"{ref.source}); map names must be unique in one evaluation.")
-                seen[ref.key] = ref.source
-                refs.append(ref)
-    else:
-        refs = _resolve_one(str(spec), map_range)
+    specs = [spec] if isinstance(spec, (str, Path)) else list(spec)
+    if not specs:
+        raise ConfigError("--maps: expected at least one folder, map file or generated:N.")
+    refs: list[MapRef] = []
+    seen: dict[str, str] = {}
+    for one in specs:
+        for ref in _resolve_one(str(one), map_range):
+            if ref.key in seen:
+                raise ConfigError(f"--maps: the map name {ref.key!r} comes twice ({seen[ref.key]} and "
+                                  f"{ref.source}); map names must be unique in one evaluation.")
+            seen[ref.key] = ref.source
+            refs.append(ref)
     if limit is not None:
         if limit < 1:
             raise ConfigError(f"--limit-maps {limit}: expected a positive number of maps.")

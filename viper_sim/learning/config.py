@@ -33,6 +33,12 @@ class MapsConfig:
     viper_dir: str | None = None  # folder of the ViPER training PNGs (needed by viper curriculum stages)
 
 
+def viper_map_id(spec: str) -> int | None:
+    """N of a ``viper:N`` map spec, else None."""
+    kind, _, rest = spec.partition(":")
+    return int(rest) if kind == "viper" and rest.isdigit() else None
+
+
 @dataclass(frozen=True)
 class CurriculumStage:
     """A stage applies while ``episode < until_episode`` (stages in order; the last one goes on)."""
@@ -110,8 +116,8 @@ class ValidationConfig:
 
     def __post_init__(self) -> None:
         for spec in self.maps:
-            kind, _, rest = spec.partition(":")
-            if kind == "viper" and rest.isdigit() and int(rest) > VIPER_TRAIN_IDS[1]:
+            viper_id = viper_map_id(spec)
+            if viper_id is not None and viper_id > VIPER_TRAIN_IDS[1]:
                 raise ConfigError(f"map {spec} is in the held-out test set (3901..4000); "
                                   "validate on 1..3900 or generated maps.")
 
@@ -156,11 +162,9 @@ class TrainConfig:
                 raise ConfigError(f"curriculum[{i}] uses ViPER maps but maps.viper_dir is not set.")
         # Checkpoints are chosen on the validation maps: they must be maps the run never trains on.
         for j, spec in enumerate(self.validation.maps):
-            kind, _, rest = spec.partition(":")
-            if kind != "viper" or not rest.isdigit():
-                continue
+            viper_id = viper_map_id(spec)
             for i, stage in enumerate(self.curriculum):
-                if stage.maps == "viper" and stage.ids[0] <= int(rest) <= stage.ids[1]:
+                if viper_id is not None and stage.maps == "viper" and stage.ids[0] <= viper_id <= stage.ids[1]:
                     raise ConfigError(f"validation.maps[{j}] {spec} is also a training map (curriculum[{i}] ids "
                                       f"{stage.ids[0]}..{stage.ids[1]}); validate on maps the run never trains on.")
 

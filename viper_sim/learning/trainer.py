@@ -93,7 +93,10 @@ class Trainer:
 
     def _init_from_policy(self, path: str) -> None:
         """Start the actor from a shipped policy file; only a fresh run does (a resumed one has its own weights)."""
-        net, _ = load_policy_file(path)
+        try:
+            net, _ = load_policy_file(path)
+        except CheckpointError as exc:
+            raise CheckpointError(f"imitation.init_policy: {exc}") from None
         if net.cfg != self.policy_cfg:
             raise CheckpointError(f"imitation.init_policy: {path} holds the network {net.cfg.to_dict()!r}, but the "
                                   f"config's network is {self.policy_cfg.to_dict()!r}; they must be the same.")

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import torch
 
-from viper_sim.learning.sac import SACConfig, SACLearner
+from viper_sim.learning.sac import SACConfig, SACLearner, soft_targets
 from viper_sim.planners.policy_net import PolicyNetConfig
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -184,6 +184,32 @@ def test_the_bc_loss_is_cross_entropy_on_the_labelled_rows_and_a_step_follows_th
     assert stats["bc/accuracy"] == 1.0
     assert float(probs(sac, 0)[1]) > 0.5 + 0.01
     assert torch.allclose(sac.policy.table.detach()[1], torch.tensor([5.0, 0.0, 0.0]))  # no label: no gradient
+
+
+def test_soft_bc_targets_are_the_softmax_of_the_expert_scores_over_its_moves():
+    sac = learner(policy=[[0.0, math.log(2.0), 0.0], [5.0, 0.0, 0.0]] + POLICY[2:], bc_soft_temperature=0.1)
+    b = batch()
+    b["expert_scores"] = torch.tensor([[0.0, 0.1, -math.inf], [1.0, 0.0, 0.0]])  # row 1 unlabelled: ignored
+    stats = sac.bc_update(b)
+    t1 = math.e / (1.0 + math.e)  # softmax((0, 0.1) / 0.1) on the two moves; slot 2 is not one
+    by_hand = -((1.0 - t1) * math.log(0.25) + t1 * math.log(0.5))
+    assert stats["loss/bc"] == pytest.approx(by_hand, abs=1e-5)
+    assert torch.allclose(sac.policy.table.detach()[1], torch.tensor([5.0, 0.0, 0.0]))  # no label: no gradient
+    # temperature 0 keeps the one label; a labelled row without finite scores also falls back to it
+    hard = learner(policy=[[0.0, math.log(2.0), 0.0], [5.0, 0.0, 0.0]] + POLICY[2:])
+    assert hard.bc_update(b)["loss/bc"] == pytest.approx(math.log(2.0), abs=1e-5)
+    b["expert_scores"][0] = -math.inf
+    fallback = learner(policy=[[0.0, math.log(2.0), 0.0], [5.0, 0.0, 0.0]] + POLICY[2:], bc_soft_temperature=0.1)
+    assert fallback.bc_update(b)["loss/bc"] == pytest.approx(math.log(2.0), abs=1e-5)
+
+
+def test_soft_targets_sharpen_to_the_best_move_and_never_weight_a_non_move():
+    scores = torch.tensor([[0.3, -math.inf, 0.1, 0.29], [-math.inf] * 4])
+    sharp, flat = soft_targets(scores, 1e-4), soft_targets(scores, 1e3)
+    assert torch.allclose(sharp[0], torch.tensor([1.0, 0.0, 0.0, 0.0]), atol=1e-6)
+    assert torch.allclose(flat[0], torch.tensor([1 / 3, 0.0, 1 / 3, 1 / 3]), atol=1e-3)
+    assert float(flat[0, 1]) == 0.0 and torch.all(sharp[1] == 0)
+    assert float(soft_targets(scores, 0.1)[0].sum()) == pytest.approx(1.0)
 
 
 def test_sac_with_a_bc_weight_adds_the_cross_entropy_to_the_actor_loss():

@@ -17,6 +17,7 @@ from viper_sim.cli import main as cli_main
 from viper_sim.errors import CheckpointError, ConfigError
 from viper_sim.learning.checkpoint import load_training_checkpoint
 from viper_sim.learning.config import load_train_config
+from viper_sim.learning.replay import collate_transitions
 from viper_sim.learning.rollout import EpisodeSpec, RolloutPool
 from viper_sim.learning.trainer import Trainer
 from viper_sim.planners.registry import make_planner
@@ -174,6 +175,28 @@ def test_dagger_episode_labels_every_state_with_the_expert(tmp_path):
         # the action's direction exists in the ground-truth graph too
         assert t["priv_neighbors"][t["priv_current"], t["action"]] >= 0
         assert len(t["priv_others_current"]) == 2
+
+
+def test_soft_target_episodes_carry_the_experts_slot_scores_on_its_moves_only(tmp_path):
+    cfg = load_train_config(tiny_config(tmp_path, "soft", imitation={"expert": "lookahead",
+                                                                      "soft_target_temperature": 0.1}))
+    trainer = Trainer(cfg)
+    spec = trainer.episode_spec(0)
+    assert spec.expert_scores and spec.expert == "lookahead"
+    pool = RolloutPool(0, trainer.policy_cfg.to_dict(), to_dict(cfg.world), None)
+    spec = EpisodeSpec(episode=0, map_spec="generated:11:8", n_agents=3, seed=5, beta=1.0, expert="lookahead",
+                       privileged=False, expert_scores=True)
+    trs = pool.run(trainer.learner.policy.state_dict(), [spec])[0]["transitions"]
+    assert trs
+    for t in trs:
+        s, valid = t["expert_scores"], t["obs_neighbors"][t["obs_current"]] >= 0
+        assert s.shape == (25,) and np.all(np.isneginf(s[~valid]))
+        assert np.isfinite(s[t["expert_action"]])  # the label is one of the scored moves
+    batch = collate_transitions(trs[:4], ("obs",))
+    assert batch["expert_scores"].shape == (4, 25)
+    with pytest.raises(ConfigError, match="soft_target_temperature"):
+        load_train_config(tiny_config(tmp_path, "soft_bad", imitation={"expert": "search",
+                                                                        "soft_target_temperature": 0.1}))
 
 
 def test_config_errors_are_one_clear_sentence(tmp_path):

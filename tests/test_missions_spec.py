@@ -55,6 +55,9 @@ def test_demo_mission_is_what_the_issue_asks_for():
     (lambda d: d.update(map={"file": "no/such/map.png"}), ["map.file", "no/such/map.png", "does not exist"]),
     (lambda d: d.update(planner="policy:no/such/ckpt"), ["planner", "no/such/ckpt"]),
     (lambda d: d.update(planner="astar"), ["planner", "astar"]),
+    (lambda d: d.update(planner="policy-sampled:no/such/ckpt"), ["planner", "no/such/ckpt"]),
+    (lambda d: d.update(planner="search:depth=99"), ["planner", "depth", "99"]),
+    (lambda d: d.update(planner="greedy:fast"), ["planner", "greedy:fast"]),
     (lambda d: d["team"].update(starts=[[0.2, 0.2], [20.0, 20.0], [22.0, 22.0]]), ["team.starts[0]", "wall"]),
     (lambda d: d["team"].update(starts=[[20.0, 20.0]]), ["team.starts", "team.size"]),
     (lambda d: d.update(failures=[{"agent": 5, "at_step": 2}]), ["failures[0].agent", "5"]),
@@ -97,3 +100,16 @@ def test_set_overrides_are_typed_and_checked(tmp_path):
         load_mission(path, {"nosuch.field": 1})
     with pytest.raises(ConfigError, match="KEY=VALUE"):
         parse_set_option("team.size")
+
+
+@pytest.mark.parametrize("planner", ["search:depth=2,beam=2", "policy-sampled:recommended", "policy:recommended"])
+def test_any_registry_planner_is_a_mission_planner_and_a_policy_path_is_resolved(planner):
+    from viper_sim.missions.mission import Mission
+    from viper_sim.planners import make_planner
+
+    checked = Mission.from_dict(dict(TINY, planner=planner)).validate()
+    assert checked.planner_spec.split(":")[0] == planner.split(":")[0]
+    planner_obj = make_planner(checked.planner_spec)
+    assert planner_obj.name in ("search", "policy")
+    if planner.startswith("policy-sampled"):
+        assert planner_obj.sample

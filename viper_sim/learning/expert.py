@@ -67,6 +67,13 @@ class LookaheadExpert:
 
     # ----------------------------------------------------------------- plan
     def plan(self, observations, belief=None) -> np.ndarray:
+        return self.plan_with_scores(observations, scores=False)[0]
+
+    def plan_with_scores(self, observations, scores: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """(slots, slot scores or None). The scores (n, 25) are, per agent, the score of every
+        neighbour slot with the other agents held at their chosen moves: what the soft
+        imitation targets are made of (``imitation.soft_target_temperature``). -inf marks a
+        slot without an edge or one that would put two agents on one node."""
         w = self.world
         n = len(observations)
         nb_ids = [o.node_ids[o.neighbors[o.current]] for o in observations]  # lattice ids per slot (garbage where -1)
@@ -94,4 +101,15 @@ class LookaheadExpert:
                     s = score(cand)
                     if s > best + 1e-9:
                         best, targets, slots[i] = s, cand, k
-        return slots
+        if not scores:
+            return slots, None
+        table = np.full((n, len(masks[0])), -np.inf)
+        for i in range(n):
+            for k in np.flatnonzero(masks[i]):
+                if k == slots[i]:
+                    table[i, k] = best
+                    continue
+                cand = targets.copy()
+                cand[i] = nb_ids[i][k]
+                table[i, k] = score(cand)
+        return slots, table

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from viper_sim.planners.policy_net import encoder_groups, encoder_input_key, pad_graphs
+from viper_sim.pursuit.graph import N_SLOTS
 
 GRAPH_PREFIXES = ("obs", "next_obs", "priv", "next_priv")
 
@@ -111,6 +112,11 @@ def collate_transitions(transitions: Sequence[dict],
         batch.update(_graph_tensors(transitions, prefix))
     batch["action"] = torch.tensor([int(t["action"]) for t in transitions], dtype=torch.int64)
     batch["expert_action"] = torch.tensor([int(t.get("expert_action", -1)) for t in transitions], dtype=torch.int64)
+    if any("expert_scores" in t for t in transitions):
+        # The expert's per-slot scores (soft imitation targets); rows without them are all -inf.
+        none = np.full(N_SLOTS, -np.inf, np.float32)
+        batch["expert_scores"] = torch.from_numpy(np.stack([np.asarray(t.get("expert_scores", none), np.float32)
+                                                            for t in transitions]))
     batch["reward"] = torch.tensor([float(t["reward"]) for t in transitions], dtype=torch.float32)
     batch["done"] = torch.tensor([float(t["done"]) for t in transitions], dtype=torch.float32)
     return batch

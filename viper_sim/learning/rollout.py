@@ -41,6 +41,7 @@ class EpisodeSpec:
     privileged: bool = True  # record the ground-truth graph for the critic
     greedy: bool = False  # the learner takes its most probable action (evaluation)
     record: bool = True  # return transitions (False: statistics only)
+    expert_scores: bool = False  # also keep the expert's per-slot scores (soft imitation targets)
 
 
 def load_training_map(map_spec: str, viper_dir: str | None):
@@ -136,16 +137,22 @@ def run_episode(spec: EpisodeSpec, policy: PolicyNet, world_cfg: dict, viper_dir
     dedup = _Dedup()
     steps = []
     total_reward, expert_steps, agree, labelled = 0.0, 0, 0, 0
-    expert_act = None
+    expert_act = expert_scores = None
+    if spec.expert_scores and expert is not None and not hasattr(expert, "plan_with_scores"):
+        raise ConfigError(f"expert {spec.expert!r} gives no per-slot scores for soft imitation targets "
+                          "(the lookahead expert does).")
 
     def decide(obs):
-        nonlocal agree, labelled, expert_steps, expert_act
+        nonlocal agree, labelled, expert_steps, expert_act, expert_scores
         batch = collate_observations(obs)
         with torch.inference_mode():
             probs = policy.probs(batch).numpy()
         learner = _sample_actions(probs, rng, spec.greedy)
-        expert_act = None
-        if expert is not None:
+        expert_act = expert_scores = None
+        if expert is not None and spec.expert_scores:
+            expert_act, expert_scores = expert.plan_with_scores(obs)
+            expert_act = np.asarray(expert_act, np.int64)
+        elif expert is not None:
             expert_act = np.asarray(expert.plan(obs, BeliefView(world) if expert.needs_belief else None), np.int64)
             agree += int((expert_act == probs.argmax(1)).sum())
             labelled += n
@@ -164,8 +171,8 @@ def run_episode(spec: EpisodeSpec, policy: PolicyNet, world_cfg: dict, viper_dir
         total_reward += float(res.reward)
         next_priv = world.observe_privileged() if spec.privileged else None
         if spec.record:
-            steps.append((out.observations, priv, out.actions, expert_act, float(res.reward), bool(res.done),
-                          res.observations, next_priv))
+            steps.append((out.observations, priv, out.actions, (expert_act, expert_scores), float(res.reward),
+                          bool(res.done), res.observations, next_priv))
         priv = next_priv
 
     transitions = _to_transitions(steps, n, dedup, spec.privileged) if spec.record else []
@@ -188,7 +195,7 @@ def run_episode(spec: EpisodeSpec, policy: PolicyNet, world_cfg: dict, viper_dir
 
 def _to_transitions(steps, n: int, dedup: _Dedup, privileged: bool) -> list[dict]:
     out = []
-    for t, (obs, priv, actions, expert_act, reward, done, next_obs, next_priv) in enumerate(steps):
+    for t, (obs, priv, actions, (expert_act, expert_scores), reward, done, next_obs, next_priv) in enumerate(steps):
         # For the next-state critic, the others' "next nodes" are where they actually went at
         # t+1 (the privileged view after step t+1); the last step is terminal, so any value does.
         after_next = steps[t + 1][7] if t + 1 < len(steps) else next_priv
@@ -206,6 +213,8 @@ def _to_transitions(steps, n: int, dedup: _Dedup, privileged: bool) -> list[dict
                 "reward": reward,
                 "done": done,
             }
+            if expert_scores is not None:
+                tr["expert_scores"] = np.asarray(expert_scores[i], np.float32)
             if privileged:
                 tr.update(_privileged_fields("priv", priv, next_priv, i, n, dedup, t))
                 tr.update(_privileged_fields("next_priv", next_priv, after_next, i, n, dedup, t + 1))

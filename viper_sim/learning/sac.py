@@ -48,8 +48,20 @@ class SACConfig:
     bc_weight: float = 0.0  # keep a behaviour-cloning term in the actor loss (0 = pure SAC)
     grad_clip: float = 10.0
     lr_bc: float = 1e-3  # imitation warm start
+    # > 0: imitate softmax(expert slot scores / T) where the expert gave scores (else its one label)
+    bc_soft_temperature: float = 0.0
     # attention form for training updates (same outputs, see policy_net.resolve_form)
     attention: Literal["auto", "dense", "gather"] = "auto"
+
+
+def soft_targets(scores: torch.Tensor, temperature: float) -> torch.Tensor:
+    """(B, S) expert slot scores (-inf: not a move) -> softmax(scores / T); a row without any
+    finite score gives zeros."""
+    finite = torch.isfinite(scores)
+    z = torch.where(finite, scores / temperature, torch.full_like(scores, -torch.inf))
+    z = z - torch.where(finite, z, torch.full_like(z, -torch.inf)).amax(-1, keepdim=True).clamp(min=-1e30)
+    w = torch.where(finite, torch.exp(z), torch.zeros_like(z))
+    return w / w.sum(-1, keepdim=True).clamp(min=1e-30)
 
 
 def masked_log_softmax(logits: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -105,7 +117,7 @@ class SACLearner:
         p, logp = masked_log_softmax(logits)
         q_min = torch.min(q_all[0], q_all[1]).detach()
         actor_loss = (p * (alpha * logp - q_min)).sum(-1).mean()
-        bc_loss = self._bc_loss(logits, batch["expert_action"]) if cfg.bc_weight > 0 else torch.zeros(())
+        bc_loss = self._bc_loss(logits, batch) if cfg.bc_weight > 0 else torch.zeros(())
         self.actor_opt.zero_grad()
         (actor_loss + cfg.bc_weight * bc_loss).backward()
         torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.grad_clip)
@@ -138,17 +150,27 @@ class SACLearner:
         }
 
     # ------------------------------------------------------------------ imitation
-    @staticmethod
-    def _bc_loss(logits: torch.Tensor, expert_action: torch.Tensor) -> torch.Tensor:
+    def _bc_loss(self, logits: torch.Tensor, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Cross-entropy to the expert, mean over labelled rows: to its label, or, with
+        ``bc_soft_temperature`` > 0 on rows that carry ``expert_scores``, to the soft target."""
+        expert_action = batch["expert_action"]
         labelled = expert_action >= 0
         if not bool(labelled.any()):
             return torch.zeros(())
-        return F.cross_entropy(logits[labelled], expert_action[labelled])
+        target = F.one_hot(expert_action.clamp(min=0), logits.shape[-1]).to(logits.dtype)
+        scores = batch.get("expert_scores")
+        if self.cfg.bc_soft_temperature > 0 and scores is not None:
+            soft = soft_targets(scores, self.cfg.bc_soft_temperature)
+            has = torch.isfinite(scores).any(-1, keepdim=True)
+            target = torch.where(has, soft, target)
+        _, logp = masked_log_softmax(logits)
+        # 0 * log 0 on masked slots: the target is 0 there and the logit finite, so no NaN.
+        return -(target * logp).sum(-1)[labelled].mean()
 
     def bc_update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         """One cross-entropy step towards the expert's actions (DAgger labels)."""
         logits = self.policy(*policy_inputs(batch, "obs"), form=self.cfg.attention, **policy_kwargs(batch, "obs"))
-        loss = self._bc_loss(logits, batch["expert_action"])
+        loss = self._bc_loss(logits, batch)
         self.bc_opt.zero_grad()
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.cfg.grad_clip)

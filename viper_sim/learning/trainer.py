@@ -65,6 +65,7 @@ class Trainer:
         self.run_dir = Path(cfg.run_dir)
         self.ckpt_path = self.run_dir / "checkpoint.pt"
         sac_cfg = SACConfig(**{k: getattr(cfg.sac, k) for k in SAC_KEYS}, lr_bc=cfg.imitation.lr,
+                            bc_soft_temperature=cfg.imitation.soft_target_temperature,
                             attention=cfg.train_attention)
         self.policy_cfg = cfg.network
         self.learner = SACLearner(self.policy_cfg, cfg.critic_network, sac_cfg, seed=cfg.seed)
@@ -139,6 +140,7 @@ class Trainer:
             beta=beta,
             expert=expert,
             privileged=phase == "sac",
+            expert_scores=expert is not None and im.soft_target_temperature > 0,
         )
 
     def _pool(self) -> RolloutPool:

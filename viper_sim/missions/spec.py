@@ -127,7 +127,8 @@ class MissionSpec:
     map: MapSpec = field(default_factory=MapSpec)
     team: TeamSpec = field(default_factory=TeamSpec)
     evader: EvaderSpec = field(default_factory=EvaderSpec)
-    planner: str = "durham"  # durham | greedy | random | policy:PATH | policy:recommended
+    # a planner spec: durham | greedy | random | search[:...] | policy:PATH | policy:recommended | policy-sampled:PATH
+    planner: str = "durham"
     flight: FlightSpec = field(default_factory=FlightSpec)
     sensors: SensorsSpec = field(default_factory=SensorsSpec)
     vehicles: VehiclesSpec = field(default_factory=VehiclesSpec)
@@ -284,28 +285,36 @@ def _start_nodes(spec: MissionSpec, occ, where: str) -> np.ndarray:
     return np.asarray(nodes, dtype=np.int64)
 
 
+POLICY_PLANNERS = ("policy", "policy-sampled")  # specs whose argument is a policy file or folder
+
+
 def _check_planner(name: str, base_dir: Path, where: str) -> str:
-    """The planner spec with a policy path resolved; a missing checkpoint is an error now, not mid-mission."""
-    if name in ("durham", "greedy", "random"):
+    """The planner spec, checked against the planner registry, with a policy path resolved
+    against the mission file's folder; a missing checkpoint is an error now, not mid-mission."""
+    from viper_sim.planners.registry import PLANNERS
+
+    kind, colon, arg = name.partition(":")
+    if kind not in PLANNERS:
+        raise ConfigError(f"{where}: planner {name!r} is not known; expected one of "
+                          f"{', '.join(sorted(PLANNERS))} (policy:PATH, policy:recommended, policy-sampled:PATH).")
+    if kind not in POLICY_PLANNERS:
+        from viper_sim.planners.registry import make_planner
+
+        try:
+            make_planner(name)  # the factory checks its own argument (search options, none for durham)
+        except ViperError as exc:
+            raise ConfigError(f"{where}: planner {name!r}: {exc}") from None
         return name
-    if not name.startswith("policy:"):
-        raise ConfigError(f"{where}: planner {name!r} is not known; expected durham, greedy, random, policy:PATH or "
-                          "policy:recommended.")
-    path = name[len("policy:"):]
-    if not path:
-        raise ConfigError(f"{where}: planner 'policy:' needs a checkpoint path, e.g. policy:recommended.")
+    if not arg:
+        raise ConfigError(f"{where}: planner '{kind}:' needs a checkpoint path, e.g. {kind}:recommended.")
     from viper_sim.planners import policy_planner
 
-    resolver = getattr(policy_planner, "resolve_policy_path", None)
-    target = path if path == getattr(policy_planner, "RECOMMENDED_ALIAS", None) else str(resolve_file(path, base_dir))
+    target = arg if arg == policy_planner.RECOMMENDED_ALIAS else str(resolve_file(arg, base_dir))
     try:
-        if resolver is not None:
-            resolver(target)
-        elif not Path(target).exists():
-            raise CheckpointError(f"{path}: no policy file there.")
+        policy_planner.resolve_policy_path(target)
     except (CheckpointError, ViperError) as exc:
         raise ConfigError(f"{where}: planner {name!r}: {exc}") from None
-    return f"policy:{target}"
+    return f"{kind}:{target}"
 
 
 def mission_to_dict(spec: MissionSpec) -> dict:

@@ -6,6 +6,13 @@ agent, any team size: the network is shared and decentralised) and picks each
 agent's slot: the most probable one (default) or a sample drawn from the planner's
 seeded generator (``sample=True``).
 
+Stall breaker (``unstall=True``, the default): when the whole team would stay where it is
+for a second decision in a row on an unchanged observation, the world cannot change (the
+policy sees the same graph again: nothing new is seen and nothing is lost), so that decision
+would repeat until the step limit: a certain failure. The planner then moves the one
+agent whose best move other than staying is the most probable (ties: lowest agent index).
+A team that waits one step is left alone.
+
 Policy file format (``policy.pt``, written by :func:`save_policy_file`)::
 
     {"format": "viper-sim-policy/1", "network": PolicyNetConfig fields,
@@ -25,6 +32,7 @@ from viper_sim.errors import CheckpointError, ConfigError
 from viper_sim.io_atomic import atomic_path
 from viper_sim.planners.base import Planner
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations, same_team_graph
+from viper_sim.pursuit.graph import STAY_SLOT
 from viper_sim.torch_io import load_plain_torch_file, to_plain_data
 from viper_sim.typed_config import from_dict
 
@@ -120,6 +128,7 @@ class PolicyPlanner(Planner):
         seed: int | None = None,
         attention: str | None = None,
         threads: int | None = 1,
+        unstall: bool = True,
         **_ignored,
     ):
         if policy is None:
@@ -130,6 +139,8 @@ class PolicyPlanner(Planner):
             self.meta = {}
         self.policy = policy.eval()
         self.sample = bool(sample)
+        self.unstall = bool(unstall)
+        self.stalls_broken = 0  # decisions the stall breaker changed since reset
         if threads:
             # One team decision is a few small graphs: one thread is as fast on a quiet CPU and
             # avoids OpenMP spin contention (10x slowdowns seen) on a busy or shared one.
@@ -153,10 +164,16 @@ class PolicyPlanner(Planner):
             )
             return torch.softmax(logits, dim=-1).numpy()
 
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._last_stay: tuple | None = None  # (features, agent nodes) of a decision where all stayed
+        self.stalls_broken = 0
+
     def plan(self, observations: Sequence, belief=None) -> np.ndarray:
         probs = self.action_probabilities(observations)
         if not self.sample:
-            return probs.argmax(axis=1).astype(np.int64)
+            slots = probs.argmax(axis=1).astype(np.int64)
+            return self._break_stall(observations, probs, slots) if self.unstall else slots
         # Inverse-CDF sampling from the seeded generator: padding slots (p = 0) are never drawn.
         u = self.rng.random(len(probs))
         cdf = np.cumsum(probs, axis=1)
@@ -166,6 +183,28 @@ class PolicyPlanner(Planner):
             [p if valid[i, p] else int(np.flatnonzero(valid[i])[-1]) for i, p in enumerate(np.minimum(picks, 24))],
             np.int64,
         )
+
+
+    def _break_stall(self, observations: Sequence, probs: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        if not (slots == STAY_SLOT).all():
+            self._last_stay = None
+            return slots
+        state = (observations[0].features, np.asarray(observations[0].agent_nodes))
+        last, self._last_stay = self._last_stay, state
+        if last is None or not (np.array_equal(last[1], state[1]) and np.array_equal(last[0], state[0])):
+            return slots  # the first all-stay, or the world changed since: waiting is allowed
+        movable = probs.copy()
+        movable[:, STAY_SLOT] = 0.0
+        for i, o in enumerate(observations):
+            movable[i, ~np.asarray(o.action_mask, bool)] = 0.0  # failed agents have only the stay slot
+        if movable.max() <= 0.0:
+            return slots  # nobody can move
+        agent = int(np.argmax(movable.max(axis=1)))
+        slots = slots.copy()
+        slots[agent] = int(np.argmax(movable[agent]))
+        self._last_stay = None
+        self.stalls_broken += 1
+        return slots
 
 
 def load_policy_planner(path: str | os.PathLike, **kw) -> PolicyPlanner:

@@ -1,0 +1,77 @@
+"""The policy planner's stall breaker: a team that would stay put on an unchanged world for a
+second decision has one agent moved; waiting once, failed agents and a changing world are left alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from viper_sim.maps.dungeon import generate_dungeon
+from viper_sim.planners.policy_net import MASKED_LOGIT, PolicyNetConfig, gather_nodes
+from viper_sim.planners.policy_planner import PolicyPlanner
+from viper_sim.pursuit import World, WorldConfig
+from viper_sim.pursuit.config import AgentFailure
+from viper_sim.pursuit.graph import STAY_SLOT
+
+
+class StayingNet(nn.Module):
+    """Always prefers staying (logit 5); among the moves, higher slots a little more (0.01 per slot)."""
+
+    cfg = PolicyNetConfig(embed_dim=8, n_layers=0, n_heads=1, ff_dim=8)
+
+    def forward(self, features, neighbors, node_mask, current, form=None, graph_of=None):
+        slots = gather_nodes(neighbors, current.view(-1, 1)).squeeze(1)
+        logits = 0.01 * torch.arange(25, dtype=torch.float32).expand(len(current), 25).clone()
+        logits[:, STAY_SLOT] = 5.0
+        return logits.masked_fill(slots < 0, MASKED_LOGIT)
+
+
+def play(planner: PolicyPlanner, steps: int, failures=()) -> tuple[list[np.ndarray], World]:
+    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=3, max_steps=50, failures=tuple(failures)),
+                  seed=1)
+    obs = world.reset(seed=1)
+    planner.reset(0)
+    decisions = []
+    for _ in range(steps):
+        slots = planner.plan(obs)
+        decisions.append(slots)
+        obs = world.step(slots).observations
+    return decisions, world
+
+
+def test_without_the_breaker_the_staying_team_never_moves():
+    decisions, world = play(PolicyPlanner(policy=StayingNet(), unstall=False), 6)
+    assert all((d == STAY_SLOT).all() for d in decisions)
+    assert world.metrics["trajectory_length"] == 0.0
+
+
+def test_the_second_all_stay_on_an_unchanged_world_moves_the_agent_with_the_likeliest_move():
+    planner = PolicyPlanner(policy=StayingNet())
+    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=3, max_steps=50), seed=1)
+    obs = world.reset(seed=1)
+    planner.reset(0)
+    first = planner.plan(obs)
+    assert (first == STAY_SLOT).all()  # waiting once is allowed
+    obs = world.step(first).observations
+    probs = planner.action_probabilities(obs)
+    second = planner.plan(obs)
+    moved = np.flatnonzero(second != STAY_SLOT)
+    assert len(moved) == 1 and planner.stalls_broken == 1
+    movable = probs.copy()
+    movable[:, STAY_SLOT] = 0.0
+    agent = int(moved[0])
+    assert movable[agent].max() == movable.max()  # the likeliest move of the whole team
+    assert second[agent] == int(np.argmax(movable[agent])) and obs[agent].action_mask[second[agent]]
+    # and it keeps the team going: over a longer run it travels and clears something
+    decisions, world = play(PolicyPlanner(policy=StayingNet()), 12)
+    assert world.metrics["trajectory_length"] > 0.0 and world.metrics["cleared_rate"] > 0.0
+    assert sum(int((d != STAY_SLOT).any()) for d in decisions) >= 3
+
+
+def test_a_failed_agent_is_never_the_one_moved():
+    planner = PolicyPlanner(policy=StayingNet())
+    decisions, _ = play(planner, 10, failures=[AgentFailure(agent=0, at_step=0), AgentFailure(agent=2, at_step=0)])
+    assert planner.stalls_broken >= 3
+    assert all(d[0] == STAY_SLOT and d[2] == STAY_SLOT for d in decisions)
+    assert any(d[1] != STAY_SLOT for d in decisions)

@@ -194,6 +194,10 @@ def test_soft_target_episodes_carry_the_experts_slot_scores_on_its_moves_only(tm
         assert np.isfinite(s[t["expert_action"]])  # the label is one of the scored moves
     batch = collate_transitions(trs[:4], ("obs",))
     assert batch["expert_scores"].shape == (4, 25)
+    # a policy teacher scores its moves by log-probability (tests/test_policy_stall_breaker.py)
+    ok = load_train_config(tiny_config(tmp_path, "soft_policy", imitation={"expert": "policy:policies/cpu_small",
+                                                                           "soft_target_temperature": 1.0}))
+    assert ok.imitation.soft_target_temperature == 1.0
     with pytest.raises(ConfigError, match="soft_target_temperature"):
         load_train_config(tiny_config(tmp_path, "soft_bad", imitation={"expert": "search",
                                                                         "soft_target_temperature": 0.1}))

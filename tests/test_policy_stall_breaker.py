@@ -75,3 +75,16 @@ def test_a_failed_agent_is_never_the_one_moved():
     assert planner.stalls_broken >= 3
     assert all(d[0] == STAY_SLOT and d[2] == STAY_SLOT for d in decisions)
     assert any(d[1] != STAY_SLOT for d in decisions)
+
+
+def test_as_a_teacher_the_policy_scores_its_moves_by_log_probability():
+    planner = PolicyPlanner(policy=StayingNet())
+    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=3, max_steps=50), seed=1)
+    obs = world.reset(seed=1)
+    planner.reset(0)
+    probs = planner.action_probabilities(obs)
+    slots, scores = planner.plan_with_scores(obs)
+    assert (slots == STAY_SLOT).all()
+    valid = probs > 0
+    assert np.all(np.isneginf(scores[~valid]))
+    np.testing.assert_allclose(np.exp(scores[valid]), probs[valid], rtol=1e-6)

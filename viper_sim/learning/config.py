@@ -74,15 +74,17 @@ class ImitationConfig:
     warm_start_updates: int = field(default=0, metadata=bounds(0, 100_000_000))
     # Or start the actor from a shipped policy file (policy.pt or its folder) with the same network.
     init_policy: str | None = None
-    # > 0: imitate softmax(expert's per-slot scores / T) instead of its single label (lookahead
-    # expert only; its scores are reward units: 1e-3 per cell, 1/30 and the pull per metre).
+    # > 0: imitate softmax(expert's per-slot scores / T) instead of its single label. Experts with
+    # scores: lookahead (reward units: 1e-3 per cell, 1/30 and the pull per metre) and policy:PATH
+    # (log-probabilities: T = 1 is the teacher network's own distribution).
     soft_target_temperature: float = field(default=0.0, metadata=bounds(0, 1e3))
 
     def __post_init__(self) -> None:
-        lookahead = self.expert == "lookahead" or self.expert.startswith("lookahead:")
-        if self.soft_target_temperature > 0 and not lookahead:
+        scored = self.expert == "lookahead" or self.expert.startswith(("lookahead:", "policy:"))
+        if self.soft_target_temperature > 0 and not scored:
             raise ConfigError(f"imitation.soft_target_temperature is {self.soft_target_temperature} but expert "
-                              f"{self.expert!r} gives no per-slot scores (use lookahead[:PULL], or 0 for its labels).")
+                              f"{self.expert!r} gives no per-slot scores (use lookahead[:PULL] or policy:PATH, "
+                              "or 0 for its labels).")
         if self.warm_start_updates > 0 and not self.warm_start_from:
             raise ConfigError(f"warm_start_updates is {self.warm_start_updates} but "
                               "warm_start_from (a training checkpoint) is not set.")

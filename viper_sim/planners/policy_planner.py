@@ -170,7 +170,9 @@ class PolicyPlanner(Planner):
         self.stalls_broken = 0
 
     def plan(self, observations: Sequence, belief=None) -> np.ndarray:
-        probs = self.action_probabilities(observations)
+        return self._decide(observations, self.action_probabilities(observations))
+
+    def _decide(self, observations: Sequence, probs: np.ndarray) -> np.ndarray:
         if not self.sample:
             slots = probs.argmax(axis=1).astype(np.int64)
             return self._break_stall(observations, probs, slots) if self.unstall else slots
@@ -184,6 +186,14 @@ class PolicyPlanner(Planner):
             np.int64,
         )
 
+
+    def plan_with_scores(self, observations: Sequence) -> tuple[np.ndarray, np.ndarray]:
+        """(slots, log-probabilities (n, 25), -inf off the moves): as an imitation teacher, soft
+        targets at temperature 1 are exactly this network's probabilities."""
+        probs = self.action_probabilities(observations)
+        with np.errstate(divide="ignore"):
+            scores = np.where(probs > 0, np.log(np.maximum(probs, 1e-300)), -np.inf)
+        return self._decide(observations, probs), scores
 
     def _break_stall(self, observations: Sequence, probs: np.ndarray, slots: np.ndarray) -> np.ndarray:
         if not (slots == STAY_SLOT).all():

@@ -6,21 +6,18 @@ agent, any team size: the network is shared and decentralised) and picks each
 agent's slot: the most probable one (default) or a sample drawn from the planner's
 seeded generator (``sample=True``).
 
-Stall breaker (``unstall=True``, the default): when the whole team would stay where it is
-for a second decision in a row on an unchanged observation, the world cannot change (the
-policy sees the same graph again: nothing new is seen and nothing is lost), so that decision
-would repeat until the step limit: a certain failure. The planner then moves the one
-agent whose best move other than staying is the most probable (ties: lowest agent index).
-A team that waits one step is left alone.
-
-Policy file format (``policy.pt``, written by :func:`save_policy_file`)::
-
-    {"format": "viper-sim-policy/1", "network": PolicyNetConfig fields,
-     "state_dict": policy weights, "meta": {free-form facts about its training}}
+Loop breaker (``break_loops=True``, the default): the world and the most-likely-move rule are
+both deterministic, so a team that meets an observation it has already decided on (the same
+features and agent nodes) would repeat what followed, a loop until the step limit: a certain
+failure. The commonest loop is the whole team staying put. At a repeated observation the
+planner therefore changes one agent's move: the likeliest (agent, slot) alternative to the
+most likely joint move that it has not tried at that observation yet (ties: agent, then slot
+order). First visits, failed agents (they only stay) and sampled moves are left alone.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 from typing import Sequence
@@ -32,7 +29,6 @@ from viper_sim.errors import CheckpointError, ConfigError
 from viper_sim.io_atomic import atomic_path
 from viper_sim.planners.base import Planner
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations, same_team_graph
-from viper_sim.pursuit.graph import STAY_SLOT
 from viper_sim.torch_io import load_plain_torch_file, to_plain_data
 from viper_sim.typed_config import from_dict
 
@@ -128,7 +124,7 @@ class PolicyPlanner(Planner):
         seed: int | None = None,
         attention: str | None = None,
         threads: int | None = 1,
-        unstall: bool = True,
+        break_loops: bool = True,
         **_ignored,
     ):
         if policy is None:
@@ -139,8 +135,8 @@ class PolicyPlanner(Planner):
             self.meta = {}
         self.policy = policy.eval()
         self.sample = bool(sample)
-        self.unstall = bool(unstall)
-        self.stalls_broken = 0  # decisions the stall breaker changed since reset
+        self.break_loops = bool(break_loops)
+        self.loops_broken = 0  # decisions the loop breaker changed since reset
         if threads:
             # One team decision is a few small graphs: one thread is as fast on a quiet CPU and
             # avoids OpenMP spin contention (10x slowdowns seen) on a busy or shared one.
@@ -166,8 +162,8 @@ class PolicyPlanner(Planner):
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
-        self._last_stay: tuple | None = None  # (features, agent nodes) of a decision where all stayed
-        self.stalls_broken = 0
+        self._seen: dict[bytes, set] = {}  # observation digest -> alternatives tried there
+        self.loops_broken = 0
 
     def plan(self, observations: Sequence, belief=None) -> np.ndarray:
         return self._decide(observations, self.action_probabilities(observations))
@@ -175,7 +171,7 @@ class PolicyPlanner(Planner):
     def _decide(self, observations: Sequence, probs: np.ndarray) -> np.ndarray:
         if not self.sample:
             slots = probs.argmax(axis=1).astype(np.int64)
-            return self._break_stall(observations, probs, slots) if self.unstall else slots
+            return self._break_loop(observations, probs, slots) if self.break_loops else slots
         # Inverse-CDF sampling from the seeded generator: padding slots (p = 0) are never drawn.
         u = self.rng.random(len(probs))
         cdf = np.cumsum(probs, axis=1)
@@ -195,25 +191,25 @@ class PolicyPlanner(Planner):
             scores = np.where(probs > 0, np.log(np.maximum(probs, 1e-300)), -np.inf)
         return self._decide(observations, probs), scores
 
-    def _break_stall(self, observations: Sequence, probs: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        if not (slots == STAY_SLOT).all():
-            self._last_stay = None
+    def _break_loop(self, observations: Sequence, probs: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        o = observations[0]
+        h = hashlib.blake2b(np.ascontiguousarray(o.features).tobytes(), digest_size=16)
+        h.update(np.ascontiguousarray(o.agent_nodes, np.int64).tobytes())  # the other agents' columns follow
+        key = h.digest()
+        tried = self._seen.get(key)
+        if tried is None:
+            self._seen[key] = set()
             return slots
-        state = (observations[0].features, np.asarray(observations[0].agent_nodes))
-        last, self._last_stay = self._last_stay, state
-        if last is None or not (np.array_equal(last[1], state[1]) and np.array_equal(last[0], state[0])):
-            return slots  # the first all-stay, or the world changed since: waiting is allowed
-        movable = probs.copy()
-        movable[:, STAY_SLOT] = 0.0
-        for i, o in enumerate(observations):
-            movable[i, ~np.asarray(o.action_mask, bool)] = 0.0  # failed agents have only the stay slot
-        if movable.max() <= 0.0:
-            return slots  # nobody can move
-        agent = int(np.argmax(movable.max(axis=1)))
+        alternatives = [(-float(probs[i, k]), i, k) for i, ob in enumerate(observations)
+                        for k in np.flatnonzero(np.asarray(ob.action_mask, bool)) if k != slots[i]
+                        and probs[i, k] > 0 and (i, int(k)) not in tried]
+        if not alternatives:
+            return slots  # every alternative was tried here: keep the policy's own choice
+        _, agent, slot = min(alternatives)
+        tried.add((agent, int(slot)))
         slots = slots.copy()
-        slots[agent] = int(np.argmax(movable[agent]))
-        self._last_stay = None
-        self.stalls_broken += 1
+        slots[agent] = int(slot)
+        self.loops_broken += 1
         return slots
 
 

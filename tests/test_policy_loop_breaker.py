@@ -1,5 +1,6 @@
-"""The policy planner's stall breaker: a team that would stay put on an unchanged world for a
-second decision has one agent moved; waiting once, failed agents and a changing world are left alone."""
+"""The policy planner's loop breaker: at an observation it has already decided on, one agent's
+move changes to the likeliest alternative not tried there; first visits and failed agents are left
+alone. The commonest loop, a team staying put, is the test case."""
 
 from __future__ import annotations
 
@@ -41,7 +42,7 @@ def play(planner: PolicyPlanner, steps: int, failures=()) -> tuple[list[np.ndarr
 
 
 def test_without_the_breaker_the_staying_team_never_moves():
-    decisions, world = play(PolicyPlanner(policy=StayingNet(), unstall=False), 6)
+    decisions, world = play(PolicyPlanner(policy=StayingNet(), break_loops=False), 6)
     assert all((d == STAY_SLOT).all() for d in decisions)
     assert world.metrics["trajectory_length"] == 0.0
 
@@ -57,7 +58,7 @@ def test_the_second_all_stay_on_an_unchanged_world_moves_the_agent_with_the_like
     probs = planner.action_probabilities(obs)
     second = planner.plan(obs)
     moved = np.flatnonzero(second != STAY_SLOT)
-    assert len(moved) == 1 and planner.stalls_broken == 1
+    assert len(moved) == 1 and planner.loops_broken == 1
     movable = probs.copy()
     movable[:, STAY_SLOT] = 0.0
     agent = int(moved[0])
@@ -72,7 +73,7 @@ def test_the_second_all_stay_on_an_unchanged_world_moves_the_agent_with_the_like
 def test_a_failed_agent_is_never_the_one_moved():
     planner = PolicyPlanner(policy=StayingNet())
     decisions, _ = play(planner, 10, failures=[AgentFailure(agent=0, at_step=0), AgentFailure(agent=2, at_step=0)])
-    assert planner.stalls_broken >= 3
+    assert planner.loops_broken >= 3
     assert all(d[0] == STAY_SLOT and d[2] == STAY_SLOT for d in decisions)
     assert any(d[1] != STAY_SLOT for d in decisions)
 
@@ -88,3 +89,19 @@ def test_as_a_teacher_the_policy_scores_its_moves_by_log_probability():
     valid = probs > 0
     assert np.all(np.isneginf(scores[~valid]))
     np.testing.assert_allclose(np.exp(scores[valid]), probs[valid], rtol=1e-6)
+
+
+def test_each_revisit_of_an_observation_tries_the_next_likeliest_alternative():
+    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=3, max_steps=50), seed=1)
+    obs = world.reset(seed=1)
+    planner = PolicyPlanner(policy=StayingNet())
+    planner.reset(0)
+    probs = planner.action_probabilities(obs)
+    ranked = sorted(((-probs[i, k], i, k) for i in range(3) for k in np.flatnonzero(obs[i].action_mask)
+                     if k != STAY_SLOT))
+    assert (planner.plan(obs) == STAY_SLOT).all()  # first visit: the policy's own choice
+    for _, agent, slot in ranked[:4]:  # the same observation again and again (the world not stepped)
+        d = planner.plan(obs)
+        assert np.flatnonzero(d != STAY_SLOT).tolist() == [agent] and d[agent] == slot
+    planner.reset(0)  # a new episode forgets what was tried
+    assert (planner.plan(obs) == STAY_SLOT).all() and planner.loops_broken == 0

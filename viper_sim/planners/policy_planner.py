@@ -182,7 +182,6 @@ class PolicyPlanner(Planner):
             np.int64,
         )
 
-
     def plan_with_scores(self, observations: Sequence) -> tuple[np.ndarray, np.ndarray]:
         """(slots, log-probabilities (n, 25), -inf off the moves): as an imitation teacher, soft
         targets at temperature 1 are exactly this network's probabilities."""
@@ -194,6 +193,7 @@ class PolicyPlanner(Planner):
     def _break_loop(self, observations: Sequence, probs: np.ndarray, slots: np.ndarray) -> np.ndarray:
         o = observations[0]
         h = hashlib.blake2b(np.ascontiguousarray(o.features).tobytes(), digest_size=16)
+        h.update(np.ascontiguousarray(o.node_ids, np.int64).tobytes())
         h.update(np.ascontiguousarray(o.agent_nodes, np.int64).tobytes())  # the other agents' columns follow
         key = h.digest()
         tried = self._seen.get(key)

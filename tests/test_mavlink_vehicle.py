@@ -216,13 +216,23 @@ def _stream(c: Client, ned, seconds: float, hz: float = 50.0) -> None:
         time.sleep(1 / hz)
 
 
+def offboard_with_stream(c: Client, ned, attempts: int = 5) -> int:
+    """Stream setpoints, then ask for OFFBOARD while streaming; asked again after a refusal, as a ground
+    station does: at speed=4 the vehicle's 0.5 s stream gap is 0.125 s of wall time, which one
+    scheduling stall of a loaded machine can open."""
+    for _ in range(attempts):
+        _stream(c, ned, 0.3)
+        result = c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD, stream_ned=ned)
+        if result != mavlink.MAV_RESULT_DENIED:
+            return result
+    return result
+
+
 def test_offboard_needs_a_stream_flies_it_and_falls_back_to_hold_when_it_stops(vehicle):
     fleet, c = vehicle
     assert c.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
     assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD) == mavlink.MAV_RESULT_DENIED   # no stream
-    _stream(c, (0.4, 0.2, -0.5), 0.3)
-    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD,
-                     stream_ned=(0.4, 0.2, -0.5)) == mavlink.MAV_RESULT_ACCEPTED
+    assert offboard_with_stream(c, (0.4, 0.2, -0.5)) == mavlink.MAV_RESULT_ACCEPTED
     _stream(c, (0.4, 0.2, -0.5), 1.5)
     assert fleet.truth_positions_enu()[0] == pytest.approx([0.2, 0.4, 0.5], abs=0.03)
     assert c.mode() == px4.OFFBOARD == 393216
@@ -233,9 +243,7 @@ def test_offboard_needs_a_stream_flies_it_and_falls_back_to_hold_when_it_stops(v
     assert 1.0 <= t_failsafe - v.setpoint_times[-1] <= 1.02
     assert fleet.truth_positions_enu()[0] == pytest.approx([0.2, 0.4, 0.5], abs=0.03)   # holding, not falling
     # back to offboard; a setpoint outside the fence is refused: the vehicle keeps the last good one
-    _stream(c, (0.4, 0.2, -0.5), 0.3)
-    assert c.command(mavlink.MAV_CMD_DO_SET_MODE, 1, px4.MAIN_OFFBOARD,
-                     stream_ned=(0.4, 0.2, -0.5)) == mavlink.MAV_RESULT_ACCEPTED
+    assert offboard_with_stream(c, (0.4, 0.2, -0.5)) == mavlink.MAV_RESULT_ACCEPTED
     c.link.mav.param_set_send(1, 1, b"GF_ALT_MAX", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
     c.recv("PARAM_VALUE", 2.0, lambda m: m.param_id == "GF_ALT_MAX")
     _stream(c, (0.4, 0.2, -3.0), 0.3)

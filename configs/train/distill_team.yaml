@@ -8,6 +8,15 @@
 # probabilities). DAgger: the teacher drives a share beta of the steps (0.3 falling to 0), so the
 # student learns on the states it reaches itself. Team sizes 3-5, the sizes it is judged at.
 # Maps 1-3880 train; 3881-3900 choose the checkpoint; 3901-4000 are not used here.
+#
+# Outcome (2026-12-16, stopped by hand after 80 episodes / 40 rounds, 1,657 s on the shared 2 cores;
+# runs/ is not in git): not shipped. Agreement with the teacher's move rose from 0.75 to 0.84, but the
+# trainer's validation (20 maps, n = 3 and 4, its own starts) fell: 0.675 at round 15 and 0.60 at
+# round 30, where the starting `cpu_team` scores 0.85 and `cpu_small` 0.80 on the same episodes.
+# Closer copying did not carry over to play. The teacher's distribution is not sharp (its most
+# likely move had a median probability of 0.65 over 1,215 agent-states of 4 validation episodes,
+# a quarter of them under 0.48), so small errors flip the student's most likely move.
+# The run can be resumed (--resume) from its checkpoint where it is kept.
 name: distill_team
 seed: 4
 run_dir: runs/distill_team

@@ -13,6 +13,14 @@
 # 82 % on the held-out maps), while at n = 4 and 5 the one-step teacher is no better than the
 # student (75 % against 75 % and 95 % on 20 held-out maps). Validation watches n = 3 and 4.
 # Maps 1-3880 for training; 3881-3900 choose the checkpoint; 3901-4000 are not used here.
+#
+# Outcome (2026-12-16, stopped by hand after 60 episodes / 30 rounds, 1,997 s of training on the
+# shared 2 cores; runs/ is not in git): not shipped. Hard-label agreement stayed at 0.62-0.70. The
+# trainer's own validation (the 20 maps at n = 3 and 4, its own starts) gave 0.70, 0.825 and 0.75 at
+# rounds 10 / 20 / 30, where `cpu_small` scores 0.80 on the same episodes. The round-20 best under
+# `viper-sim eval --map-range 3881-3900 --seed 0`: 65.0 % (607.1) / 95.0 % (377.0) / 100 % (290.1)
+# at n = 3 / 4 / 5, against `cpu_small`'s 70.0 % (636.3) / 95.0 % (409.9) / 100 % (314.2): shorter
+# at every n, one map fewer at n = 3. Within the noise of 20 maps, so nothing to ship on.
 name: soft_dagger
 seed: 3
 run_dir: runs/soft_dagger

@@ -186,18 +186,22 @@ def test_soft_target_episodes_carry_the_experts_slot_scores_on_its_moves_only(tm
     pool = RolloutPool(0, trainer.policy_cfg.to_dict(), to_dict(cfg.world), None)
     spec = EpisodeSpec(episode=0, map_spec="generated:11:8", n_agents=3, seed=5, beta=1.0, expert="lookahead",
                        privileged=False, expert_scores=True)
-    trs = pool.run(trainer.learner.policy.state_dict(), [spec])[0]["transitions"]
-    assert trs
+    res = pool.run(trainer.learner.policy.state_dict(), [spec])[0]
+    trs = res["transitions"]
+    assert trs and res["stats"]["expert_agreement"] is not None  # scored labels count as labels too
     for t in trs:
         s, valid = t["expert_scores"], t["obs_neighbors"][t["obs_current"]] >= 0
         assert s.shape == (25,) and np.all(np.isneginf(s[~valid]))
         assert np.isfinite(s[t["expert_action"]])  # the label is one of the scored moves
     batch = collate_transitions(trs[:4], ("obs",))
     assert batch["expert_scores"].shape == (4, 25)
-    # a policy teacher scores its moves by log-probability (tests/test_policy_stall_breaker.py)
+    # a policy teacher scores its moves by log-probability (tests/test_policy_loop_breaker.py)
     ok = load_train_config(tiny_config(tmp_path, "soft_policy", imitation={"expert": "policy:policies/cpu_small",
                                                                            "soft_target_temperature": 1.0}))
     assert ok.imitation.soft_target_temperature == 1.0
+    with pytest.raises(ConfigError, match="soft_target_temperature 1e-09: expected 0 .* at least 0.0001"):
+        load_train_config(tiny_config(tmp_path, "soft_tiny", imitation={"expert": "lookahead",
+                                                                         "soft_target_temperature": 1e-9}))
     with pytest.raises(ConfigError, match="soft_target_temperature"):
         load_train_config(tiny_config(tmp_path, "soft_bad", imitation={"expert": "search",
                                                                         "soft_target_temperature": 0.1}))

@@ -28,11 +28,16 @@ class StayingNet(nn.Module):
         return logits.masked_fill(slots < 0, MASKED_LOGIT)
 
 
-def play(planner: PolicyPlanner, steps: int, failures=()) -> tuple[list[np.ndarray], World]:
+def team_of_three(planner: PolicyPlanner, failures=()) -> tuple[World, list]:
+    """A fresh world on a small generated map, its first observations, and the planner reset."""
     world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=3, max_steps=50, failures=tuple(failures)),
                   seed=1)
-    obs = world.reset(seed=1)
     planner.reset(0)
+    return world, world.reset(seed=1)
+
+
+def play(planner: PolicyPlanner, steps: int, failures=()) -> tuple[list[np.ndarray], World]:
+    world, obs = team_of_three(planner, failures)
     decisions = []
     for _ in range(steps):
         slots = planner.plan(obs)
@@ -49,9 +54,7 @@ def test_without_the_breaker_the_staying_team_never_moves():
 
 def test_the_second_all_stay_on_an_unchanged_world_moves_the_agent_with_the_likeliest_move():
     planner = PolicyPlanner(policy=StayingNet())
-    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=3, max_steps=50), seed=1)
-    obs = world.reset(seed=1)
-    planner.reset(0)
+    world, obs = team_of_three(planner)
     first = planner.plan(obs)
     assert (first == STAY_SLOT).all()  # waiting once is allowed
     obs = world.step(first).observations
@@ -80,9 +83,7 @@ def test_a_failed_agent_is_never_the_one_moved():
 
 def test_as_a_teacher_the_policy_scores_its_moves_by_log_probability():
     planner = PolicyPlanner(policy=StayingNet())
-    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=3, max_steps=50), seed=1)
-    obs = world.reset(seed=1)
-    planner.reset(0)
+    world, obs = team_of_three(planner)
     probs = planner.action_probabilities(obs)
     slots, scores = planner.plan_with_scores(obs)
     assert (slots == STAY_SLOT).all()
@@ -92,10 +93,8 @@ def test_as_a_teacher_the_policy_scores_its_moves_by_log_probability():
 
 
 def test_each_revisit_of_an_observation_tries_the_next_likeliest_alternative():
-    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=3, max_steps=50), seed=1)
-    obs = world.reset(seed=1)
     planner = PolicyPlanner(policy=StayingNet())
-    planner.reset(0)
+    world, obs = team_of_three(planner)
     probs = planner.action_probabilities(obs)
     ranked = sorted(((-probs[i, k], i, k) for i in range(3) for k in np.flatnonzero(obs[i].action_mask)
                      if k != STAY_SLOT))

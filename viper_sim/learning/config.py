@@ -26,6 +26,7 @@ from viper_sim.typed_config import bounds, from_dict, read_yaml_mapping
 
 VIPER_TRAIN_IDS = (1, 3900)  # ViPER maps 3901..4000 are the held-out test set: never trained or validated on
 MAX_EPISODES = 1_000_000_000
+MIN_SOFT_TEMPERATURE = 1e-4  # imitation.soft_target_temperature: 0 (off) or at least this
 
 
 @dataclass(frozen=True)
@@ -80,9 +81,13 @@ class ImitationConfig:
     soft_target_temperature: float = field(default=0.0, metadata=bounds(0, 1e3))
 
     def __post_init__(self) -> None:
+        t = self.soft_target_temperature
+        if 0 < t < MIN_SOFT_TEMPERATURE:
+            raise ConfigError(f"soft_target_temperature {t:g}: expected 0 (the expert's labels) or at least "
+                              f"{MIN_SOFT_TEMPERATURE:g} (smaller overflows the softmax).")
         scored = self.expert == "lookahead" or self.expert.startswith(("lookahead:", "policy:"))
-        if self.soft_target_temperature > 0 and not scored:
-            raise ConfigError(f"imitation.soft_target_temperature is {self.soft_target_temperature} but expert "
+        if t > 0 and not scored:
+            raise ConfigError(f"soft_target_temperature is {t:g} but expert "
                               f"{self.expert!r} gives no per-slot scores (use lookahead[:PULL] or policy:PATH, "
                               "or 0 for its labels).")
         if self.warm_start_updates > 0 and not self.warm_start_from:

@@ -140,7 +140,7 @@ def run_episode(spec: EpisodeSpec, policy: PolicyNet, world_cfg: dict, viper_dir
     expert_act = expert_scores = None
     if spec.expert_scores and expert is not None and not hasattr(expert, "plan_with_scores"):
         raise ConfigError(f"expert {spec.expert!r} gives no per-slot scores for soft imitation targets "
-                          "(the lookahead expert does).")
+                          "(lookahead and policy:PATH do).")
 
     def decide(obs):
         nonlocal agree, labelled, expert_steps, expert_act, expert_scores
@@ -149,11 +149,12 @@ def run_episode(spec: EpisodeSpec, policy: PolicyNet, world_cfg: dict, viper_dir
             probs = policy.probs(batch).numpy()
         learner = _sample_actions(probs, rng, spec.greedy)
         expert_act = expert_scores = None
-        if expert is not None and spec.expert_scores:
-            expert_act, expert_scores = expert.plan_with_scores(obs)
+        if expert is not None:
+            if spec.expert_scores:
+                expert_act, expert_scores = expert.plan_with_scores(obs)
+            else:
+                expert_act = expert.plan(obs, BeliefView(world) if expert.needs_belief else None)
             expert_act = np.asarray(expert_act, np.int64)
-        elif expert is not None:
-            expert_act = np.asarray(expert.plan(obs, BeliefView(world) if expert.needs_belief else None), np.int64)
             agree += int((expert_act == probs.argmax(1)).sum())
             labelled += n
         use_expert = expert_act is not None and rng.random() < spec.beta

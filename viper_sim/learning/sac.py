@@ -57,10 +57,8 @@ class SACConfig:
 def soft_targets(scores: torch.Tensor, temperature: float) -> torch.Tensor:
     """(B, S) expert slot scores (-inf: not a move) -> softmax(scores / T); a row without any
     finite score gives zeros."""
-    finite = torch.isfinite(scores)
-    z = torch.where(finite, scores / temperature, torch.full_like(scores, -torch.inf))
-    z = z - torch.where(finite, z, torch.full_like(z, -torch.inf)).amax(-1, keepdim=True).clamp(min=-1e30)
-    w = torch.where(finite, torch.exp(z), torch.zeros_like(z))
+    z = torch.where(torch.isfinite(scores), scores / temperature, torch.full_like(scores, -torch.inf))
+    w = torch.exp(z - z.amax(-1, keepdim=True).clamp(min=-1e30))  # an all -inf row: exp(-inf) = 0
     return w / w.sum(-1, keepdim=True).clamp(min=1e-30)
 
 

@@ -186,8 +186,7 @@ class PolicyPlanner(Planner):
         """(slots, log-probabilities (n, 25), -inf off the moves): as an imitation teacher, soft
         targets at temperature 1 are exactly this network's probabilities."""
         probs = self.action_probabilities(observations)
-        with np.errstate(divide="ignore"):
-            scores = np.where(probs > 0, np.log(np.maximum(probs, 1e-300)), -np.inf)
+        scores = np.log(probs, out=np.full_like(probs, -np.inf), where=probs > 0)
         return self._decide(observations, probs), scores
 
     def _break_loop(self, observations: Sequence, probs: np.ndarray, slots: np.ndarray) -> np.ndarray:

@@ -134,3 +134,25 @@ def test_critic_gather_and_dense_attention_agree():
         q_auto = critic(*critic_inputs(b, "priv"), form="auto")
     torch.testing.assert_close(q_g, q_d, atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(q_auto, q_d)
+
+
+def test_critic_warm_up_leaves_the_actor_and_temperature_alone_then_hands_over():
+    learner = SACLearner(TINY, TINY, SACConfig(lr_actor=1e-3, lr_critic=1e-3, lr_alpha=1e-2, actor_starts=2), seed=0)
+    batch = collate_transitions(synthetic_transitions(8, seed=5))
+    actor0 = [p.detach().clone() for p in learner.policy.parameters()]
+    critic0 = [p.detach().clone() for p in learner.critics.parameters()]
+    alpha0 = learner.alpha
+    for _ in range(2):
+        stats = learner.sac_update(batch)
+        assert np.isfinite(stats["loss/actor"])  # reported during the warm-up too
+    assert all(torch.equal(a, b) for a, b in zip(actor0, learner.policy.parameters()))
+    assert learner.alpha == alpha0
+    assert not all(torch.equal(a, b) for a, b in zip(critic0, learner.critics.parameters()))
+    learner.sac_update(batch)  # the third update trains the actor
+    assert not all(torch.equal(a, b) for a, b in zip(actor0, learner.policy.parameters()))
+    assert learner.alpha != alpha0
+    # The count survives a checkpoint (a resumed run does not warm up again), and BC updates do not count.
+    learner.bc_update(collate_transitions(synthetic_transitions(4, seed=6), ("obs",)))
+    again = SACLearner(TINY, TINY, SACConfig(actor_starts=2), seed=1)
+    again.load_state_dict(learner.state_dict())
+    assert (again.sac_updates, again.updates) == (3, 4)

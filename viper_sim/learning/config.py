@@ -108,6 +108,7 @@ class SacSection:
     init_alpha: float = field(default=0.1, metadata=bounds(0, 1e3, lo_open=True))
     target_entropy_scale: float = field(default=0.01, metadata=bounds(0, 1))
     bc_weight: float = field(default=0.0, metadata=bounds(0, 1e6))
+    actor_starts: int = field(default=0, metadata=bounds(0, 100_000_000))  # critic-only SAC updates first
     grad_clip: float = field(default=10.0, metadata=bounds(0, 1e6, lo_open=True))
     batch_size: int = field(default=64, metadata=bounds(1, 65536))
     replay_size: int = field(default=10000, metadata=bounds(1, 10_000_000))

@@ -46,6 +46,9 @@ class SACConfig:
     init_alpha: float = 0.1
     target_entropy_scale: float = 0.01  # H_target = scale * log(number of valid actions), per state
     bc_weight: float = 0.0  # keep a behaviour-cloning term in the actor loss (0 = pure SAC)
+    # Critic warm-up: the first ``actor_starts`` SAC updates train only the critics, so a policy
+    # started from good weights is not pushed around by the random critics' Q values.
+    actor_starts: int = 0
     grad_clip: float = 10.0
     lr_bc: float = 1e-3  # imitation warm start
     # > 0: imitate softmax(expert slot scores / T) where the expert gave scores (else its one label)
@@ -81,6 +84,7 @@ class SACLearner:
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr_alpha)
         self.bc_opt = torch.optim.Adam(self.policy.parameters(), lr=cfg.lr_bc)
         self.updates = 0
+        self.sac_updates = 0
 
     @property
     def alpha(self) -> float:
@@ -110,25 +114,29 @@ class SACLearner:
         torch.nn.utils.clip_grad_norm_(self.critics.parameters(), cfg.grad_clip)
         self.critic_opt.step()
 
-        # 3. Actor: minimise the expected (alpha log pi - Q) under its own distribution.
+        # 3. Actor: minimise the expected (alpha log pi - Q) under its own distribution
+        #    (not during the critic warm-up: the losses are reported, no step is taken).
+        train_actor = self.sac_updates >= cfg.actor_starts
         logits = self.policy(*policy_inputs(batch, "obs"), form=cfg.attention, **policy_kwargs(batch, "obs"))
         p, logp = masked_log_softmax(logits)
         q_min = torch.min(q_all[0], q_all[1]).detach()
         actor_loss = (p * (alpha * logp - q_min)).sum(-1).mean()
         bc_loss = self._bc_loss(logits, batch) if cfg.bc_weight > 0 else torch.zeros(())
-        self.actor_opt.zero_grad()
-        (actor_loss + cfg.bc_weight * bc_loss).backward()
-        torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.grad_clip)
-        self.actor_opt.step()
+        if train_actor:
+            self.actor_opt.zero_grad()
+            (actor_loss + cfg.bc_weight * bc_loss).backward()
+            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.grad_clip)
+            self.actor_opt.step()
 
         # 4. Temperature: push the policy entropy towards the target (per state: scale * log k).
         entropy = -(p * logp).sum(-1).detach()
         n_valid = (logits > -1e8).sum(-1).clamp(min=2).to(entropy.dtype)
         target_entropy = cfg.target_entropy_scale * torch.log(n_valid)
         alpha_loss = (self.log_alpha * (entropy - target_entropy)).mean()
-        self.alpha_opt.zero_grad()
-        alpha_loss.backward()
-        self.alpha_opt.step()
+        if train_actor:
+            self.alpha_opt.zero_grad()
+            alpha_loss.backward()
+            self.alpha_opt.step()
 
         # 5. Target critics follow slowly.
         with torch.no_grad():
@@ -136,6 +144,7 @@ class SACLearner:
                 pt.mul_(1.0 - cfg.tau).add_(pc, alpha=cfg.tau)
 
         self.updates += 1
+        self.sac_updates += 1
         return {
             "loss/critic": critic_loss.item(),
             "loss/actor": actor_loss.item(),
@@ -192,6 +201,7 @@ class SACLearner:
             "alpha_opt": self.alpha_opt.state_dict(),
             "bc_opt": self.bc_opt.state_dict(),
             "updates": self.updates,
+            "sac_updates": self.sac_updates,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -205,6 +215,7 @@ class SACLearner:
         self.alpha_opt.load_state_dict(state["alpha_opt"])
         self.bc_opt.load_state_dict(state["bc_opt"])
         self.updates = int(state["updates"])
+        self.sac_updates = int(state.get("sac_updates", 0))  # checkpoints from before the critic warm-up have none
         # The config is the source of truth for learning rates (a resumed run may lower them).
         for opt, lr in ((self.actor_opt, self.cfg.lr_actor), (self.critic_opt, self.cfg.lr_critic),
                         (self.alpha_opt, self.cfg.lr_alpha), (self.bc_opt, self.cfg.lr_bc)):

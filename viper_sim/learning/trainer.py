@@ -53,7 +53,7 @@ from viper_sim.planners.policy_planner import load_policy_file, save_policy_file
 from viper_sim.typed_config import to_dict
 
 SAC_KEYS = ("gamma", "tau", "lr_actor", "lr_critic", "lr_alpha", "init_alpha", "target_entropy_scale", "bc_weight",
-            "grad_clip")
+            "actor_starts", "grad_clip")
 IMITATION_ONLY = ("obs",)  # graph fields an imitation batch needs
 
 

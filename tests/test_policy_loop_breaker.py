@@ -104,3 +104,24 @@ def test_each_revisit_of_an_observation_tries_the_next_likeliest_alternative():
         assert np.flatnonzero(d != STAY_SLOT).tolist() == [agent] and d[agent] == slot
     planner.reset(0)  # a new episode forgets what was tried
     assert (planner.plan(obs) == STAY_SLOT).all() and planner.loops_broken == 0
+
+
+def test_training_validation_episodes_decide_as_the_planner_does():
+    """The trainer chooses checkpoints by greedy rollouts: they must use the loop breaker too, or a
+    checkpoint is chosen under a rule the shipped planner does not play by."""
+    from viper_sim.learning.rollout import EpisodeSpec, run_episode
+
+    spec = EpisodeSpec(episode=0, map_spec="generated:3:10", n_agents=3, seed=1, greedy=True, privileged=False,
+                       record=False)
+    stats = run_episode(spec, StayingNet(), {"max_steps": 30})["stats"]
+    assert stats["length"] > 0  # without the breaker the staying team would never move
+    planner = PolicyPlanner(policy=StayingNet())
+    from viper_sim.learning.rollout import load_training_map
+
+    world = World(load_training_map("generated:3:10", None), WorldConfig(n_agents=3, max_steps=30), seed=1)
+    obs = world.reset(seed=1)
+    planner.reset(None)
+    while not world.done:
+        obs = world.step(planner.plan(obs)).observations
+    assert world.metrics["trajectory_length"] == stats["length"]
+    assert world.metrics["steps"] == stats["steps"]

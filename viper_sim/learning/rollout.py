@@ -26,7 +26,8 @@ import torch
 from viper_sim.errors import ConfigError
 from viper_sim.missions.runner import EpisodeRunner
 from viper_sim.planners.base import BeliefView
-from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations
+from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig
+from viper_sim.planners.policy_planner import PolicyPlanner, sample_slots
 from viper_sim.planners.registry import make_planner
 
 
@@ -39,7 +40,7 @@ class EpisodeSpec:
     beta: float = 0.0  # DAgger: probability of executing the expert's actions at a step
     expert: str | None = None  # planner spec of the expert that labels states, None = no labels
     privileged: bool = True  # record the ground-truth graph for the critic
-    greedy: bool = False  # the learner takes its most probable action (evaluation)
+    greedy: bool = False  # the learner decides as the policy planner does: most likely move, loop breaker
     record: bool = True  # return transitions (False: statistics only)
     expert_scores: bool = False  # also keep the expert's per-slot scores (soft imitation targets)
 
@@ -92,19 +93,6 @@ def _index_map(node_ids: np.ndarray):
     return lookup
 
 
-def _sample_actions(probs: np.ndarray, rng: np.random.Generator, greedy: bool) -> np.ndarray:
-    if greedy:
-        return probs.argmax(1).astype(np.int64)
-    u = rng.random(len(probs))
-    cdf = np.cumsum(probs, axis=1)
-    picks = np.minimum((cdf < u[:, None] * cdf[:, -1:]).sum(1), probs.shape[1] - 1)
-    # Float round-off can land on a zero-probability slot at the end: fall back to the last valid one.
-    for i, p in enumerate(picks):
-        if probs[i, p] <= 0:
-            picks[i] = np.flatnonzero(probs[i] > 0)[-1]
-    return picks.astype(np.int64)
-
-
 class _Dedup:
     """Share identical arrays between transitions (graphs and features that did not change)."""
 
@@ -142,12 +130,15 @@ def run_episode(spec: EpisodeSpec, policy: PolicyNet, world_cfg: dict, viper_dir
         raise ConfigError(f"expert {spec.expert!r} gives no per-slot scores for soft imitation targets "
                           "(lookahead and policy:PATH do).")
 
+    # The learner's probabilities come from the policy planner, and greedy (validation) episodes
+    # decide exactly as it does, loop breaker included; training episodes sample from this
+    # episode's own generator (which also draws DAgger's beta).
+    planner = PolicyPlanner(policy=policy, threads=None)
+
     def decide(obs):
         nonlocal agree, labelled, expert_steps, expert_act, expert_scores
-        batch = collate_observations(obs)
-        with torch.inference_mode():
-            probs = policy.probs(batch).numpy()
-        learner = _sample_actions(probs, rng, spec.greedy)
+        probs = planner.action_probabilities(obs)
+        learner = planner.decide(obs, probs) if spec.greedy else sample_slots(probs, rng)
         expert_act = expert_scores = None
         if expert is not None:
             if spec.expert_scores:

@@ -109,6 +109,16 @@ def load_policy_file(path: str | os.PathLike) -> tuple[PolicyNet, dict]:
     return net, dict(meta)
 
 
+def sample_slots(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One slot per row of ``probs`` (n, 25), drawn by inverse CDF from ``rng``: padding slots
+    (p = 0) are never drawn, even when float round-off lands past the last valid one."""
+    u = rng.random(len(probs))
+    cdf = np.cumsum(probs, axis=1)
+    picks = np.minimum((cdf < u[:, None] * cdf[:, -1:]).sum(axis=1), probs.shape[1] - 1)
+    valid = probs > 0
+    return np.array([p if valid[i, p] else int(np.flatnonzero(valid[i])[-1]) for i, p in enumerate(picks)], np.int64)
+
+
 class PolicyPlanner(Planner):
     """The learned planner: one shared network, each agent decides from its own observation."""
 
@@ -166,28 +176,22 @@ class PolicyPlanner(Planner):
         self.loops_broken = 0
 
     def plan(self, observations: Sequence, belief=None) -> np.ndarray:
-        return self._decide(observations, self.action_probabilities(observations))
+        return self.decide(observations, self.action_probabilities(observations))
 
-    def _decide(self, observations: Sequence, probs: np.ndarray) -> np.ndarray:
+    def decide(self, observations: Sequence, probs: np.ndarray) -> np.ndarray:
+        """The team's slots from the network's probabilities: the most likely move (through the
+        loop breaker), or with ``sample`` a draw from this planner's seeded generator."""
         if not self.sample:
             slots = probs.argmax(axis=1).astype(np.int64)
             return self._break_loop(observations, probs, slots) if self.break_loops else slots
-        # Inverse-CDF sampling from the seeded generator: padding slots (p = 0) are never drawn.
-        u = self.rng.random(len(probs))
-        cdf = np.cumsum(probs, axis=1)
-        picks = (cdf < u[:, None] * cdf[:, -1:]).sum(axis=1)
-        valid = probs > 0
-        return np.array(
-            [p if valid[i, p] else int(np.flatnonzero(valid[i])[-1]) for i, p in enumerate(np.minimum(picks, 24))],
-            np.int64,
-        )
+        return sample_slots(probs, self.rng)
 
     def plan_with_scores(self, observations: Sequence) -> tuple[np.ndarray, np.ndarray]:
         """(slots, log-probabilities (n, 25), -inf off the moves): as an imitation teacher, soft
         targets at temperature 1 are exactly this network's probabilities."""
         probs = self.action_probabilities(observations)
         scores = np.log(probs, out=np.full_like(probs, -np.inf), where=probs > 0)
-        return self._decide(observations, probs), scores
+        return self.decide(observations, probs), scores
 
     def _break_loop(self, observations: Sequence, probs: np.ndarray, slots: np.ndarray) -> np.ndarray:
         o = observations[0]

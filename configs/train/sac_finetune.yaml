@@ -19,7 +19,7 @@
 name: sac_finetune
 seed: 4
 run_dir: runs/sac_finetune
-torch_threads: 1
+torch_threads: 2            # updates only (the rollout workers use 1 each); 1 for the first 24 rounds
 train_attention: auto
 network: {embed_dim: 64, n_layers: 3, n_heads: 4, ff_dim: 256, attention: auto}
 critic_network: {embed_dim: 64, n_layers: 3, n_heads: 4, ff_dim: 256, attention: gather}

@@ -194,3 +194,45 @@ def test_the_ground_side_parses_each_udp_datagram_on_its_own():
 
     assert "HEARTBEAT" in received(recv_next)
     assert "HEARTBEAT" not in received(lambda link: [m] if (m := link.recv_msg()) else None)  # the old way
+
+
+def test_an_offboard_refusal_is_asked_again_and_a_lasting_one_named_in_one_sentence():
+    """PX4 denies OFFBOARD while it has not seen the setpoint stream (a stall of the ground side can
+    open a gap); the hand-off keeps streaming and asks again, as a ground station does."""
+    from viper_sim.mavlink import px4
+
+    occ, n = ring_map(), 1
+
+    def deny(vehicle, times: int) -> list[int]:
+        real, left = vehicle.set_mode, [times]
+
+        def set_mode(main, sub):
+            if px4.custom_mode(main, sub) == px4.OFFBOARD and left[0] > 0:
+                left[0] -= 1
+                vehicle.say("offboard refused: no setpoint stream")
+                return mavutil.mavlink.MAV_RESULT_DENIED
+            return real(main, sub)
+
+        vehicle.set_mode = set_mode
+        return left
+
+    for times, timeout in ((2, 10.0), (10**6, 1.5)):
+        base = free_udp_ports(n)
+        with start_fleet(n, occupancy_map=occ, arena_scale=1.0, starts_enu=[[3.0, 3.0, 0.0]], port_base=base,
+                         speed=4.0) as fleet:
+            left = deny(fleet.vehicles[0], times)
+            frame = ArenaFrame(1.0, fleet.origins_enu)
+            with Handoff(endpoints(base, n), occupancy_map=occ, frame=frame, limits=SafetyLimits(0.2, 0.1, 2.0),
+                         mode="offboard", altitude_m=0.3, acceptance_radius_m=0.1, step_timeout_s=timeout) as handoff:
+                handoff.connect(10.0)
+                handoff.takeoff()
+                if times == 2:
+                    assert handoff.fly_to([[4.0, 3.0]])[0, :2] == pytest.approx([4.0, 3.0], abs=0.1)
+                    assert fleet.status()[0]["mode"] == "OFFBOARD"
+                    assert left == [0]  # both refusals were met, and answered by asking again
+                else:
+                    with pytest.raises(LinkError) as err:
+                        handoff.fly_to([[4.0, 3.0]])
+                    msg = str(err.value)
+                    assert "refused set mode OFFBOARD for 1.5 s" in msg and "no setpoint stream" in msg
+                    assert msg.startswith("hand-off: vehicle 0") and msg.endswith(".") and "\n" not in msg

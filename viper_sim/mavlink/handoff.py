@@ -224,16 +224,23 @@ class Handoff:
             except queue.Empty:
                 return out
 
-    def _commands(self, cmd: int, params_of, vehicles=None, what: str = "") -> None:
-        """Send a command to each vehicle and resend it until every one acknowledges it as accepted."""
+    def _commands(self, cmd: int, params_of, vehicles=None, what: str = "", ask_again: bool = False) -> None:
+        """Send a command to each vehicle and resend it until every one acknowledges it as accepted.
+        ``ask_again``: a refusal is answered by asking again until the step timeout (a ground station
+        does so for OFFBOARD, which PX4 denies while it has not yet seen the setpoint stream)."""
         vehicles = self.vehicles if vehicles is None else vehicles
         pending = {v.index: 0 for v in vehicles}
         sent_at = {v.index: -math.inf for v in vehicles}
+        refused: dict[int, str] = {}
         deadline = time.monotonic() + self.step_timeout
         by_index = {v.index: v for v in vehicles}
         while pending:
             now = time.monotonic()
             if now > deadline:
+                i = next(iter(pending))
+                if i in refused:
+                    raise LinkError(f"hand-off: vehicle {i} ({self.endpoints[i]}) refused {what or cmd} for "
+                                    f"{self.step_timeout:g} s{refused[i]}.")
                 names = ", ".join(f"vehicle {i} ({self.endpoints[i]})" for i in pending)
                 raise LinkError(f"hand-off: no COMMAND_ACK for {what or cmd} within {self.step_timeout:g} s "
                                 f"from {names}.")
@@ -246,6 +253,8 @@ class Handoff:
                         pending.pop(i, None)
                     elif msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
                         sent_at[i] = now
+                    elif ask_again and msg.result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+                        refused[i] = f" (MAV_RESULT {msg.result}){self._last_words(v)}"
                     elif msg.result != mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
                         raise LinkError(f"hand-off: vehicle {i} ({self.endpoints[i]}) refused {what or cmd} "
                                         f"(MAV_RESULT {msg.result}){self._last_words(v)}.")
@@ -262,7 +271,7 @@ class Handoff:
         main, sub = px4.split_custom_mode(custom)
         self._commands(mavlink.MAV_CMD_DO_SET_MODE,
                        lambda v: (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub), vehicles,
-                       f"set mode {px4.mode_name(custom)}")
+                       f"set mode {px4.mode_name(custom)}", ask_again=custom == px4.OFFBOARD)
 
     def _wait(self, done, what: str, vehicles=None) -> None:
         vehicles = self.vehicles if vehicles is None else vehicles

@@ -16,6 +16,15 @@
 #   so batches of 32 and 8 updates per round of 2 episodes.
 # - Team sizes 3-5 (the held-out evaluation's), maps 1-3880; validation on 3881-3900 at n = 3
 #   and 4 (40 episodes); 3901-4000 are not used here.
+#
+# Outcome (2026-12-16, stopped by hand after 62 rounds / 124 episodes / 480 SAC updates, 120 of them
+# the critic warm-up; 3,331 s of training on the shared 2 cores, round 24 onwards on 2 update threads;
+# runs/ is not in git): not shipped, SAC made the policy worse. The trainer's validation (40 episodes,
+# the planner's rule): 0.825 at round 40 (cpu_small: 0.825 on the same episodes), 0.775 at round 60.
+# Under `viper-sim eval` on 3881-3900 with 3 starts per map (results/validation_3881-3900_x3/):
+# cpu_small 73.3 % / 98.3 % at n = 3 / 4; round 39 65.0 % / 95.0 %; round 57 61.7 % / 91.7 %, which
+# lost 16 paired runs and gained 5. The critics' loss stayed at 6-40 (returns span about -30..+30), so
+# their Q differences between moves are mostly noise to an actor that already plays near its teacher.
 name: sac_finetune
 seed: 4
 run_dir: runs/sac_finetune

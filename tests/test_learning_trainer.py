@@ -362,3 +362,32 @@ def test_the_best_policy_is_chosen_by_the_validation_maps_alone(tmp_path):
     best = make_planner(f"policy:{Path(cfg.run_dir) / 'policy_best.pt'}")
     assert best.meta["rounds"] == 4  # the first 1.0, not the later tie nor the last round
     assert [v.get("best", False) for v in trainer.validations] == [True, True, False, False]
+
+
+def test_validation_plays_every_start_of_every_map_and_team_size(tmp_path):
+    """runs_per_map starts per (map, team size): distinct seeds, the first start as with one run."""
+    cfg = load_train_config(tiny_config(tmp_path, "starts", sac={"episodes": 0}, imitation={"episodes": 2},
+                                        validation={"every_rounds": 1, "maps": ["generated:5:8", "generated:6:8"],
+                                                    "n_agents": [2, 3], "runs_per_map": 3}))
+    trainer = Trainer(cfg)
+    seen: list = []
+
+    class Recording:
+        def run(self, state_dict, specs):
+            seen.extend(specs)
+            return [{"stats": {"success": 1.0, "length": 1.0, "cleared_rate": 1.0}} for _ in specs]
+
+        def close(self):
+            pass
+
+    trainer.pool = Recording()
+    trainer.validate()
+    assert len(seen) == 2 * 2 * 3
+    assert len({s.episode for s in seen}) == 12 and min(s.episode for s in seen) >= 10_000_000
+    assert len({(s.map_spec, s.n_agents, s.seed) for s in seen}) == 12
+    assert all(s.greedy and not s.record for s in seen)
+    starts = {(s.map_spec, s.n_agents): set() for s in seen}
+    for s in seen:
+        starts[(s.map_spec, s.n_agents)].add(s.seed)
+    assert all(len(v) == 3 for v in starts.values())
+    assert {s.seed for s in seen if s.episode < 20_000_000} == {1000, 1001}  # start 0: the one-run seeds

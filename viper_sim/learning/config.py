@@ -128,6 +128,8 @@ class ValidationConfig:
     every_rounds: int = field(default=10, metadata=bounds(0, 1_000_000))  # 0: never
     maps: tuple[str, ...] = ()  # map specs, e.g. "viper:3881" or "generated:SEED:TILES"
     n_agents: tuple[int, ...] = field(default=(4,), metadata=bounds(1, 64))
+    # starts per map and team size: 20 maps x 1 start cannot tell checkpoints apart (one map is 5 points)
+    runs_per_map: int = field(default=1, metadata=bounds(1, 1000))
 
     def __post_init__(self) -> None:
         for spec in self.maps:

@@ -233,9 +233,12 @@ class Trainer:
         v = self.cfg.validation
         if not v.maps:
             return None
+        # Start r of map i: seed 1000 + i + 100000 r (r = 0 is the single start of older configs);
+        # episode numbers from 10 million up, far above any training episode's.
         specs = [
-            EpisodeSpec(episode=10_000_000 + 100 * i + k, map_spec=m, n_agents=n, seed=1000 + i, greedy=True,
-                        privileged=False, record=False)
+            EpisodeSpec(episode=10_000_000 * (r + 1) + 100 * i + k, map_spec=m, n_agents=n,
+                        seed=1000 + i + 100_000 * r, greedy=True, privileged=False, record=False)
+            for r in range(v.runs_per_map)
             for i, m in enumerate(v.maps)
             for k, n in enumerate(v.n_agents)
         ]

@@ -63,7 +63,8 @@ def test_shipped_training_configs_load(path):
     cfg = load_train_config(path)
     assert isinstance(cfg, TrainConfig) and isinstance(cfg.network, PolicyNetConfig)
     assert isinstance(cfg.world, WorldConfig)
-    assert cfg.total_episodes == cfg.imitation.episodes + cfg.sac.episodes > 0
+    assert cfg.total_episodes == cfg.imitation.episodes + cfg.sac.episodes
+    assert cfg.total_episodes > 0 or cfg.imitation.warm_start_updates > 0  # each config trains something
     raw = yaml.safe_load(path.read_text())
     assert cfg.network.embed_dim == raw["network"]["embed_dim"] and cfg.seed == raw["seed"]
 

@@ -23,7 +23,7 @@
 # the planner's rule): 0.825 at round 40 (cpu_small: 0.825 on the same episodes), 0.775 at round 60.
 # Under `viper-sim eval` on 3881-3900 with 3 starts per map (results/validation_3881-3900_x3/):
 # cpu_small 73.3 % / 98.3 % at n = 3 / 4; round 39 65.0 % / 95.0 %; round 57 61.7 % / 91.7 %, which
-# lost 16 paired runs and gained 5. The critics' loss stayed at 6-40 (returns span about -30..+30), so
+# lost 16 paired runs and gained 5. The critics' loss stayed at 6-40 (reward: +30 on success, -1/30 per m), so
 # their Q differences between moves are mostly noise to an actor that already plays near its teacher.
 name: sac_finetune
 seed: 4

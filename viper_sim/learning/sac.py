@@ -117,11 +117,12 @@ class SACLearner:
         # 3. Actor: minimise the expected (alpha log pi - Q) under its own distribution
         #    (not during the critic warm-up: the losses are reported, no step is taken).
         train_actor = self.sac_updates >= cfg.actor_starts
-        logits = self.policy(*policy_inputs(batch, "obs"), form=cfg.attention, **policy_kwargs(batch, "obs"))
-        p, logp = masked_log_softmax(logits)
-        q_min = torch.min(q_all[0], q_all[1]).detach()
-        actor_loss = (p * (alpha * logp - q_min)).sum(-1).mean()
-        bc_loss = self._bc_loss(logits, batch) if cfg.bc_weight > 0 else torch.zeros(())
+        with torch.set_grad_enabled(train_actor):  # no autograd graph for a step not taken
+            logits = self.policy(*policy_inputs(batch, "obs"), form=cfg.attention, **policy_kwargs(batch, "obs"))
+            p, logp = masked_log_softmax(logits)
+            q_min = torch.min(q_all[0], q_all[1]).detach()
+            actor_loss = (p * (alpha * logp - q_min)).sum(-1).mean()
+            bc_loss = self._bc_loss(logits, batch) if cfg.bc_weight > 0 else torch.zeros(())
         if train_actor:
             self.actor_opt.zero_grad()
             (actor_loss + cfg.bc_weight * bc_loss).backward()
@@ -132,7 +133,8 @@ class SACLearner:
         entropy = -(p * logp).sum(-1).detach()
         n_valid = (logits > -1e8).sum(-1).clamp(min=2).to(entropy.dtype)
         target_entropy = cfg.target_entropy_scale * torch.log(n_valid)
-        alpha_loss = (self.log_alpha * (entropy - target_entropy)).mean()
+        with torch.set_grad_enabled(train_actor):
+            alpha_loss = (self.log_alpha * (entropy - target_entropy)).mean()
         if train_actor:
             self.alpha_opt.zero_grad()
             alpha_loss.backward()

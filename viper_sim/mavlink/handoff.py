@@ -237,8 +237,8 @@ class Handoff:
         while pending:
             now = time.monotonic()
             if now > deadline:
-                i = next(iter(pending))
-                if i in refused:
+                i = next((i for i in pending if i in refused), None)
+                if i is not None:
                     raise LinkError(f"hand-off: vehicle {i} ({self.endpoints[i]}) refused {what or cmd} for "
                                     f"{self.step_timeout:g} s{refused[i]}.")
                 names = ", ".join(f"vehicle {i} ({self.endpoints[i]})" for i in pending)

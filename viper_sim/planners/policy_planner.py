@@ -13,6 +13,11 @@ failure. The commonest loop is the whole team staying put. At a repeated observa
 planner therefore changes one agent's move: the likeliest (agent, slot) alternative to the
 most likely joint move that it has not tried at that observation yet (ties: agent, then slot
 order). First visits, failed agents (they only stay) and sampled moves are left alone.
+
+Policy file format (``policy.pt``, written by :func:`save_policy_file`)::
+
+    {"format": "viper-sim-policy/1", "network": PolicyNetConfig fields,
+     "state_dict": policy weights, "meta": {free-form facts about its training}}
 """
 
 from __future__ import annotations

@@ -6,11 +6,14 @@ planner decides for all 4 agents (one padded batch of 4 graphs) many times.
 
     python benchmarks/policy_inference.py [--policy policies/NAME] [--threads 1] [--runs 50]
 
-Without --policy it uses the recommended shipped policy, policies/cpu_small (see
-policies/README.md), or, when that is absent, a randomly initialised network of
+Without --policy it uses the recommended shipped policy (the folder policies/RECOMMENDED
+names; see policies/README.md), or, when that is absent, a randomly initialised network of
 configs/train/cpu_small.yaml's size.
 For a team-shared encoder (``agent_features: decoder``) it also times the same network
 with one encoder pass per agent, interleaved, and prints the ratio.
+It also prints a floor: the decision's matrix-multiply work (counted by torch's
+FlopCounterMode; the attention's own products are not counted) divided by this core's rate
+on a matrix product of the network's shape. No attention form can decide faster than that.
 Last line: ``policy_team_decision_n4: X ms``.
 """
 
@@ -27,10 +30,11 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from viper_sim.errors import CheckpointError  # noqa: E402
 from viper_sim.maps.dungeon import generate_dungeon  # noqa: E402
 from viper_sim.planners.base import BeliefView  # noqa: E402
 from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations  # noqa: E402
-from viper_sim.planners.policy_planner import PolicyPlanner  # noqa: E402
+from viper_sim.planners.policy_planner import RECOMMENDED_ALIAS, PolicyPlanner  # noqa: E402
 from viper_sim.planners.registry import make_planner  # noqa: E402
 from viper_sim.pursuit import World, WorldConfig  # noqa: E402
 
@@ -47,13 +51,32 @@ def observations_with_about(n_nodes: int, seed: int = 0):
 
 
 def default_policy() -> PolicyPlanner:
-    recommended = REPO / "policies" / "cpu_small" / "policy.pt"
-    if recommended.is_file():
-        return PolicyPlanner(recommended)
+    try:
+        return PolicyPlanner(RECOMMENDED_ALIAS)
+    except CheckpointError:
+        pass
     import yaml
 
     net_cfg = yaml.safe_load((REPO / "configs/train/cpu_small.yaml").read_text())["network"]
     return PolicyPlanner(policy=PolicyNet(PolicyNetConfig.from_dict(net_cfg)))
+
+
+def matmul_floor_ms(planner: PolicyPlanner, obs, d: int, ff: int) -> tuple[float, float]:
+    """(GFLOP of the decision's linear layers, ms at this core's median matmul rate)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        planner.plan(obs)
+    gflop = counter.get_total_flops() / 1e9
+    a, w = torch.randn(len(obs) * len(obs[0].node_ids), d), torch.randn(d, ff)
+    rates = []
+    for _ in range(7):
+        t0 = time.perf_counter()
+        for _ in range(50):
+            a @ w
+        rates.append(50 * 2 * a.shape[0] * d * ff / (time.perf_counter() - t0) / 1e9)
+    rate = statistics.median(rates)
+    return gflop, gflop / rate * 1000.0
 
 
 def main() -> None:
@@ -103,6 +126,9 @@ def main() -> None:
         t = sorted(times[form])
         print(f"  attention {form:6s}: median {statistics.median(t):.2f} ms, min {t[0]:.2f}, "
               f"p90 {t[int(0.9 * len(t))]:.2f} over {len(t)} runs")
+    gflop, floor = matmul_floor_ms(planner, obs, cfg.embed_dim, cfg.ff_dim)
+    print(f"  matrix products outside attention: {gflop:.3f} GFLOP per decision; at this core's matmul "
+          f"rate that alone is {floor:.1f} ms (a floor for any attention form)")
     print(f"policy_team_decision_n4: {statistics.median(times[cfg.attention]):.1f} ms")
 
 

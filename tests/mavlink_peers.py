@@ -56,10 +56,14 @@ class LossyRelay:
     The vehicle sends to ``vehicle_port`` (the relay's port, where the client would be); the relay
     forwards to the client at ``client_port`` from its own socket and sends the client's answers back
     to the vehicle's address. ``loss`` of the datagrams are dropped in each direction (seeded).
+    Each direction has its own random stream, so whether its k-th datagram is dropped depends on k
+    only, not on how the two directions' traffic interleaved in time (with one shared stream, the
+    few client-to-vehicle datagrams of a short exchange sometimes drew no drop at all).
     """
 
     def __init__(self, vehicle_port: int, client_port: int, loss: float = 0.2, seed: int = 0) -> None:
-        self.loss, self.rng = float(loss), random.Random(seed)
+        self.loss = float(loss)
+        self.rng = {d: random.Random(f"{seed}:{d}") for d in ("to_client", "to_vehicle")}
         self.vehicle_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.vehicle_side.bind((HOST, vehicle_port))
         self.client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -73,7 +77,7 @@ class LossyRelay:
         self._thread.start()
 
     def _pass(self, direction: str) -> bool:
-        if self.rng.random() < self.loss:
+        if self.rng[direction].random() < self.loss:
             self.dropped[direction] += 1
             return False
         self.forwarded[direction] += 1

@@ -99,6 +99,7 @@ def test_mission_upload_completes_through_20_percent_loss_each_way():
                 assert pos[0, :2] == pytest.approx(target, abs=0.1)
         v = fleet.vehicles[0]
         assert v.received["MISSION_ITEM_INT"] >= 2 and len(v.mission) == 1
+        # seed 3 drops the 5th datagram to the vehicle (and the 2nd to the client); every upload sends more
         assert relay.dropped["to_vehicle"] > 0 and relay.dropped["to_client"] > 0
         total = relay.dropped["to_client"] + relay.forwarded["to_client"]
         lost = relay.dropped["to_client"] / total

@@ -13,7 +13,7 @@ For a team-shared encoder (``agent_features: decoder``) it also times the same n
 with one encoder pass per agent, interleaved, and prints the ratio.
 It also prints a floor: the decision's matrix-multiply work (counted by torch's
 FlopCounterMode; the attention's own products are not counted) divided by this core's rate
-on a matrix product of the network's shape. No attention form can decide faster than that.
+on a matrix product of the network's shape: at that rate no attention form decides faster.
 Last line: ``policy_team_decision_n4: X ms``.
 """
 
@@ -53,17 +53,19 @@ def observations_with_about(n_nodes: int, seed: int = 0):
 def default_policy() -> PolicyPlanner:
     try:
         return PolicyPlanner(RECOMMENDED_ALIAS)
-    except CheckpointError:
-        pass
+    except CheckpointError as exc:
+        print(f"no recommended policy ({exc}); timing a randomly initialised network instead")
     import yaml
 
     net_cfg = yaml.safe_load((REPO / "configs/train/cpu_small.yaml").read_text())["network"]
     return PolicyPlanner(policy=PolicyNet(PolicyNetConfig.from_dict(net_cfg)))
 
 
-def matmul_floor_ms(planner: PolicyPlanner, obs, d: int, ff: int) -> tuple[float, float]:
+def matmul_floor_ms(planner: PolicyPlanner, obs) -> tuple[float, float]:
     """(GFLOP of the decision's linear layers, ms at this core's median matmul rate)."""
     from torch.utils.flop_counter import FlopCounterMode
+
+    d, ff = planner.policy.cfg.embed_dim, planner.policy.cfg.ff_dim
 
     with FlopCounterMode(display=False) as counter:
         planner.plan(obs)
@@ -126,7 +128,7 @@ def main() -> None:
         t = sorted(times[form])
         print(f"  attention {form:6s}: median {statistics.median(t):.2f} ms, min {t[0]:.2f}, "
               f"p90 {t[int(0.9 * len(t))]:.2f} over {len(t)} runs")
-    gflop, floor = matmul_floor_ms(planner, obs, cfg.embed_dim, cfg.ff_dim)
+    gflop, floor = matmul_floor_ms(planner, obs)
     print(f"  matrix products outside attention: {gflop:.3f} GFLOP per decision; at this core's matmul "
           f"rate that alone is {floor:.1f} ms (a floor for any attention form)")
     print(f"policy_team_decision_n4: {statistics.median(times[cfg.attention]):.1f} ms")

@@ -30,7 +30,7 @@ curriculum:
   - {until_episode: 1000000, maps: viper, ids: [1, 3880], n_agents: [3, 5]}
 imitation:
   expert: "search-fast"     # the belief planner: labels from what the student can see
-  episodes: 800
+  episodes: 300
   beta_start: 1.0
   beta_end: 0.2
   dataset_size: 60000

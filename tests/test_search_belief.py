@@ -12,10 +12,11 @@ from viper_sim.learning.search_teacher import SearchTeacher
 from viper_sim.maps.dungeon import generate_dungeon
 from viper_sim.maps.occupancy import OccupancyMap
 from viper_sim.planners import BeliefView, make_planner
+from viper_sim.planners.candidate_filter import PolicyCandidateFilter, split_filter_options
 from viper_sim.planners.registry import RECOMMENDED_PLANNER
-from viper_sim.planners.search import SHIPPED, SearchPlanner, SearchSettings, parse_search_options
+from viper_sim.planners.search import SHIPPED, SearchPlanner, SearchSettings, neighbor_rows_of, parse_search_options
 from viper_sim.pursuit import BELIEF_OCCUPIED, UNKNOWN, World, WorldConfig
-from viper_sim.pursuit.graph import NodeLayout
+from viper_sim.pursuit.graph import STAY_SLOT, NodeLayout
 from viper_sim.pursuit.world import _MapCache
 
 
@@ -187,3 +188,34 @@ def test_shipped_settings_and_the_recommended_planner_are_registered():
         make_planner("search-fast:explore=-1")
     with pytest.raises(ConfigError, match="not one of"):
         make_planner("search-fast:width=3")
+
+
+def test_a_candidate_filter_keeps_each_agents_top_k_moves_and_the_search_picks_among_them():
+    world, obs = world_on(5, n_agents=3, max_steps=20)
+    obs = advance(world, obs, make_planner("greedy"), 2)
+    view = BeliefView(world)
+    cf = PolicyCandidateFilter("policies/cpu_small", top_k=3)
+    probs = cf.policy.action_probabilities(obs)
+    allowed = neighbor_rows_of(obs)
+    kept = cf.restrict(obs, allowed)
+    for i in range(len(obs)):
+        moves = np.flatnonzero(kept[i] >= 0)
+        assert len(moves) == min(3, int((probs[i] > 0).sum()))
+        # each kept slot is at least as likely as every dropped one, and the filter never adds a move
+        dropped = np.flatnonzero((allowed[i] >= 0) & (kept[i] < 0))
+        assert probs[i, moves].min() >= probs[i, dropped].max(initial=0.0)
+        assert np.array_equal(kept[i, moves], allowed[i, moves])
+    filtered = make_planner("search-fast:filter=policies/cpu_small,topk=3", break_loops=False)
+    filtered.reset(0)
+    slots = filtered.plan(obs, view)
+    assert all(s == STAY_SLOT or kept[i, s] >= 0 for i, s in enumerate(slots))
+    # topk=25 keeps every move: the same decision as the search without a filter
+    full = make_planner("search-fast:filter=policies/cpu_small,topk=25", break_loops=False)
+    plain = make_planner("search-fast", break_loops=False)
+    assert np.array_equal(full.plan(obs, view), plain.plan(obs, view))
+    assert split_filter_options("search-fast:explore=0,filter=p,topk=2", "search-fast") == \
+        ("search-fast:explore=0", "p", 2)
+    with pytest.raises(ConfigError, match="topk= needs filter"):
+        make_planner("search-fast:topk=3")
+    with pytest.raises(ConfigError, match="topk = 0"):
+        make_planner("search-fast:filter=policies/cpu_small,topk=0")

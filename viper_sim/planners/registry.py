@@ -7,7 +7,8 @@ planner needs torch). Add a planner by adding one factory here.
 
 Specs: ``recommended`` (the planner :data:`RECOMMENDED_PLANNER` names), ``durham``, ``greedy``,
 ``random``, ``search[:depth=D,beam=B,branch=K,pull=P,explore=E]`` and the two shipped settings of
-that search, ``search-fast[:OPTIONS]`` and ``search-deep[:OPTIONS]`` (``planners/search.py``),
+that search, ``search-fast[:OPTIONS]`` and ``search-deep[:OPTIONS]`` (``planners/search.py``; the options
+may add ``filter=POLICY,topk=K``, a network that picks the moves the search tries: ``candidate_filter.py``),
 ``policy:PATH`` (a policy file or a ``policies/NAME`` folder; ``policy:recommended`` is
 the policy ``policies/RECOMMENDED`` names; each agent takes its most likely move) and
 ``policy-sampled:PATH`` (the same network, each move drawn from its probabilities with the
@@ -63,10 +64,14 @@ def _search_with(name: str):
     (``NAME:depth=D,...``) applied over them."""
 
     def factory(argument: str | None, **kw) -> Planner:
+        from viper_sim.planners.candidate_filter import PolicyCandidateFilter, split_filter_options
         from viper_sim.planners.search import SHIPPED, SearchPlanner, parse_search_options
 
         spec = name if argument is None else f"{name}:{argument}"
-        return SearchPlanner(parse_search_options(spec, name, SHIPPED[name]), **kw)
+        spec, filter_path, top_k = split_filter_options(spec, name)
+        settings = parse_search_options(spec, name, SHIPPED[name])
+        cf = None if filter_path is None else PolicyCandidateFilter(filter_path, top_k)
+        return SearchPlanner(settings, candidate_filter=cf, **kw)
 
     return factory
 

@@ -319,14 +319,19 @@ class SearchPlanner(Planner):
     Loop breaker (as the policy planner's): the search is deterministic, so a team meeting an observation
     it has decided on before would repeat what followed. There, the next-ranked first move the search
     found that was not yet tried at that observation is taken instead; once those are all tried, the
-    next of :meth:`_alternatives` (so a team never stays put for good at one observation)."""
+    next of :meth:`_alternatives` (so a team never stays put for good at one observation).
+
+    ``candidate_filter`` (``search-fast:filter=PATH,topk=K``): the first level tries only the moves it keeps
+    (``planners/candidate_filter.py``); the loop breaker's alternatives come from all the real moves."""
 
     name = "search"
     needs_belief = True
 
-    def __init__(self, settings: SearchSettings | None = None, break_loops: bool = True, **_ignored) -> None:
+    def __init__(self, settings: SearchSettings | None = None, break_loops: bool = True,
+                 candidate_filter=None, **_ignored) -> None:
         self.search = JointMoveSearch(settings)
         self.break_loops = bool(break_loops)
+        self.candidate_filter = candidate_filter  # planners.candidate_filter.PolicyCandidateFilter or None
         self.reset(None)
 
     def reset(self, seed: int | None = None) -> None:
@@ -346,7 +351,9 @@ class SearchPlanner(Planner):
         allowed = neighbor_rows_of(observations)
         for i in view.failed_agents:
             allowed[i] = -1
-        ranked = self.search.ranked_first_moves(world, root_neighbors=allowed, explorer=explorer)
+        cf = self.candidate_filter
+        tried_first = allowed if cf is None else cf.restrict(observations, allowed)
+        ranked = self.search.ranked_first_moves(world, root_neighbors=tried_first, explorer=explorer)
         if not self.break_loops:
             return slots_for(observations, ranked[0])
         more = lambda: self._alternatives(world, allowed, explorer, ranked[0])  # noqa: E731 (only when needed)

@@ -14,21 +14,17 @@ import time
 
 import numpy as np
 
-from viper_sim.control.config import make_controller
-from viper_sim.control.flight import Flight
+from viper_sim.control.flight_stack import build_flight_stack
 from viper_sim.control.types import Setpoint
 from viper_sim.maps import generate_dungeon
-from viper_sim.sim.multirotor import MultiDroneSim
-from viper_sim.sim.scene import build_scene
+from viper_sim.sim.arena_frame import ArenaFrame
 
 
 def rtf(n: int, sim_seconds: float, runs: int) -> tuple[float, int]:
     occ = generate_dungeon(0)
-    scene = build_scene(occ, n, arena_scale=0.25, wall_height=0.5, start_spacing=0.3)
-    sim = MultiDroneSim(scene)
-    ctrl = make_controller("crazyflie2", "pid", n, sim.dt)
-    flight = Flight(sim, ctrl)
-    start = scene.starts.copy()
+    stack = build_flight_stack(occ, n, frame=ArenaFrame(0.25), wall_height=0.5, start_spacing=0.3)
+    sim, flight = stack.sim, stack.flight
+    start = stack.scene.starts.copy()
     start[:, 2] = 0.5
     target = Setpoint.hold(start + [0.5, 0.0, 0.0])
     out, cpu = [], []
@@ -40,7 +36,7 @@ def rtf(n: int, sim_seconds: float, runs: int) -> tuple[float, int]:
         cpu.append(sim_seconds / (time.process_time() - c0))
         if sim.crashed.any():
             raise SystemExit(f"benchmark flight crashed: {sim.crash_events}")
-    return float(np.median(out)), float(np.median(cpu)), scene.n_walls
+    return float(np.median(out)), float(np.median(cpu)), stack.scene.n_walls
 
 
 def main() -> None:

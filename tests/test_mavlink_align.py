@@ -13,7 +13,7 @@ from test_mavlink_handoff import ring_map
 
 from viper_sim.errors import ConfigError, PlanRefused
 from viper_sim.mavlink.align import Alignment, VehicleFix, align_team
-from viper_sim.mavlink.arena import ArenaFrame
+from viper_sim.mavlink.arena import ArenaFrame, local_ned_to_arena, local_ned_to_map, map_to_local_ned
 from viper_sim.mavlink.handoff import CommandRefused, Handoff
 from viper_sim.mavlink.safety import SafetyLimits
 from viper_sim.mavlink.vehicle import start_fleet
@@ -63,7 +63,7 @@ def test_a_motion_capture_origin_with_a_heading_turns_every_local_frame():
     assert team.offsets_m == pytest.approx([0.0], abs=1e-9)
     frame = team.frame
     p = np.array([7.0, 5.0, 0.4])
-    assert frame.local_ned_to_map(0, frame.map_to_local_ned(0, p)) == pytest.approx(p)
+    assert local_ned_to_map(frame, 0, map_to_local_ned(frame, 0, p)) == pytest.approx(p)
     with pytest.raises(PlanRefused, match="inside a wall"):
         align_team([VehicleFix(None, np.zeros(3), np.array([0.0, 2.0, 0.0]))], Alignment("origin", origin_map_xy=(
             4.0, 8.0)), SCALE, occ, ["vehicle 0"])     # 2 m (arena) east of (4, 8): map (8, 8), the island
@@ -71,7 +71,7 @@ def test_a_motion_capture_origin_with_a_heading_turns_every_local_frame():
         align_team([fix], Alignment("vehicles"), SCALE, occ, ["vehicle 0"])
     with pytest.raises(ConfigError, match="vehicles.align must be one of starts, vehicles, origin"):
         Alignment("mocap")
-    assert ArenaFrame(1.0, [[0, 0, 0]], [math.pi / 2]).local_ned_to_arena(0, [1.0, 0.0, 0.0]) == pytest.approx(
+    assert local_ned_to_arena(ArenaFrame(1.0, [[0, 0, 0]], [math.pi / 2]), 0, [1.0, 0.0, 0.0]) == pytest.approx(
         [1.0, 0.0, 0.0])
 
 

@@ -10,7 +10,7 @@ from mavlink_peers import HOST, free_udp_ports
 
 from viper_sim.errors import ConfigError, PlanRefused
 from viper_sim.maps import OccupancyMap
-from viper_sim.mavlink.arena import ArenaFrame
+from viper_sim.mavlink.arena import ArenaFrame, local_ned_to_map, map_to_local_ned
 from viper_sim.mavlink.link import open_link, parse_endpoint
 from viper_sim.mavlink.safety import SafetyLimits, check_plan
 from viper_sim.typed_config import from_dict
@@ -28,11 +28,11 @@ def test_arena_frame_scales_the_map_and_swaps_to_each_vehicles_ned():
     frame = ArenaFrame(0.1, [[1.0, 2.0, 0.01], [3.0, 2.0, 0.0]])
     p_map = np.array([20.0, 30.0, 0.5])
     assert frame.map_to_arena(p_map) == pytest.approx([2.0, 3.0, 0.5])          # height is not scaled
-    assert frame.map_to_local_ned(0, p_map) == pytest.approx([1.0, 1.0, -0.49])  # north, east, down
-    assert frame.map_to_local_ned(1, p_map) == pytest.approx([1.0, -1.0, -0.5])
+    assert map_to_local_ned(frame, 0, p_map) == pytest.approx([1.0, 1.0, -0.49])  # north, east, down
+    assert map_to_local_ned(frame, 1, p_map) == pytest.approx([1.0, -1.0, -0.5])
     for i in range(2):
-        assert frame.local_ned_to_map(i, frame.map_to_local_ned(i, p_map)) == pytest.approx(p_map)
-    with pytest.raises(ConfigError, match="arena scale must be a positive number"):
+        assert local_ned_to_map(frame, i, map_to_local_ned(frame, i, p_map)) == pytest.approx(p_map)
+    with pytest.raises(ConfigError, match="arena_scale must be a positive number"):
         ArenaFrame(0.0, [[0, 0, 0]])
     with pytest.raises(ConfigError, match=r"\(n, 3\)"):
         ArenaFrame(1.0, [[0, 0]])

@@ -16,6 +16,7 @@ from PIL import Image
 
 from viper_sim.errors import ConfigError
 from viper_sim.maps import OccupancyMap, generate_dungeon
+from viper_sim.sim.arena_frame import ArenaFrame
 from viper_sim.sim.scene import build_scene
 from viper_sim.sim.walls import wall_rectangles
 
@@ -44,7 +45,7 @@ def test_wall_rectangles_cover_occupied_cells_exactly_once(seed):
 
 def test_dungeon_scene_has_few_wall_geoms():
     occ = generate_dungeon(3)
-    scene = build_scene(occ, 2, arena_scale=0.04, wall_height=0.3)
+    scene = build_scene(occ, 2, frame=ArenaFrame(0.04), wall_height=0.3)
     assert occ.shape == (250, 250)
     assert 0 < scene.n_walls < 300
     assert scene.n_walls < (~occ.free).sum() / 50            # thousands of cells -> tens of boxes
@@ -55,7 +56,7 @@ def test_viper_map_scene_has_few_wall_geoms():
     from viper_sim.maps import load_map
 
     occ = load_map(VIPER_MAP)
-    scene = build_scene(occ, 3, arena_scale=0.04, wall_height=0.3)
+    scene = build_scene(occ, 3, frame=ArenaFrame(0.04), wall_height=0.3)
     assert occ.shape == (250, 250)
     assert scene.n_walls < 300
     # floor covers the 100 m map scaled to 4 m plus the margin
@@ -83,8 +84,10 @@ def test_names_sensors_and_camera_per_drone():
 
 def test_arena_scale_places_walls_and_starts():
     occ = _room(pillar=False)
-    scene = build_scene(occ, 1, starts=[[6.0, 6.0]], arena_scale=0.5, wall_height=0.4)
+    frame = ArenaFrame(0.5)
+    scene = build_scene(occ, 1, starts=frame.map_to_arena([[6.0, 6.0]]), frame=frame, wall_height=0.4)
     assert scene.starts[0, :2] == pytest.approx([3.0, 3.0])
+    assert scene.frame is frame
     assert scene.starts[0, 2] == pytest.approx(scene.airframe.hull_half_height + 0.002)
     m = scene.model
     # the four border walls: their outer extent is the map extent (0 .. 12 m) scaled by 0.5

@@ -13,14 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from viper_sim.control.config import gains_path, gains_to_dict, load_gains, make_controller, validate_gains
-from viper_sim.control.flight import Flight
+from viper_sim.control.config import gains_path, gains_to_dict, load_gains, validate_gains
+from viper_sim.control.flight_stack import build_flight_stack
 from viper_sim.control.trajectories import PathReference
 from viper_sim.control.types import Setpoint
 from viper_sim.errors import ConfigError
 from viper_sim.io_atomic import atomic_path, write_text_atomic
-from viper_sim.sim.multirotor import MultiDroneSim, PhysicsOptions
-from viper_sim.sim.scene import build_scene
+from viper_sim.sim.multirotor import PhysicsOptions
 from viper_sim.typed_config import read_yaml_mapping
 
 AXES = {"x": 0, "y": 1, "z": 2}
@@ -28,11 +27,9 @@ AXES = {"x": 0, "y": 1, "z": 2}
 
 def _flight(airframe: str, controller: str, gains: dict | None, dt: float, height: float,
             physics: PhysicsOptions | None = None):
-    scene = build_scene(None, 1, starts=[[0.0, 0.0, height]], airframe=airframe, timestep=dt)
-    sim = MultiDroneSim(scene, physics=physics)
-    ctrl = make_controller(airframe, controller, 1, dt, gains=gains)
-    sim.reset(hover=True)
-    return sim, Flight(sim, ctrl)
+    stack = build_flight_stack(None, 1, [[0.0, 0.0, height]], airframe=airframe, timestep=dt, physics=physics,
+                               hover=True, controller=controller, gains=gains)
+    return stack.sim, stack.flight
 
 
 @dataclass

@@ -6,8 +6,8 @@ each waypoint), hovers, and the drift report compares the estimate with the trut
 controller sees only the estimate, so the *true* path drifts away from the commanded one
 exactly as a real flow-deck drone's does.
 
-This module wires sim, control and estimation together for the ``viper-sim odometry``
-command and the benchmark; control never imports estimation.
+This module flies the ``viper-sim odometry`` command and the benchmark on the project's one
+flight stack (``control.flight_stack``), handing it the estimator; control never imports estimation.
 """
 
 from __future__ import annotations
@@ -21,15 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from viper_sim.control.config import make_controller
-from viper_sim.control.flight import Flight
+from viper_sim.control.flight_stack import build_flight_stack
 from viper_sim.control.waypoints import WaypointFollower
 from viper_sim.errors import ConfigError
 from viper_sim.estimation.estimator_source import EstimatorSource
 from viper_sim.estimation.odometry import OdometryLog, SensorSuite, drift_report
 from viper_sim.io_atomic import atomic_path, write_json_atomic
-from viper_sim.sim.multirotor import MultiDroneSim
-from viper_sim.sim.scene import build_scene
 
 PATH_SHAPES = ("square", "line")
 
@@ -101,15 +98,14 @@ def fly_odometry(waypoints_xy: np.ndarray, *, height: float = 1.0, speed: float 
     wp = np.asarray(waypoints_xy, float)
     suite = SensorSuite.preset(noise, flow_mode=flow_mode, attitude=attitude)
     extent = float(np.abs(wp).max()) + 1.0
-    scene = build_scene(None, 1, starts=np.zeros((1, 2)), floor_texture=floor_texture, timestep=timestep,
-                        floor_margin=extent)
-    sim = MultiDroneSim(scene)
+    stack = build_flight_stack(None, 1, np.zeros((1, 2)), airframe="crazyflie2", floor_texture=floor_texture,
+                               timestep=timestep, floor_margin=extent, controller="pid",
+                               estimator=lambda sim: EstimatorSource(sim, [0], suite, seed=seed,
+                                                                     fly_on_estimate=[0] if on_estimate else []))
+    sim, flight, source = stack.sim, stack.flight, stack.estimator
     takeoff = sim.truth().position[0].copy()
     route = np.vstack([takeoff + [0, 0, height - takeoff[2]], np.c_[wp + takeoff[:2], np.full(len(wp), height)]])
     follower = WaypointFollower([route], speed=speed, accel=accel, acceptance_radius=0.05, yaw_mode="fixed", yaw=0.0)
-    source = EstimatorSource(sim, [0], suite, seed=seed, fly_on_estimate=[0] if on_estimate else [])
-    ctrl = make_controller("crazyflie2", "pid", 1, dt=sim.dt)
-    flight = Flight(sim, ctrl, sources={0: source})
 
     # a generous time limit: every segment at the speed limit, three times over, plus slack
     legs = np.linalg.norm(np.diff(np.vstack([takeoff, route]), axis=0), axis=1)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from viper_sim.errors import ConfigError, PlanRefused
-from viper_sim.mavlink.arena import ArenaFrame
+from viper_sim.mavlink.arena import ArenaFrame, local_ned_to_map
 from viper_sim.mavlink.frames import GeodeticHome, ned_to_enu
 
 ALIGN_METHODS = ("starts", "vehicles", "origin")
@@ -117,7 +117,7 @@ def align_team(fixes: list[VehicleFix], alignment: Alignment, scale: float, occu
     recorded offsets by the others.
     """
     frame = locate(fixes, alignment, scale, names)
-    measured = np.array([frame.local_ned_to_map(i, f.position_ned) for i, f in enumerate(fixes)])
+    measured = np.array([local_ned_to_map(frame, i, f.position_ned) for i, f in enumerate(fixes)])
     for i, p in enumerate(measured):
         rc = occupancy_map.world_to_cell(p[:2])
         where = (f"{names[i]} stands at map ({p[0]:.2f}, {p[1]:.2f}) m (arena ({p[0] * scale:.2f}, "

@@ -48,28 +48,32 @@ class BetaflightMover:
         self.landing = None
 
     def start(self, start_xy: np.ndarray) -> Arrival:
-        from viper_sim.sim.multirotor import MultiDroneSim
-        from viper_sim.sim.scene import build_scene
+        from viper_sim.control.flight_stack import build_flight_stack
+        from viper_sim.sim.arena_frame import ArenaFrame
 
         sp, fl = self.spec, self.spec.flight
         n = sp.team.size
         self.altitudes = fl.altitude_m + fl.altitude_step_m * np.arange(n)
-        self.scene = build_scene(self.occ, n, starts=np.asarray(start_xy, float), airframe=AIRFRAME,
-                                 wall_height=fl.wall_height_m, arena_scale=fl.arena_scale, floor_texture=fl.floor,
-                                 texture_seed=self.seed, timestep=0.001)
-        self.sim = MultiDroneSim(self.scene)
-        plan = FlightPlan(hover_z=float(self.altitudes[0]), speed=fl.speed_mps, accel=fl.accel_mps2,
-                          acceptance_radius=fl.acceptance_radius_m)
-        t0 = time.perf_counter()
-        source = None
+        self.frame = ArenaFrame(fl.arena_scale)
+        estimator = None
         if self.on_estimate:
             # deferred: the estimator imports OpenCV; only betaflight+flow missions load it
             from viper_sim.estimation.estimator_source import EstimatorSource
             from viper_sim.estimation.odometry import sensor_suite
 
-            self.estimator = EstimatorSource(self.sim, list(range(n)), sensor_suite(sp.sensors), seed=self.seed,
-                                             texture_quality=1.0 if fl.floor == "noise" else 0.05)
-            source = self.estimator.state
+            def estimator(sim):
+                return EstimatorSource(sim, list(range(n)), sensor_suite(sp.sensors), seed=self.seed,
+                                       texture_quality=1.0 if fl.floor == "noise" else 0.05)
+        # the firmware is the controller: the stack is the scene, its physics and the estimator
+        stack = build_flight_stack(self.occ, n, self.frame.map_to_arena(np.asarray(start_xy, float)),
+                                   frame=self.frame, airframe=AIRFRAME, controller=None, estimator=estimator,
+                                   wall_height=fl.wall_height_m, floor_texture=fl.floor, texture_seed=self.seed,
+                                   timestep=0.001)
+        self.scene, self.sim, self.estimator = stack.scene, stack.sim, stack.estimator
+        plan = FlightPlan(hover_z=float(self.altitudes[0]), speed=fl.speed_mps, accel=fl.accel_mps2,
+                          acceptance_radius=fl.acceptance_radius_m)
+        t0 = time.perf_counter()
+        source = None if self.estimator is None else self.estimator.state
         try:
             self.bridge, self.pilot, self.procs, self.build = self._stack.enter_context(
                 betaflight_fleet(self.sim, plan=plan, state_source=source))
@@ -80,7 +84,7 @@ class BetaflightMover:
         if self.sim.crash_events:  # on the floor at its start node, a hull already touching a mock-up wall
             ev = self.sim.crash_events[0]
             self.crash_events.extend(self.sim.crash_events)
-            xy = self.scene.arena_to_map(self.sim.truth().position)[:, :2]
+            xy = self.frame.arena_to_map(self.sim.truth().position)[:, :2]
             return Arrival(xy, xy, 0.0, "crash", f"drone {ev.drone} touches {ev.other} on the floor at its start "
                                                  f"node (a larger flight.arena_scale keeps it clear)")
         self.pilot.arm()
@@ -95,7 +99,7 @@ class BetaflightMover:
 
     def move(self, targets_xy: np.ndarray, hold: np.ndarray) -> Arrival:
         t0 = time.perf_counter()
-        targets = np.c_[self.scene.map_to_arena(np.asarray(targets_xy, float))[:, :2], self.altitudes]
+        targets = np.c_[self.frame.map_to_arena(np.asarray(targets_xy, float))[:, :2], self.altitudes]
         held = np.asarray(hold, bool)
         if held.any():
             targets[held] = self._believed()[held]
@@ -121,7 +125,7 @@ class BetaflightMover:
 
         done = self.pilot.run_until(lambda: self.pilot.done.all() or len(sim.crash_events) > crashes,
                                     fl.step_timeout_s, record)
-        to_map = self.scene.arena_to_map
+        to_map = self.frame.arena_to_map
         xy = to_map(sim.truth().position)[:, :2]
         bxy = to_map(self._believed())[:, :2]
         if len(sim.crash_events) > crashes:

@@ -109,19 +109,22 @@ def _hil(args) -> int:
 
     import numpy as np
 
+    from viper_sim.control.flight_stack import build_flight_stack
     from viper_sim.maps import generate_dungeon, load_map
     from viper_sim.sim.airframe import load_airframe
-    from viper_sim.sim.multirotor import ROTOR_RADIUS, MultiDroneSim
-    from viper_sim.sim.scene import build_scene
+    from viper_sim.sim.arena_frame import ArenaFrame
+    from viper_sim.sim.multirotor import ROTOR_RADIUS
 
     occ = load_map(args.map) if args.map else (
         generate_dungeon(args.seed, tiles=args.tiles) if args.seed is not None else None)
     timestep = {"px4": 0.002, "ardupilot": DEFAULT_PHYSICS_DT, "betaflight": 0.001}[args.autopilot]
     af = load_airframe(args.airframe)
     span = 2 * (float(np.hypot(*af.rotor_xy[0])) + ROTOR_RADIUS.get(args.airframe, 0.0))  # rotor tip to tip
-    scene = build_scene(occ, args.count, starts, airframe=args.airframe, arena_scale=args.arena_scale,
-                        wall_height=args.wall_height, timestep=timestep, start_spacing=span + 0.3)
-    sim = MultiDroneSim(scene)
+    frame = ArenaFrame(args.arena_scale)
+    # the autopilots are the controllers: the stack is the scene and its physics
+    sim = build_flight_stack(occ, args.count, None if starts is None else frame.map_to_arena(starts), frame=frame,
+                             airframe=args.airframe, controller=None, wall_height=args.wall_height,
+                             timestep=timestep, start_spacing=span + 0.3).sim
     if args.autopilot == "betaflight":
         from viper_sim.mavlink.betaflight_run import hil_betaflight
 

@@ -40,7 +40,7 @@ import numpy as np
 from viper_sim.errors import ConfigError, LinkError
 from viper_sim.mavlink import ardupilot, px4
 from viper_sim.mavlink.align import AlignedTeam, Alignment, VehicleFix, align_team
-from viper_sim.mavlink.arena import ArenaFrame
+from viper_sim.mavlink.arena import ArenaFrame, local_ned_to_arena, local_ned_to_map, map_to_local_ned
 from viper_sim.mavlink.frames import GeodeticHome, ned_to_enu
 from viper_sim.mavlink.link import mavutil, open_link, parse_endpoint, recv_next
 from viper_sim.mavlink.safety import SafetyLimits, check_plan
@@ -175,7 +175,7 @@ class Handoff:
             raise ConfigError(f"the arena frame must be an ArenaFrame with one origin per endpoint "
                               f"({len(endpoints)}), or None with arena_scale, got {frame!r}.")
         else:
-            self.arena_scale = frame.scale
+            self.arena_scale = frame.arena_scale
         land_timeout_s = step_timeout_s if land_timeout_s is None else land_timeout_s
         for name, v in (("altitude_m", altitude_m), ("acceptance_radius_m", acceptance_radius_m),
                         ("step_timeout_s", step_timeout_s), ("settle_speed_m_s", settle_speed_m_s),
@@ -339,7 +339,7 @@ class Handoff:
             if not v.armed:
                 raise VehicleCrashed(f"hand-off: {self._name(v)} disarmed in flight{self._last_words(v)}.")
             if self.frame is not None and v.position_ned is not None:
-                z = float(self.frame.local_ned_to_arena(v.index, v.position_ned)[2])
+                z = float(local_ned_to_arena(self.frame, v.index, v.position_ned)[2])
                 if z < ALTITUDE_LOSS_SHARE * self.altitude_m:
                     raise VehicleCrashed(f"hand-off: {self._name(v)} lost altitude in flight: {z:.2f} m up, flying at "
                                          f"{self.altitude_m:g} m{self._last_words(v)}.")
@@ -447,7 +447,7 @@ class Handoff:
     def positions_map_enu(self) -> np.ndarray:
         """(n, 3) positions from telemetry (LOCAL_POSITION_NED), map ENU."""
         self._need_link()
-        return np.array([self.frame.local_ned_to_map(v.index, v.position_ned) for v in self.vehicles])
+        return np.array([local_ned_to_map(self.frame, v.index, v.position_ned) for v in self.vehicles])
 
     def takeoff(self) -> np.ndarray:
         """Arm every vehicle and climb to ``altitude_m`` above its take-off point; returns positions (map ENU)."""
@@ -463,7 +463,7 @@ class Handoff:
         for v in self.vehicles:   # the acknowledgement says so; the next HEARTBEAT (1 Hz) may come after the climb
             v.armed = True
         # the climb is the height above the take-off point (home)
-        climb = {v.index: self.altitude_m - float(self.frame.local_ned_to_arena(v.index, v.home_ned)[2])
+        climb = {v.index: self.altitude_m - float(local_ned_to_arena(self.frame, v.index, v.home_ned)[2])
                  for v in self.vehicles}
 
         def takeoff_altitude(v):   # PX4: AMSL; ArduPilot: above home
@@ -471,7 +471,7 @@ class Handoff:
 
         self._commands(mavlink.MAV_CMD_NAV_TAKEOFF,
                        lambda v: (0, 0, 0, math.nan, math.nan, math.nan, takeoff_altitude(v)), what="takeoff")
-        self._wait(lambda v: abs(float(self.frame.local_ned_to_arena(v.index, v.position_ned)[2]) - self.altitude_m)
+        self._wait(lambda v: abs(float(local_ned_to_arena(self.frame, v.index, v.position_ned)[2]) - self.altitude_m)
                    <= self.radius and self._settled(v), "reach the take-off altitude")
         self._airborne = True
         return self.positions_map_enu()
@@ -482,7 +482,7 @@ class Handoff:
         if self.frame is None:
             raise LinkError("hand-off: a dry run needs the arena frame (given, or measured by align()).")
         waypoints = check_plan(plan, self.map, self.frame, self.limits)
-        return [np.array([self.frame.map_to_local_ned(i, p) for p in w]) for i, w in enumerate(waypoints)]
+        return [np.array([map_to_local_ned(self.frame, i, p) for p in w]) for i, w in enumerate(waypoints)]
 
     def _targets(self, targets_map_enu) -> np.ndarray:
         t = np.asarray(targets_map_enu, dtype=float)
@@ -501,7 +501,7 @@ class Handoff:
         check_plan([targets[i:i + 1] for i in range(len(targets))], self.map, self.frame, self.limits,
                    starts_map_enu=starts)   # PlanRefused here: nothing was sent
         t0 = time.monotonic()
-        ned = np.array([self.frame.map_to_local_ned(i, targets[i]) for i in range(len(targets))])
+        ned = np.array([map_to_local_ned(self.frame, i, targets[i]) for i in range(len(targets))])
         if self.mode == "offboard":
             self._fly_offboard(ned, t0)
         else:
@@ -520,7 +520,7 @@ class Handoff:
             parts = []
             for v in late:
                 gap = float(np.linalg.norm(v.position_ned - ned[v.index]))   # arena m
-                t = self.frame.local_ned_to_map(v.index, ned[v.index])
+                t = local_ned_to_map(self.frame, v.index, ned[v.index])
                 parts.append(f"{self._name(v)} is {gap:.2f} m from its waypoint (map ({t[0]:.2f}, {t[1]:.2f}) m)")
             raise StepTimeout(f"hand-off: not arrived within step_timeout_s = {self.step_timeout:g} s: "
                               + "; ".join(parts) + ".")

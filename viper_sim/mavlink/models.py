@@ -10,9 +10,9 @@ vehicle logic (vehicle.py) drives at its tick rate:
 - ``positions()``, ``velocities()``, ``quaternions()`` (w, x, y, z, FLU -> ENU), ``body_rates()`` (FLU);
 - ``time``, ``dt``, ``n``, ``ground_z`` (n,), ``crashed`` (n,).
 
-The MuJoCo model flies each position target with the project's WaypointFollower (one
-straight segment from where the drone is, trapezoidal speed profile) and the airframe's
-cascaded PID (``viper_sim.control``), so what the vehicle reports is what the physics did.
+The MuJoCo model is the project's flight stack (``control.flight_stack``): it flies each position
+target with the project's WaypointFollower (one straight segment from where the drone is, trapezoidal
+speed profile) and the airframe's cascaded PID, so what the vehicle reports is what the physics did.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from viper_sim.errors import ConfigError
+from viper_sim.sim.arena_frame import ArenaFrame
 from viper_sim.sim.state import yaw_of
 
 TICK_S = 0.01  # vehicle logic and telemetry clock: one position-loop tick (100 Hz)
@@ -98,44 +99,30 @@ class KinematicModel:
         return self._rates.copy()
 
 
-class _ArmedOnly:
-    """The controller, with the thrust of disarmed drones cut (a disarmed vehicle's motors do not spin)."""
-
-    def __init__(self, controller, motors: np.ndarray) -> None:
-        self._controller, self._motors = controller, motors
-
-    def __getattr__(self, name):
-        return getattr(self._controller, name)
-
-    def update(self, s, sp, n_steps: int = 1):
-        thrust = self._controller.update(s, sp, n_steps)
-        thrust[~self._motors] = 0.0
-        return thrust
-
-
 class MujocoModel:
-    """The team in a MuJoCo scene of the map, flown by the WaypointFollower and the airframe's PID cascade."""
+    """The team in a MuJoCo scene of the map, flown by the WaypointFollower and the airframe's PID cascade.
 
-    def __init__(self, starts_arena, *, occupancy_map=None, airframe: str = "crazyflie2", arena_scale: float = 1.0,
-                 wall_height: float = 0.5, controller: str = "pid", accel: float = 1.0, dt: float = TICK_S):
-        from viper_sim.control.config import make_controller
-        from viper_sim.control.flight import Flight
-        from viper_sim.sim.multirotor import MultiDroneSim
-        from viper_sim.sim.scene import build_scene
+    starts_arena: (n, 3) arena metres; the drones rest on the floor below them. frame: the map <-> arena
+    transform (``sim.arena_frame.ArenaFrame``) that puts the map's walls into the arena."""
+
+    def __init__(self, starts_arena, *, frame: ArenaFrame | None = None, occupancy_map=None,
+                 airframe: str = "crazyflie2", wall_height: float = 0.5, controller: str = "pid", accel: float = 1.0,
+                 dt: float = TICK_S, arena_scale: float | None = None):
+        # deferred: the flight stack imports mujoco; the kinematic model never loads it
+        from viper_sim.control.flight_stack import build_flight_stack
+
+        if frame is None:  # TEMPORARY (issue 26): start_fleet passes arena_scale until the vehicle split lands
+            frame = ArenaFrame(1.0 if arena_scale is None else arena_scale)
 
         starts = np.asarray(starts_arena, dtype=float)
         self.n = len(starts)
-        map_xy = starts[:, :2] / arena_scale
-        self.scene = build_scene(occupancy_map, self.n, map_xy, airframe=airframe, arena_scale=arena_scale,
-                                 wall_height=wall_height)
-        self.sim = MultiDroneSim(self.scene)
-        self.sim.reset()
+        self.motors = np.zeros(self.n, dtype=bool)
+        stack = build_flight_stack(occupancy_map, self.n, starts[:, :2], frame=frame, airframe=airframe,
+                                   wall_height=wall_height, controller=controller, armed=self.motors)
+        self.scene, self.sim, self.controller, self.flight = stack.scene, stack.sim, stack.controller, stack.flight
         self.dt = float(dt)
         if abs(round(self.dt / self.sim.dt) * self.sim.dt - self.dt) > 1e-9:
             raise ConfigError(f"vehicle tick {self.dt} s is not a whole number of physics steps of {self.sim.dt} s.")
-        self.motors = np.zeros(self.n, dtype=bool)
-        self.controller = make_controller(airframe, controller, self.n, self.sim.dt)
-        self.flight = Flight(self.sim, _ArmedOnly(self.controller, self.motors))
         self.follow_accel = float(accel)   # along a segment, unless the target asks for another
         truth = self.sim.truth()
         self.ground_z = truth.position[:, 2].copy()

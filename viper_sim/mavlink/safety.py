@@ -194,7 +194,7 @@ def check_plan(plan, occupancy_map, frame, limits: SafetyLimits, starts_map_enu=
     starts_map_enu: (n, 3) current positions; when given, the first segment starts there.
     """
     waypoints = as_plan(plan, None if frame is None else frame.n)
-    scale = 1.0 if frame is None else frame.scale
+    scale = 1.0 if frame is None else frame.arena_scale
     margin_map = limits.margin_m / scale
     walls = _Walls(occupancy_map, margin_map)
     starts = None if starts_map_enu is None else np.asarray(starts_map_enu, dtype=float)

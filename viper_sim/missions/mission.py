@@ -46,6 +46,7 @@ from viper_sim.missions.spec import (
 )
 from viper_sim.pursuit import World, WorldConfig
 from viper_sim.pursuit.config import default_max_length
+from viper_sim.sim.arena_frame import ArenaFrame
 from viper_sim.typed_config import from_dict
 from viper_sim.viz.episode_gif import MissionRecorder, save_gif
 
@@ -440,15 +441,16 @@ class Mission:
         if getattr(mover, "traj_t", None):
             t = np.asarray(mover.traj_t)
             pt, pb = np.asarray(mover.traj_true), np.asarray(mover.traj_believed)  # (T, n, 3) arena metres
-            scale = self.spec.flight.arena_scale
+            to_map = ArenaFrame(self.spec.flight.arena_scale).arena_to_map
+            mt, mb = to_map(pt), to_map(pb)    # map metres (heights stay arena metres)
             for k in range(len(t)):
                 for i in range(n):
                     rows.append({"t_s": round(float(t[k]), 3), "agent": i,
-                                 "true_x": round(pt[k, i, 0] / scale, 4), "true_y": round(pt[k, i, 1] / scale, 4),
-                                 "true_z": round(pt[k, i, 2], 4), "believed_x": round(pb[k, i, 0] / scale, 4),
-                                 "believed_y": round(pb[k, i, 1] / scale, 4), "believed_z": round(pb[k, i, 2], 4)})
-            paths_true = [pt[:, i, :2] / scale for i in range(n)]
-            paths_believed = [pb[:, i, :2] / scale for i in range(n)]
+                                 "true_x": round(mt[k, i, 0], 4), "true_y": round(mt[k, i, 1], 4),
+                                 "true_z": round(pt[k, i, 2], 4), "believed_x": round(mb[k, i, 0], 4),
+                                 "believed_y": round(mb[k, i, 1], 4), "believed_z": round(pb[k, i, 2], 4)})
+            paths_true = [mt[:, i, :2] for i in range(n)]
+            paths_believed = [mb[:, i, :2] for i in range(n)]
             err = np.linalg.norm(pb[:, :, :2] - pt[:, :, :2], axis=2)  # (T, n) arena metres
             dist = np.linalg.norm(np.diff(pt[:, :, :2], axis=0), axis=2).sum(0)
             final = err[-1]

@@ -13,7 +13,8 @@
   hand-off to simulated or real vehicles; positions come back from telemetry.
 
 Frames: the planner's positions are map metres; the arena is the map scaled by
-``flight.arena_scale`` (``sim.Scene.map_to_arena``); altitude and speeds are arena units.
+``flight.arena_scale`` (``sim.arena_frame.ArenaFrame``, the scene's ``frame``); altitude and speeds are
+arena units. The drones, controllers and estimators come from ``control.flight_stack.build_flight_stack``.
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ import time
 
 import numpy as np
 
-from viper_sim.control.config import make_controller
 from viper_sim.control.waypoints import WaypointFollower
 from viper_sim.episode.runner import Arrival, IdealMover
 from viper_sim.errors import ConfigError
@@ -99,35 +99,32 @@ class FlightMover:
     # ---------------------------------------------------------------- set-up
     def start(self, start_xy: np.ndarray) -> Arrival:
         # deferred: the flight stack imports mujoco (and the estimator OpenCV); ideal missions never load them
-        from viper_sim.control.flight import Flight
+        from viper_sim.control.flight_stack import build_flight_stack
         from viper_sim.estimation.estimator_source import EstimatorSource
         from viper_sim.estimation.odometry import sensor_suite
-        from viper_sim.sim.multirotor import MultiDroneSim, PhysicsOptions
-        from viper_sim.sim.scene import build_scene
+        from viper_sim.sim.arena_frame import ArenaFrame
+        from viper_sim.sim.multirotor import PhysicsOptions
 
         sp, fl = self.spec, self.spec.flight
         n = sp.team.size
         t0 = time.perf_counter()
+        self.frame = ArenaFrame(fl.arena_scale)
         self.altitudes = fl.altitude_m + fl.altitude_step_m * np.arange(n)
         # the drones start hovering at their flight altitudes above the start nodes (take-off is not
         # part of the mission: on the floor a drone at a node beside a wall would touch it)
-        starts = np.c_[np.asarray(start_xy, float), self.altitudes]
-        self.scene = build_scene(self.occ, n, starts=starts, airframe=sp.team.airframe,
-                                 wall_height=fl.wall_height_m, arena_scale=fl.arena_scale, floor_texture=fl.floor,
-                                 texture_seed=self.seed)
+        starts = self.frame.map_to_arena(np.c_[np.asarray(start_xy, float), self.altitudes])
         physics = PhysicsOptions(drag=fl.drag, ground_effect=fl.ground_effect, gust_std=fl.gust_std_mps,
                                  seed=self.seed)
-        self.sim = MultiDroneSim(self.scene, physics=physics)
-        self.sim.reset(hover=True)
-        ctrl = make_controller(sp.team.airframe, fl.controller, n, self.sim.dt, gains=self.gains)
-        self.estimator = None
-        sources = {}
+        estimator = None
         if self.on_estimate:
-            self.estimator = EstimatorSource(self.sim, list(range(n)), sensor_suite(sp.sensors), seed=self.seed,
-                                             texture_quality=1.0 if fl.floor == "noise" else 0.05)
-            timed = _TimedSource(self.estimator, self.timings)
-            sources = {i: timed for i in range(n)}
-        self.flight = Flight(self.sim, ctrl, sources=sources)
+            def estimator(sim):
+                return EstimatorSource(sim, list(range(n)), sensor_suite(sp.sensors), seed=self.seed,
+                                       texture_quality=1.0 if fl.floor == "noise" else 0.05)
+        stack = build_flight_stack(self.occ, n, starts, frame=self.frame, airframe=sp.team.airframe,
+                                   wall_height=fl.wall_height_m, floor_texture=fl.floor, texture_seed=self.seed,
+                                   physics=physics, hover=True, controller=fl.controller, gains=self.gains,
+                                   estimator=estimator, flown_source=lambda est: _TimedSource(est, self.timings))
+        self.scene, self.sim, self.flight, self.estimator = stack.scene, stack.sim, stack.flight, stack.estimator
         self._first = True
         self.timings["physics"] += time.perf_counter() - t0
         # settle: hold the start position until every drone is within the acceptance radius
@@ -158,16 +155,16 @@ class FlightMover:
             ekf = self.estimator.odometry(i).ekf
             moved = float(np.linalg.norm(ekf.position[:2] - ekf.takeoff[:2]))
             var.append(float(np.linalg.eigvalsh(ekf.kf.P[:2, :2]).max()) + (scale_sigma * moved) ** 2)
-        return np.sqrt(np.maximum(var, 0.0)) / sp.flight.arena_scale
+        return np.sqrt(np.maximum(var, 0.0)) / self.frame.arena_scale
 
     def _arrival(self, flight_s: float, end: str | None = None, detail: str = "") -> Arrival:
-        to_map = self.scene.arena_to_map
+        to_map = self.frame.arena_to_map
         return Arrival(to_map(self._true_arena())[:, :2], to_map(self._believed_arena())[:, :2], flight_s, end, detail,
                        believed_sigma=self._believed_sigma())
 
     # ---------------------------------------------------------------- flying
     def move(self, targets_xy: np.ndarray, hold: np.ndarray) -> Arrival:
-        targets = np.c_[self.scene.map_to_arena(np.asarray(targets_xy, float))[:, :2], self.altitudes]
+        targets = np.c_[self.frame.map_to_arena(np.asarray(targets_xy, float))[:, :2], self.altitudes]
         held = np.asarray(hold, bool)
         if held.any():  # a lost agent hovers where it believes it is
             targets[held] = self._believed_arena()[held]
@@ -198,7 +195,7 @@ class FlightMover:
             if len(sim.crash_events) > crashes_before:
                 ev = sim.crash_events[crashes_before]
                 self.crash_events.extend(sim.crash_events[crashes_before:])
-                p = self.scene.arena_to_map(np.asarray(ev.position, float)[None, :])[0]
+                p = self.frame.arena_to_map(np.asarray(ev.position, float))
                 return self._arrival(sim.time - t_start, "crash",
                                      f"drone {ev.drone} hit {ev.other} at t = {ev.time:.2f} s during the {what}, "
                                      f"map ({p[0]:.1f}, {p[1]:.1f}) m")
@@ -232,7 +229,7 @@ class FlightMover:
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         w, h = self.occ.size_m
         ox, oy = self.occ.origin
-        s = self.scene.arena_scale
+        s = self.frame.arena_scale
         cam.lookat[:] = [(ox + w / 2) * s, (oy + h / 2) * s, 0.0]
         cam.distance = 1.25 * max(w, h) * s
         cam.elevation = -55.0

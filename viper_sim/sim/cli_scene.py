@@ -30,15 +30,17 @@ def register(subparsers) -> None:
 def _scene(args) -> int:
     # deferred: the CLI imports every command module at start; a command's code loads when it runs
     from viper_sim.maps import generate_dungeon, load_map
+    from viper_sim.sim.arena_frame import ArenaFrame
     from viper_sim.sim.scene import build_scene
 
     occ = load_map(args.map) if args.map else generate_dungeon(args.seed)
+    frame = ArenaFrame(args.arena_scale)
     try:
         scene = build_scene(
             occ,
             args.drones,
             airframe=args.airframe,
-            arena_scale=args.arena_scale,
+            frame=frame,
             wall_height=args.wall_height,
             floor_texture=args.floor,
             texture_seed=args.texture_seed,
@@ -53,9 +55,10 @@ def _scene(args) -> int:
             f"raise --arena-scale or lower --drones."
         ) from None
     path = scene.write_xml(args.out)
+    width, height = frame.map_to_arena(occ.size_m)
     print(
         f"{occ.name}: {occ.rows} x {occ.cols} cells -> {scene.n_walls} wall boxes, {args.drones} x {args.airframe}, "
-        f"arena {occ.size_m[0] * args.arena_scale:.2f} x {occ.size_m[1] * args.arena_scale:.2f} m"
+        f"arena {width:.2f} x {height:.2f} m"
     )
     print(f"wrote {path}; view with: python -m mujoco.viewer --mjcf={path}")
     return 0

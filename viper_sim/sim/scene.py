@@ -1,8 +1,8 @@
 """A 2D occupancy map extruded into a MuJoCo scene with a textured floor and N drones.
 
-Frames: the map's world frame (metres, ENU, ``OccupancyMap`` convention) is scaled by
-``arena_scale`` into arena metres: arena (x, y) = map (x, y) * arena_scale. Heights
-(``wall_height``, start z) are arena metres. A 100 m ViPER map with arena_scale 0.04
+Frames: the scene is built in arena metres; ``frame`` (``sim.arena_frame.ArenaFrame``, the one
+map <-> arena transform) scales the map's walls into it: arena (x, y) = map (x, y) * arena_scale.
+Heights (``wall_height``, start z) are arena metres. A 100 m ViPER map with arena_scale 0.04
 becomes the paper's 4 m x 4 m mock-up arena.
 
 Names in the model (drone index i = 0..n-1): body ``drone{i}``, free joint
@@ -27,6 +27,7 @@ from viper_sim.errors import ConfigError
 from viper_sim.io_atomic import write_bytes_atomic, write_text_atomic
 from viper_sim.maps.occupancy import OccupancyMap
 from viper_sim.sim.airframe import Airframe, load_airframe
+from viper_sim.sim.arena_frame import ArenaFrame
 from viper_sim.sim.textures import FLOOR_TEXTURES, floor_texture_png
 from viper_sim.sim.walls import wall_rectangles
 
@@ -60,7 +61,7 @@ class Scene:
     data: mujoco.MjData
     n_drones: int
     airframe: Airframe
-    arena_scale: float
+    frame: ArenaFrame                  # map <-> arena
     wall_height: float
     occ_map: OccupancyMap | None
     starts: np.ndarray                 # (n, 3) arena metres, as built
@@ -95,12 +96,6 @@ class Scene:
             raise ConfigError(f"scene has no sensor {sensor}{i}.")
         adr = int(self.model.sensor_adr[sid])
         return slice(adr, adr + int(self.model.sensor_dim[sid]))
-
-    def map_to_arena(self, xy) -> np.ndarray:
-        return np.asarray(xy, dtype=float) * self.arena_scale
-
-    def arena_to_map(self, xy) -> np.ndarray:
-        return np.asarray(xy, dtype=float)[..., :2] / self.arena_scale
 
     def write_xml(self, path: str | os.PathLike) -> Path:
         """Write the MJCF and its texture files side by side (``python -m mujoco.viewer --mjcf=PATH``)."""
@@ -151,7 +146,7 @@ def build_scene(
     *,
     airframe: str = "crazyflie2",
     wall_height: float = 0.5,
-    arena_scale: float = 1.0,
+    frame: ArenaFrame | None = None,
     floor_texture: str = "noise",
     texture_seed: int = 0,
     texture_metres: float = 2.0,
@@ -162,20 +157,21 @@ def build_scene(
     """Build and compile a scene.
 
     occ_map: the map whose occupied cells become walls (None: an open floor).
-    starts: (n, 2) map-metre (x, y) or (n, 3) with z in arena metres; default: the free
-        cells nearest the map's start cell, ``start_spacing`` arena metres apart and clear of
-        walls by the rotor radius, resting on the floor.
-    wall_height: arena metres. arena_scale: arena metres per map metre.
+    starts: (n, 2) arena (x, y) or (n, 3) arena positions, metres (``frame.map_to_arena`` of map
+        points); default: the free cells nearest the map's start cell, ``start_spacing`` arena
+        metres apart and clear of walls by the rotor radius, resting on the floor.
+    wall_height: arena metres. frame: the map <-> arena transform (default: arena_scale 1).
     floor_texture: ``noise`` (trackable by optical flow) or ``low`` (about 2 % contrast).
     texture_metres: arena metres covered by one repeat of the 512-texel texture.
     """
-    _check_options(n_drones, arena_scale, wall_height, timestep, floor_texture)
+    frame = ArenaFrame(1.0) if frame is None else frame
+    _check_options(n_drones, frame, wall_height, timestep, floor_texture)
     af = load_airframe(airframe)
-    starts_arena = _arena_starts(occ_map, int(n_drones), starts, af, arena_scale, start_spacing)
+    starts_arena = _arena_starts(occ_map, int(n_drones), starts, af, frame, start_spacing)
     root = _scene_root(airframe, n_drones, timestep)
-    world = _add_floor(root, occ_map, starts_arena, arena_scale, wall_height, floor_margin, floor_texture, texture_seed,
+    world = _add_floor(root, occ_map, starts_arena, frame, wall_height, floor_margin, floor_texture, texture_seed,
                        texture_metres)
-    n_walls = _add_walls(world, occ_map, arena_scale, wall_height)
+    n_walls = _add_walls(world, occ_map, frame, wall_height)
     _add_drones(root, world, af, starts_arena)
     ET.indent(root)
     xml = ET.tostring(root, encoding="unicode")
@@ -186,15 +182,14 @@ def build_scene(
         raise ConfigError(f"scene MJCF failed to compile: {exc}") from exc
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    return Scene(xml, assets, model, data, int(n_drones), af, float(arena_scale), float(wall_height), occ_map,
-                 starts_arena, n_walls)
+    return Scene(xml, assets, model, data, int(n_drones), af, frame, float(wall_height), occ_map, starts_arena, n_walls)
 
 
-def _check_options(n_drones, arena_scale: float, wall_height: float, timestep: float, floor_texture: str) -> None:
+def _check_options(n_drones, frame, wall_height: float, timestep: float, floor_texture: str) -> None:
     if not isinstance(n_drones, (int, np.integer)) or n_drones < 1:
         raise ConfigError(f"n_drones must be a positive integer, got {n_drones!r}.")
-    if not arena_scale > 0:
-        raise ConfigError(f"arena_scale must be positive, got {arena_scale}.")
+    if not isinstance(frame, ArenaFrame):
+        raise ConfigError(f"frame must be an ArenaFrame (the map <-> arena transform), got {frame!r}.")
     if not wall_height > 0:
         raise ConfigError(f"wall_height must be positive (arena metres), got {wall_height}.")
     if not timestep > 0:
@@ -203,21 +198,25 @@ def _check_options(n_drones, arena_scale: float, wall_height: float, timestep: f
         raise ConfigError(f"floor_texture must be one of {FLOOR_TEXTURES}, got {floor_texture!r}.")
 
 
-def _arena_starts(occ_map: OccupancyMap | None, n_drones: int, starts, af: Airframe, arena_scale: float,
+def _arena_starts(occ_map: OccupancyMap | None, n_drones: int, starts, af: Airframe, frame: ArenaFrame,
                   start_spacing: float) -> np.ndarray:
     """(n, 3) start positions in arena metres: given ones checked (shape, free cells), or the defaults."""
     rest_z = af.hull_half_height + 0.002
     if starts is None:
         hull = float(np.hypot(*af.rotor_xy[0])) + 0.03     # rotor tips plus a margin
-        starts = default_starts(occ_map, n_drones, start_spacing / arena_scale, hull / arena_scale)
+        scale = frame.arena_scale
+        starts = frame.map_to_arena(default_starts(occ_map, n_drones, start_spacing / scale, hull / scale))
     starts = np.asarray(starts, dtype=float)
     if starts.ndim != 2 or starts.shape[0] != n_drones or starts.shape[1] not in (2, 3):
         raise ConfigError(f"starts must have shape ({n_drones}, 2) or ({n_drones}, 3), got {starts.shape}.")
-    if occ_map is not None and not occ_map.is_free_world(starts[:, :2]).all():
-        bad = starts[~occ_map.is_free_world(starts[:, :2]), :2]
-        raise ConfigError(f"{occ_map.name}: start points {bad.round(3).tolist()} (map metres) are not in free cells.")
+    if occ_map is not None:
+        starts_map = frame.arena_to_map(starts[:, :2])
+        free = occ_map.is_free_world(starts_map)
+        if not free.all():
+            raise ConfigError(f"{occ_map.name}: start points {starts_map[~free].round(3).tolist()} (map metres) are "
+                              "not in free cells.")
     starts_arena = np.empty((n_drones, 3))
-    starts_arena[:, :2] = starts[:, :2] * arena_scale
+    starts_arena[:, :2] = starts[:, :2]
     starts_arena[:, 2] = starts[:, 2] if starts.shape[1] == 3 else rest_z
     return starts_arena
 
@@ -237,15 +236,15 @@ def _floor_texture_name(floor_texture: str, texture_seed: int) -> str:
     return f"floor_{floor_texture}_{texture_seed}.png"
 
 
-def _add_floor(root: ET.Element, occ_map: OccupancyMap | None, starts_arena: np.ndarray, arena_scale: float,
+def _add_floor(root: ET.Element, occ_map: OccupancyMap | None, starts_arena: np.ndarray, frame: ArenaFrame,
                wall_height: float, floor_margin: float, floor_texture: str, texture_seed: int,
                texture_metres: float) -> ET.Element:
     """The floor (the map, scaled, plus a margin; around the starts without a map), its material and
     the light; returns the worldbody element."""
     if occ_map is not None:
         half = 0.5 * occ_map.cell_size
-        lo = (np.array(occ_map.origin) - half) * arena_scale
-        hi = (np.array(occ_map.origin) + np.array(occ_map.size_m) - half) * arena_scale
+        lo = frame.map_to_arena(np.array(occ_map.origin) - half)
+        hi = frame.map_to_arena(np.array(occ_map.origin) + np.array(occ_map.size_m) - half)
     else:
         lo = starts_arena[:, :2].min(0) - 2.0
         hi = starts_arena[:, :2].max(0) + 2.0
@@ -267,7 +266,7 @@ def _add_floor(root: ET.Element, occ_map: OccupancyMap | None, starts_arena: np.
     return world
 
 
-def _add_walls(world: ET.Element, occ_map: OccupancyMap | None, arena_scale: float, wall_height: float) -> int:
+def _add_walls(world: ET.Element, occ_map: OccupancyMap | None, frame: ArenaFrame, wall_height: float) -> int:
     """One box per rectangle of occupied cells; returns how many."""
     if occ_map is None:
         return 0
@@ -277,8 +276,8 @@ def _add_walls(world: ET.Element, occ_map: OccupancyMap | None, arena_scale: flo
         # cell centres -> rectangle edges, map metres -> arena metres
         x0, y0 = occ_map.cell_to_world((r0, c0)) - cs / 2
         x1, y1 = occ_map.cell_to_world((r1, c1)) + cs / 2
-        c = np.array([(x0 + x1) / 2, (y0 + y1) / 2]) * arena_scale
-        hs = np.array([(x1 - x0) / 2, (y1 - y0) / 2]) * arena_scale
+        c = frame.map_to_arena([(x0 + x1) / 2, (y0 + y1) / 2])
+        hs = frame.map_to_arena([(x1 - x0) / 2, (y1 - y0) / 2])    # half sizes scale as the positions do
         ET.SubElement(world, "geom", name=f"wall{n_walls}", type="box", pos=_fmt([*c, wall_height / 2]),
                       size=_fmt([*hs, wall_height / 2]), material="wall_mat")
         n_walls += 1

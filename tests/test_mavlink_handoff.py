@@ -237,3 +237,36 @@ def test_an_offboard_refusal_is_asked_again_and_a_lasting_one_named_in_one_sente
                     msg = str(err.value)
                     assert "refused set mode OFFBOARD for 1.5 s" in msg and "no setpoint stream" in msg
                     assert msg.startswith("hand-off: vehicle 0") and msg.endswith(".") and "\n" not in msg
+
+
+def test_flight_waits_count_the_vehicles_own_clock_so_a_simulation_slower_than_real_time_is_not_cut_short():
+    occ, base = ring_map(), free_udp_ports(1)
+    # 0.3 x real time (a loaded computer's simulation): the 1 m step needs about 2 s of flight, 7 s of wall time
+    with start_fleet(1, occupancy_map=occ, arena_scale=1.0, starts_enu=[[3.0, 3.0, 0.0]], port_base=base,
+                     speed=0.3) as fleet:
+        frame = ArenaFrame(1.0, fleet.origins_enu)
+        with Handoff(endpoints(base, 1), occupancy_map=occ, frame=frame, limits=SafetyLimits(0.2, 0.1, 2.0),
+                     mode="offboard", altitude_m=0.3, acceptance_radius_m=0.1, step_timeout_s=4.0) as handoff:
+            handoff.connect(10.0)
+            handoff.takeoff()
+            wall0, sim0 = time.monotonic(), fleet.sim_time
+            assert handoff.fly_to([[4.0, 3.0]])[0, :2] == pytest.approx([4.0, 3.0], abs=0.1)
+            wall_s, sim_s = time.monotonic() - wall0, fleet.sim_time - sim0
+    assert sim_s < 4.0 < wall_s   # within the vehicle's 4 s; a wall-clock timeout would have refused it
+
+
+def test_the_flight_clock_follows_time_boot_ms_skips_a_reboot_and_falls_back_to_wall_time():
+    from types import SimpleNamespace
+
+    from viper_sim.mavlink.handoff import _FlightClock
+
+    running, rebooting, frozen = (SimpleNamespace(index=i, boot_s=b) for i, b in enumerate((100.0, 50.0, 0.0)))
+    clock = _FlightClock([running, rebooting, frozen])
+    running.boot_s, rebooting.boot_s = 101.5, 52.0
+    assert clock.elapsed(running) == 1.5 and clock.elapsed(rebooting) == 2.0
+    rebooting.boot_s = 0.5                        # rebooted: the jump back adds nothing, its clock counts on
+    assert clock.elapsed(rebooting) == 2.0
+    rebooting.boot_s = 1.5
+    assert clock.elapsed(rebooting) == 3.0
+    assert clock.elapsed(frozen) == pytest.approx(clock.wall(), abs=0.1)   # time_boot_ms stuck at 0: wall time
+    assert "own clock" in clock.says([running]) and "did not advance" in clock.says([running, frozen])

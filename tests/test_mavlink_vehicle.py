@@ -236,11 +236,13 @@ def test_offboard_needs_a_stream_flies_it_and_falls_back_to_hold_when_it_stops(v
     _stream(c, (0.4, 0.2, -0.5), 1.5)
     assert fleet.truth_positions_enu()[0] == pytest.approx([0.2, 0.4, 0.5], abs=0.03)
     assert c.mode() == px4.OFFBOARD == 393216
-    # the client goes silent: after COM_OF_LOSS_T (1 s of simulation time) the vehicle holds
+    # the client goes silent: after COM_OF_LOSS_T (1 s) on the slower clock, here the wall's (4 x real time),
+    # the vehicle holds
     v = fleet.vehicles[0]
-    wait_for(lambda: fleet.status()[0]["mode"] == "HOLD", 5.0, "the offboard-loss failsafe")
+    wait_for(lambda: fleet.status()[0]["mode"] == "HOLD", 10.0, "the offboard-loss failsafe")
+    assert time.monotonic() - v.setpoint_wall_times[-1] > 1.0
     t_failsafe = next(t for t, text in v.events if "failsafe" in text)
-    assert 1.0 <= t_failsafe - v.setpoint_times[-1] <= 1.02
+    assert t_failsafe - v.setpoint_times[-1] > 1.0
     assert fleet.truth_positions_enu()[0] == pytest.approx([0.2, 0.4, 0.5], abs=0.03)   # holding, not falling
     # back to offboard; a setpoint outside the fence is refused: the vehicle keeps the last good one
     assert offboard_with_stream(c, (0.4, 0.2, -0.5)) == mavlink.MAV_RESULT_ACCEPTED

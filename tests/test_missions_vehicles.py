@@ -25,11 +25,6 @@ ROOT = Path(__file__).resolve().parents[1]
 SCALE = 0.25
 
 
-# Not understood yet (2026-12-18): in 2 of 4 full-suite runs on 2 xdist workers one of these flights ended
-# `timeout` (exit 4) at a decision step; alone they always passed. Two more tries each until the cause is found.
-FLAKY_UNDER_XDIST = pytest.mark.flaky(reruns=2)
-
-
 def mission_dict(base: int, n: int = 2, **vehicles) -> dict:
     return {
         "name": "vehicles", "seed": 0, "map": {"seed": 2, "tiles": 8, "sensor_range_m": 8.0},
@@ -69,7 +64,6 @@ def off_the_starts(occ, starts_map: np.ndarray, arena_m: float) -> np.ndarray:
     return np.array(out)
 
 
-@FLAKY_UNDER_XDIST
 def test_vehicles_standing_off_the_starts_refused_by_starts_flown_by_vehicles_and_rehearsed_aligned(tmp_path, capsys):
     base = free_udp_ports(2)
     data = mission_dict(base, align="starts", align_tolerance_m=0.3)
@@ -151,7 +145,6 @@ def test_vehicle_starts_option_stands_the_drones_there_and_a_wrong_shape_is_one_
         assert "--starts must be 2 'x,y' pairs (map metres) separated by ';'" in err and err.count("\n") == 1
 
 
-@FLAKY_UNDER_XDIST
 def test_a_motion_capture_frame_aligns_by_its_origin_and_the_team_flies_from_where_it_stands(tmp_path, capsys):
     base = free_udp_ports(2)
     data = mission_dict(base, align="origin", origin_xy=[0.0, 0.0], origin_heading_deg=0.0)

@@ -191,7 +191,7 @@ class EpisodeRunner:
                 true_metrics = truth.metrics
                 false_clear_mask = world.cleared & ~truth.cleared
                 false_clear = int(np.count_nonzero(false_clear_mask))
-            if arrival.end is not None and not res.done:
+            if arrival.end is not None:   # said even when this step also hit a limit: no failure is hidden
                 self.stop(arrival.end, arrival.detail)
         world_s, world_cpu_s = time.perf_counter() - t2, time.process_time() - c0
         m = world.metrics

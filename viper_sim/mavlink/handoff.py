@@ -12,6 +12,14 @@ so a vehicle running faster than real time still sees a steady stream) and switc
 Commands are resent until acknowledged, mission uploads follow the protocol's timeouts, and
 everything gives up after ``step_timeout_s`` with a LinkError naming the vehicle.
 
+Clocks: the protocol's waits (acknowledgements, uploads, silence) are wall time. The flight's waits
+(take-off, arrival, landing) count ``step_timeout_s`` / ``land_timeout_s`` on each vehicle's own
+clock (``time_boot_ms`` of its LOCAL_POSITION_NED; wall time where that clock does not run): a real
+vehicle's clock is the wall clock, and a simulated one slowed down by a loaded computer is given the
+flight time it needs, not cut short by the computer's load. A vehicle that leaves the setpoint or
+mission mode before it arrives (its own failsafe, e.g. PX4's offboard-loss HOLD, or a pilot taking
+over) ends the step at once with what it said: the hand-off never takes a vehicle back.
+
 Frames: targets and positions are map ENU; ``ArenaFrame`` turns them into each vehicle's local
 NED (mission items: geodetic, from the vehicle's HOME_POSITION). The frame is given, or measured at
 connection (``align``: HOME_POSITION and LOCAL_POSITION_NED, or a motion-capture origin; ``align.py``).
@@ -62,6 +70,12 @@ class StepTimeout(LinkError):
     """A vehicle did not reach its waypoint within the step timeout."""
 
     end = "timeout"
+
+
+class ControlLost(LinkError):
+    """A vehicle left the mode the hand-off flies it in before arriving: its failsafe, or a pilot took over."""
+
+    end = "link_lost"
 
 
 class VehicleCrashed(LinkError):
@@ -137,6 +151,10 @@ class _Vehicle:
         self.velocity_ned = np.zeros(3)
         self.position_time = 0.0              # wall time of the last LOCAL_POSITION_NED
         self.position_count = 0
+        self.boot_s: float | None = None      # the vehicle's own clock: time_boot_ms of its last position, s
+        self.mode_held: int | None = None     # the mode the hand-off flies it in (setpoints / missions); None: none
+        self.left_for: int | None = None      # the mode a HEARTBEAT showed instead, once mode_held was set
+        self.words_from = 0                   # statustexts said since mode_held was set start here
         self.home: tuple[float, float, float] | None = None      # lat, lon, alt AMSL
         self.home_ned = np.zeros(3)           # where home lies in the local frame
         self.landed_state = mavlink.MAV_LANDED_STATE_UNDEFINED
@@ -153,6 +171,33 @@ class _Vehicle:
                 fn(self.link.mav)
             except OSError:
                 pass  # unreachable for now: the retry sends it again
+
+
+class _FlightClock:
+    """Seconds each vehicle has flown since a wait began, on its own clock (``time_boot_ms``), or wall time
+    for a vehicle whose clock has not moved (an autopilot that leaves time_boot_ms at 0)."""
+
+    def __init__(self, vehicles) -> None:
+        self.t0 = time.monotonic()
+        self.last = {v.index: v.boot_s for v in vehicles}
+        self.flown = {v.index: 0.0 for v in vehicles}
+
+    def wall(self) -> float:
+        return time.monotonic() - self.t0
+
+    def elapsed(self, v: _Vehicle) -> float:
+        b, last = v.boot_s, self.last[v.index]
+        if b is not None and last is not None and b > last:
+            self.flown[v.index] += b - last   # a clock going back (a reboot, the 49-day wrap) adds nothing
+        if b is not None:
+            self.last[v.index] = b
+        return self.flown[v.index] if self.flown[v.index] > 0 else self.wall()
+
+    def says(self, late) -> str:
+        """How the time was counted, for the sentence that says it ran out."""
+        own = all(self.flown[v.index] > 0 for v in late)
+        return (f" (counted on the vehicle's own clock, time_boot_ms: {self.wall():.1f} s wall)" if own
+                else " (wall time: the vehicle's time_boot_ms did not advance)")
 
 
 class Handoff:
@@ -273,6 +318,8 @@ class Handoff:
             if src == v.sysid:
                 v.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 v.custom_mode = msg.custom_mode
+                if v.mode_held is not None and msg.custom_mode != v.mode_held and v.left_for is None:
+                    v.left_for = msg.custom_mode   # sent after the mode's acknowledgement: the vehicle left it
                 v.system_status = msg.system_status
                 v.last_heard = time.monotonic()
             return
@@ -284,6 +331,7 @@ class Handoff:
             v.velocity_ned = np.array([msg.vx, msg.vy, msg.vz])
             v.position_time = time.monotonic()
             v.position_count += 1
+            v.boot_s = msg.time_boot_ms / 1000.0
             if v.setpoint_ned is not None:
                 self._stream(v)   # one setpoint per position report: the stream keeps pace with the vehicle
         elif kind == "HOME_POSITION":
@@ -404,21 +452,54 @@ class Handoff:
         self._commands(mavlink.MAV_CMD_DO_SET_MODE, lambda v: modes.mode_params(custom), vehicles,
                        f"set mode {modes.mode_name(custom)}")
 
-    def _wait(self, done, what: str, vehicles=None, timeout_s: float | None = None, on_timeout=None) -> None:
+    def _wait(self, done, what: str, vehicles=None, timeout_s: float | None = None, on_timeout=None,
+              flight: bool = False, watch=None) -> None:
+        """Until ``done(v)`` for every vehicle. After ``timeout_s`` of wall time (``flight``: of a late vehicle's
+        own clock, see the module docstring): ``on_timeout(late, how_counted)``, else LinkLost.
+        ``watch(late)``: a further check each round (it raises to end the wait)."""
         vehicles = self.vehicles if vehicles is None else vehicles
         timeout_s = self.step_timeout if timeout_s is None else timeout_s
-        deadline = time.monotonic() + timeout_s
+        clock = _FlightClock(vehicles)
         while True:
             late = [v for v in vehicles if not done(v)]
             if not late:
                 return
             self._check_health()
-            if time.monotonic() > deadline:
+            if watch is not None:
+                watch(late)
+            elapsed = max(clock.elapsed(v) for v in late) if flight else clock.wall()
+            if elapsed > timeout_s:
+                how = clock.says(late) if flight else ""
                 if on_timeout is not None:
-                    on_timeout(late)
+                    on_timeout(late, how)
                 names = ", ".join(self._name(v) for v in late)
-                raise LinkLost(f"hand-off: {names} did not {what} within {timeout_s:g} s.")
+                raise LinkLost(f"hand-off: {names} did not {what} within {timeout_s:g} s{how}.")
             time.sleep(0.005)
+
+    def _hold_mode(self, which: str, vehicles) -> None:
+        """From now on a HEARTBEAT showing another mode than ``which`` (setpoints / missions) means the vehicle
+        left it (``_check_control``)."""
+        for v in vehicles:
+            v.left_for, v.words_from = None, len(v.statustexts)
+            v.mode_held = getattr(v.modes, which)
+
+    def _check_control(self, vehicles, ned: np.ndarray | None) -> None:
+        """ControlLost for a vehicle that left the mode the hand-off flies it in: its own failsafe (PX4 holds
+        when the setpoints stop for COM_OF_LOSS_T) or a pilot took over. Waiting on would end in a timeout
+        that hides why; taking it back could fight the pilot. ``ned``: this step's waypoints (None: between
+        steps)."""
+        for v in vehicles:
+            if v.mode_held is None or v.left_for is None:
+                continue
+            if v.mode_held == v.modes.missions and v.modes.first_item in v.reached:
+                continue   # its item reached, PX4 loiters (HOLD) as a mission ends: not a loss of control
+            where = "" if ned is None else \
+                f" {float(np.linalg.norm(v.position_ned - ned[v.index])):.2f} m from its waypoint"   # arena m
+            said = v.statustexts[v.words_from:]
+            raise ControlLost(f"hand-off: {self._name(v)} left {v.modes.mode_name(v.mode_held)} for "
+                              f"{v.modes.mode_name(v.left_for)}{where}" + (f": {said[-1]}" if said else "")
+                              + "; its failsafe or a pilot took over, and the hand-off never takes a vehicle "
+                              "back: the mission stops here.")
 
     # ---- the caller's view ------------------------------------------------------------------------------
     def _need_link(self) -> None:
@@ -472,7 +553,7 @@ class Handoff:
         self._commands(mavlink.MAV_CMD_NAV_TAKEOFF,
                        lambda v: (0, 0, 0, math.nan, math.nan, math.nan, takeoff_altitude(v)), what="takeoff")
         self._wait(lambda v: abs(float(local_ned_to_arena(self.frame, v.index, v.position_ned)[2]) - self.altitude_m)
-                   <= self.radius and self._settled(v), "reach the take-off altitude")
+                   <= self.radius and self._settled(v), "reach the take-off altitude", flight=True)
         self._airborne = True
         return self.positions_map_enu()
 
@@ -516,17 +597,18 @@ class Handoff:
             and self._settled(v)
 
     def _arrival_timeout(self, ned: np.ndarray):
-        def raise_timeout(late) -> None:
+        def raise_timeout(late, how: str) -> None:
             parts = []
             for v in late:
                 gap = float(np.linalg.norm(v.position_ned - ned[v.index]))   # arena m
                 t = local_ned_to_map(self.frame, v.index, ned[v.index])
                 parts.append(f"{self._name(v)} is {gap:.2f} m from its waypoint (map ({t[0]:.2f}, {t[1]:.2f}) m)")
-            raise StepTimeout(f"hand-off: not arrived within step_timeout_s = {self.step_timeout:g} s: "
+            raise StepTimeout(f"hand-off: not arrived within step_timeout_s = {self.step_timeout:g} s{how}: "
                               + "; ".join(parts) + ".")
         return raise_timeout
 
     def _fly_offboard(self, ned: np.ndarray, t0: float) -> None:
+        self._check_control(self.vehicles, None)   # one that left OFFBOARD since the last step stays out of it
         for v in self.vehicles:
             v.stream_count = 0
             v.setpoint_ned = ned[v.index].copy()
@@ -536,8 +618,10 @@ class Handoff:
             # PX4 switches only once setpoints stream: a few first, on the vehicle's own clock
             self._wait(lambda v: v.stream_count >= 3, "receive the setpoint stream", not_offboard)
             self._set_mode("setpoints", not_offboard)
+        self._hold_mode("setpoints", [v for v in self.vehicles if v.mode_held != v.modes.setpoints])
         self.last_ack_latency_s = time.monotonic() - t0
-        self._wait(lambda v: self._arrived(v, ned[v.index]), "arrive", on_timeout=self._arrival_timeout(ned))
+        self._wait(lambda v: self._arrived(v, ned[v.index]), "arrive", on_timeout=self._arrival_timeout(ned),
+                   flight=True, watch=lambda late: self._check_control(late, ned))
 
     def _fly_mission(self, ned: np.ndarray, t0: float) -> None:
         items = []
@@ -555,12 +639,14 @@ class Handoff:
         for v in self.vehicles:
             v.reached.clear()
         self._set_mode("missions")
+        self._hold_mode("missions", self.vehicles)
         restart = [v for v in self.vehicles if v.modes is _ArduPilotModes]
         if restart:   # ArduPilot: already in AUTO after the last step, a new mission starts with MISSION_START
             self._commands(mavlink.MAV_CMD_MISSION_START, lambda v: (1, 1), restart, "mission start")
         self.last_ack_latency_s = time.monotonic() - t0
         self._wait(lambda v: (v.modes.first_item in v.reached and self._settled(v)) or self._arrived(v, ned[v.index]),
-                   "reach its waypoint", on_timeout=self._arrival_timeout(ned))
+                   "reach its waypoint", on_timeout=self._arrival_timeout(ned), flight=True,
+                   watch=lambda late: self._check_control(late, ned))
 
     def _upload(self, missions: list[list[tuple[int, int, float]]]) -> None:
         """Upload each vehicle's items (lat e7, lon e7, relative altitude) by the mission protocol, in parallel."""
@@ -618,13 +704,14 @@ class Handoff:
         self._airborne = False
         for v in self.vehicles:
             v.setpoint_ned = None
+            v.mode_held = None   # landing changes the mode
         px4_team = [v for v in self.vehicles if v.modes is _Px4Modes]
         ardupilot_team = [v for v in self.vehicles if v.modes is _ArduPilotModes]
 
-        def still_armed(late) -> None:
+        def still_armed(late, how: str) -> None:
             commands = [disarm_command(self.endpoints[v.index], v.sysid) for v in late]
             names = ", ".join(self._name(v) for v in late)
-            raise LandFailed(f"hand-off: {names} still armed {self.land_timeout:g} s after the landing command; "
+            raise LandFailed(f"hand-off: {names} still armed {self.land_timeout:g} s after the landing command{how}; "
                              f"disarm by hand once it is on the ground: {'; '.join(commands)}", commands)
 
         try:
@@ -638,7 +725,8 @@ class Handoff:
             commands = [disarm_command(self.endpoints[v.index], v.sysid) for v in late]
             raise LandFailed(f"{str(exc).rstrip('.')}; the landing failed, disarm by hand once on the ground: "
                              f"{'; '.join(commands)}", commands) from None
-        self._wait(lambda v: not v.armed, "land and disarm", timeout_s=self.land_timeout, on_timeout=still_armed)
+        self._wait(lambda v: not v.armed, "land and disarm", timeout_s=self.land_timeout, on_timeout=still_armed,
+                   flight=True)
 
     def close(self) -> None:
         self._stop.set()
@@ -658,5 +746,5 @@ class Handoff:
         self.close()
 
 
-__all__ = ["CommandRefused", "Handoff", "LandFailed", "LinkLost", "MODES", "StepTimeout", "VehicleCrashed",
-           "disarm_command"]
+__all__ = ["CommandRefused", "ControlLost", "Handoff", "LandFailed", "LinkLost", "MODES", "StepTimeout",
+           "VehicleCrashed", "disarm_command"]

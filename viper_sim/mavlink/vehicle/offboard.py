@@ -1,9 +1,17 @@
 """Offboard: SET_POSITION_TARGET_LOCAL_NED setpoints, flown in OFFBOARD (PX4) or GUIDED (ArduPilot),
-and PX4's loss failsafe: no setpoint for COM_OF_LOSS_T seconds, and the vehicle holds."""
+and PX4's loss failsafe: no setpoint for COM_OF_LOSS_T seconds, and the vehicle holds.
+
+The stream's gaps are measured on the slower of two clocks, the simulation's and the wall's. A real
+vehicle has one clock; a simulated one run faster than real time (``speed="max"`` runs at 20 to 50 x)
+would otherwise hold whenever its ground station, which keeps wall time, is not scheduled for a few
+tens of milliseconds on a loaded computer: a failsafe of the test's speed, not of the ground's
+silence. Slower than real time, the simulation's clock is the slower one, as with PX4 in lockstep.
+"""
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -22,11 +30,12 @@ YAW_IGNORE = 1 << 10
 
 
 def setpoints_streaming(state: VehicleState) -> bool:
-    """Whether setpoints stream (two, at most OFFBOARD_MIN_GAP_S apart, the last that recent): PX4's condition
-    for OFFBOARD."""
-    t = state.model.time
-    times = state.setpoint_times
-    return len(times) == 2 and t - times[-1] <= OFFBOARD_MIN_GAP_S and times[-1] - times[-2] <= OFFBOARD_MIN_GAP_S
+    """Whether setpoints stream (two, at most OFFBOARD_MIN_GAP_S apart, the last that recent, on the slower
+    clock): PX4's condition for OFFBOARD."""
+    def within(times, now: float) -> bool:
+        return len(times) == 2 and now - times[-1] <= OFFBOARD_MIN_GAP_S and times[-1] - times[-2] <= OFFBOARD_MIN_GAP_S
+
+    return within(state.setpoint_times, state.model.time) or within(state.setpoint_wall_times, time.monotonic())
 
 
 class Offboard:
@@ -65,6 +74,7 @@ class Offboard:
                 return  # refused: the vehicle keeps its previous setpoint
         s.setpoint = (position, velocity, yaw)
         s.setpoint_times.append(s.model.time)
+        s.setpoint_wall_times.append(time.monotonic())
 
     def fly(self) -> None:
         """One tick in OFFBOARD (GUIDED for ArduPilot)."""
@@ -73,7 +83,9 @@ class Offboard:
             s.fly_to(s.target)   # GUIDED without a setpoint yet: hold
             return
         # PX4 holds when the setpoints stop; ArduPilot's GUIDED keeps the last one (no loss failsafe)
-        lost = not s.setpoint_times or s.model.time - s.setpoint_times[-1] > s.params["COM_OF_LOSS_T"]
+        loss_s = s.params["COM_OF_LOSS_T"]   # silent that long on both clocks (the module docstring)
+        lost = not s.setpoint_times or (s.model.time - s.setpoint_times[-1] > loss_s
+                                        and time.monotonic() - s.setpoint_wall_times[-1] > loss_s)
         if not s.ardupilot and lost:
             s.mode = px4.HOLD
             s.target = s.position().copy() if s.in_air() else s.target

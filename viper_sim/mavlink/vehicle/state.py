@@ -61,6 +61,7 @@ class VehicleState:
     last_upload_ack: tuple[int, int] | None = None   # (count, result) of the last finished upload
     # offboard (offboard.py): the last setpoint (NED position, NED velocity, yaw; None where not given)
     setpoint_times: deque = field(default_factory=lambda: deque(maxlen=2))
+    setpoint_wall_times: deque = field(default_factory=lambda: deque(maxlen=2))   # the same, time.monotonic()
     setpoint: tuple[np.ndarray | None, np.ndarray | None, float | None] | None = None
     # telemetry (telemetry.py)
     intervals: dict = field(default_factory=lambda: dict(DEFAULT_INTERVALS))

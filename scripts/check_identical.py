@@ -14,7 +14,9 @@
   (missions/hil_sim_vehicles.yaml), the .tlog files left out (they carry wall-clock timestamps). The vehicles
   run on the wall clock (telemetry rates, when a setpoint lands), so two runs of the same code differ by
   millimetres: its decisions (plan.csv), mission.yaml, status.json and detections.csv must match byte for byte,
-  its steps, trajectories and summary number for number within TOLERANCE, times and its stdout left out.
+  its trajectories number for number within TOLERANCE (times left out); its steps.csv, summary.json and stdout
+  are not compared (a true position a millimetre either side of a sight line flips the true cleared rate and
+  the false-clearance counts, so two runs of one commit differ there too).
 
 ``compare`` checks the two folders file by file: the same file names, the same bytes, except for wall-clock
 fields, which are masked: in JSON (and the JSON lines of ``*.jsonl``) the keys named in WALL_CLOCK_KEYS, in CSV
@@ -58,9 +60,9 @@ RUNS: dict[str, list[str]] = {
                 "--set", "outputs.video_3d=false", "--set", "outputs.plots=false", "--out", "{out}", "--quiet"],
 }
 SKIP_SUFFIXES = (".tlog",)
-# Runs paced by the wall clock: these files are compared number by number (absolute difference up to TOLERANCE,
-# map metres or rates), leaving out the time fields named; the others byte for byte; stdout not at all.
-WALL_PACED_RUNS = {"handoff": ("steps.csv", "trajectories.csv", "summary.json")}
+# Runs paced by the wall clock: (files compared number by number, absolute difference up to TOLERANCE map
+# metres, the time fields named left out; files not compared); the others byte for byte.
+WALL_PACED_RUNS = {"handoff": (("trajectories.csv",), ("steps.csv", "summary.json", "stdout.txt"))}
 WALL_PACED_TIME_FIELDS = frozenset({"t_s", "flight_s", "flight_time_s", "error_pct_of_distance",
                                     "error_pct_of_own_distance"})
 TOLERANCE = 0.05
@@ -173,11 +175,11 @@ def compare(a: Path, b: Path) -> int:
     differ, same = [], 0
     how: dict[str, str] = {}
     for rel in sorted(fa & fb):
-        paced = WALL_PACED_RUNS.get(rel.parts[0])
-        if paced is not None and rel.name == "stdout.txt":
+        paced, unpaced = WALL_PACED_RUNS.get(rel.parts[0], ((), ()))
+        if rel.name in unpaced:
             how[str(rel)] = "skipped (wall-paced run)"
             continue
-        if paced is not None and rel.name in paced:
+        if rel.name in paced:
             ok, how[str(rel)] = close_enough(a / rel, b / rel), f"within {TOLERANCE:g}"
         else:
             ok = normalised(a / rel, a / rel.parts[0]) == normalised(b / rel, b / rel.parts[0])

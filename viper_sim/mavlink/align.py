@@ -92,12 +92,13 @@ def has_geodetic_home(fix: VehicleFix) -> bool:
     return fix.home_geodetic is not None and not (fix.home_geodetic[0] == 0 and fix.home_geodetic[1] == 0)
 
 
-def locate(fixes: list[VehicleFix], alignment: Alignment, scale: float, names: list[str]) -> ArenaFrame:
+def locate(fixes: list[VehicleFix], alignment: Alignment, arena_scale: float, names: list[str]) -> ArenaFrame:
     """Each vehicle's local origin and heading in arena ENU, from what it reported."""
     n = len(fixes)
     if alignment.method == "origin":
-        ox, oy = (float(v) * scale for v in alignment.origin_map_xy)
-        return ArenaFrame(scale, np.tile([ox, oy, 0.0], (n, 1)), np.full(n, math.radians(alignment.origin_heading_deg)))
+        ox, oy = ArenaFrame(arena_scale).map_to_arena(np.asarray(alignment.origin_map_xy, dtype=float))
+        return ArenaFrame(arena_scale, np.tile([ox, oy, 0.0], (n, 1)),
+                          np.full(n, math.radians(alignment.origin_heading_deg)))
     origins = np.zeros((n, 3))
     for i, fix in enumerate(fixes):
         if not has_geodetic_home(fix):
@@ -106,22 +107,22 @@ def locate(fixes: list[VehicleFix], alignment: Alignment, scale: float, names: l
                               "origin with a motion-capture frame, or set the vehicle's global origin.")
         home_arena = alignment.geodetic_origin.geodetic_to_enu(*fix.home_geodetic)
         origins[i] = home_arena - ned_to_enu(fix.home_local_ned)   # the local origin: home minus home's offset
-    return ArenaFrame(scale, origins)
+    return ArenaFrame(arena_scale, origins)
 
 
-def align_team(fixes: list[VehicleFix], alignment: Alignment, scale: float, occupancy_map, names: list[str],
+def align_team(fixes: list[VehicleFix], alignment: Alignment, arena_scale: float, occupancy_map, names: list[str],
                starts_map_xy=None) -> AlignedTeam:
     """Measure where the vehicles stand and check it against the method's rule; PlanRefused (one sentence) if not.
 
     starts_map_xy: (n, 2) the mission's starts (map metres); needed by ``starts``, used for the
     recorded offsets by the others.
     """
-    frame = locate(fixes, alignment, scale, names)
+    frame = locate(fixes, alignment, arena_scale, names)
     measured = np.array([local_ned_to_map(frame, i, f.position_ned) for i, f in enumerate(fixes)])
     for i, p in enumerate(measured):
         rc = occupancy_map.world_to_cell(p[:2])
-        where = (f"{names[i]} stands at map ({p[0]:.2f}, {p[1]:.2f}) m (arena ({p[0] * scale:.2f}, "
-                 f"{p[1] * scale:.2f}) m)")
+        a = frame.map_to_arena(p)
+        where = f"{names[i]} stands at map ({p[0]:.2f}, {p[1]:.2f}) m (arena ({a[0]:.2f}, {a[1]:.2f}) m)"
         if not occupancy_map.in_bounds(rc):
             raise PlanRefused(f"align {alignment.method}: {where}, off the map {occupancy_map.name}.")
         if not occupancy_map.is_free_world(p[:2]):
@@ -130,11 +131,11 @@ def align_team(fixes: list[VehicleFix], alignment: Alignment, scale: float, occu
     offsets = None
     if starts_map_xy is not None:
         starts = np.asarray(starts_map_xy, dtype=float)[:, :2]
-        offsets = np.linalg.norm(measured[:, :2] - starts, axis=1) * scale
+        offsets = np.linalg.norm(measured[:, :2] - starts, axis=1) * arena_scale
         if alignment.method == "starts":
             worst = int(np.argmax(offsets))
             if offsets[worst] > alignment.tolerance_m:
-                s, p = starts[worst] * scale, measured[worst, :2] * scale
+                s, p = frame.map_to_arena(starts[worst]), frame.map_to_arena(measured[worst, :2])
                 raise PlanRefused(f"align starts: {names[worst]} stands {offsets[worst]:.2f} m from its start (arena "
                                   f"({p[0]:.2f}, {p[1]:.2f}) m, start ({s[0]:.2f}, {s[1]:.2f}) m), more than "
                                   f"vehicles.align_tolerance_m = {alignment.tolerance_m:g} m; move it there (simulated "

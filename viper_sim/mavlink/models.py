@@ -105,14 +105,10 @@ class MujocoModel:
     starts_arena: (n, 3) arena metres; the drones rest on the floor below them. frame: the map <-> arena
     transform (``sim.arena_frame.ArenaFrame``) that puts the map's walls into the arena."""
 
-    def __init__(self, starts_arena, *, frame: ArenaFrame | None = None, occupancy_map=None,
-                 airframe: str = "crazyflie2", wall_height: float = 0.5, controller: str = "pid", accel: float = 1.0,
-                 dt: float = TICK_S, arena_scale: float | None = None):
+    def __init__(self, starts_arena, *, frame: ArenaFrame, occupancy_map=None, airframe: str = "crazyflie2",
+                 wall_height: float = 0.5, controller: str = "pid", accel: float = 1.0, dt: float = TICK_S):
         # deferred: the flight stack imports mujoco; the kinematic model never loads it
         from viper_sim.control.flight_stack import build_flight_stack
-
-        if frame is None:  # TEMPORARY (issue 26): start_fleet passes arena_scale until the vehicle split lands
-            frame = ArenaFrame(1.0 if arena_scale is None else arena_scale)
 
         starts = np.asarray(starts_arena, dtype=float)
         self.n = len(starts)

@@ -145,10 +145,11 @@ class MavlinkMover:
         self._here = start_xy.copy()
         if self._pending is not None:
             return self._arrival(t0, *self._pending)
-        starts_arena = np.c_[start_xy * fl.arena_scale, np.zeros(n)]
+        scaled = ArenaFrame(fl.arena_scale)
+        starts_arena = np.c_[scaled.map_to_arena(start_xy), np.zeros(n)]
         try:
             if v.dry_run:   # no link: the frame is the mission's starts, assumed, not measured
-                self._open(self._real_endpoints(), ArenaFrame(fl.arena_scale, starts_arena))
+                self._open(self._real_endpoints(), ArenaFrame(scaled.arena_scale, starts_arena))
                 self.frame = self.handoff.frame
                 self.frame_record = {"method": "assumed (dry run: nothing measured)", **self.frame.to_dict()}
                 return self._arrival(t0)

@@ -137,26 +137,26 @@ def wall_name(occupancy_map, cell: tuple[int, int] | None) -> str:
     return f"the wall at cell row {r}, col {c}"
 
 
-def check_fits(occupancy_map, points_map_xy, scale: float, airframe: str, margin_m: float, who: str = "agent",
+def check_fits(occupancy_map, points_map_xy, arena_scale: float, airframe: str, margin_m: float, who: str = "agent",
                what: str = "start", ends_map_xy=None) -> None:
     """ConfigError, naming the drone and the wall, unless every point (or, with ``ends_map_xy``, every straight
     segment from a point to its end) is ``airframe radius + margin_m`` (arena metres) clear of the walls."""
     need = airframe_radius_m(airframe) + margin_m
-    walls = _Walls(occupancy_map, need / scale)
+    walls = _Walls(occupancy_map, need / arena_scale)
     points = np.asarray(points_map_xy, dtype=float)
     ends = points if ends_map_xy is None else np.asarray(ends_map_xy, dtype=float)
     for i, (p, q) in enumerate(zip(points, ends)):
         dist = walls.clearance(p, q)
-        if dist * scale < need - 1e-9:
+        if dist * arena_scale < need - 1e-9:
             # the wall named is the one nearest the segment's closest point (sampled finely enough to find it)
             samples = p + np.linspace(0.0, 1.0, 64)[:, None] * (q - p)
             dist_at, cell = min((walls.nearest(x) for x in samples), key=lambda t: t[0])
             where = (f"at map ({p[0]:.2f}, {p[1]:.2f}) m" if ends_map_xy is None else
                      f"from map ({p[0]:.2f}, {p[1]:.2f}) to ({q[0]:.2f}, {q[1]:.2f}) m")
-            raise ConfigError(f"{who} {i}'s {what} {where} is {dist * scale:.3f} m (arena) from "
+            raise ConfigError(f"{who} {i}'s {what} {where} is {dist * arena_scale:.3f} m (arena) from "
                               f"{wall_name(occupancy_map, cell)}; a {airframe} needs {need:.3f} m (its rotor "
                               f"tips{f' and the {margin_m:g} m margin' if margin_m else ''}) at arena scale "
-                              f"{scale:g}.")
+                              f"{arena_scale:g}.")
 
 
 def _refuse(agent: int, k: int, p, rule: str) -> PlanRefused:
@@ -194,8 +194,8 @@ def check_plan(plan, occupancy_map, frame, limits: SafetyLimits, starts_map_enu=
     starts_map_enu: (n, 3) current positions; when given, the first segment starts there.
     """
     waypoints = as_plan(plan, None if frame is None else frame.n)
-    scale = 1.0 if frame is None else frame.arena_scale
-    margin_map = limits.margin_m / scale
+    arena_scale = 1.0 if frame is None else frame.arena_scale
+    margin_map = limits.margin_m / arena_scale
     walls = _Walls(occupancy_map, margin_map)
     starts = None if starts_map_enu is None else np.asarray(starts_map_enu, dtype=float)
     for i, w in enumerate(waypoints):
@@ -207,7 +207,7 @@ def check_plan(plan, occupancy_map, frame, limits: SafetyLimits, starts_map_enu=
                 raise _refuse(i, k, p, f"inside a wall (cell row {r}, col {c})")
             clear = walls.clearance(p)
             if clear < margin_map:
-                raise _refuse(i, k, p, f"{clear * scale:.3f} m from a wall, closer than the margin "
+                raise _refuse(i, k, p, f"{clear * arena_scale:.3f} m from a wall, closer than the margin "
                                        f"{limits.margin_m:g} m")
             if not limits.alt_min_m <= p[2] <= limits.alt_max_m:
                 raise _refuse(i, k, p, f"altitude {p[2]:.2f} m outside [{limits.alt_min_m:g}, {limits.alt_max_m:g}] m")
@@ -222,7 +222,7 @@ def check_plan(plan, occupancy_map, frame, limits: SafetyLimits, starts_map_enu=
                                                "through a wall")
             if clear < needed - 1e-9:
                 raise _refuse(i, k + first, b, f"the straight segment from ({a[0]:.2f}, {a[1]:.2f}) passes "
-                                               f"{clear * scale:.3f} m from a wall, closer than the margin "
+                                               f"{clear * arena_scale:.3f} m from a wall, closer than the margin "
                                                f"{limits.margin_m:g} m")
     return waypoints
 

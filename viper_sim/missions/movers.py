@@ -229,14 +229,13 @@ class FlightMover:
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         w, h = self.occ.size_m
         ox, oy = self.occ.origin
-        s = self.frame.arena_scale
-        cam.lookat[:] = [(ox + w / 2) * s, (oy + h / 2) * s, 0.0]
-        cam.distance = 1.25 * max(w, h) * s
+        cam.lookat[:] = [*self.frame.map_to_arena([ox + w / 2, oy + h / 2]), 0.0]
+        cam.distance = 1.25 * max(w, h) * self.frame.arena_scale
         cam.elevation = -55.0
         cam.azimuth = 90.0
         picks = np.unique(np.linspace(0, len(self.video_qpos) - 1, max_frames).round().astype(int))
         # a Crazyflie is a few pixels from this far: mark each drone with a sphere in its agent colour
-        radius = 0.02 * max(w, h) * s
+        radius = 0.02 * max(w, h) * self.frame.arena_scale
         opt = mujoco.MjvOption()
         opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False  # no yellow range rays
         # the agent colours of the 2D pictures: no specular highlight, and dimmed so that light plus emission

@@ -16,6 +16,7 @@ from viper_sim.mavlink.link import open_link
 from viper_sim.mavlink.models import KinematicModel, MujocoModel
 from viper_sim.mavlink.vehicle.parameters import starting_params
 from viper_sim.mavlink.vehicle.sim_vehicle import SimVehicle
+from viper_sim.sim.arena_frame import ArenaFrame
 
 MODELS = ("kinematic", "mujoco")
 AUTOPILOTS = ("px4", "ardupilot")   # what the vehicles present themselves as (modes, HEARTBEAT autopilot)
@@ -194,8 +195,7 @@ def start_fleet(count: int, *, airframe: str = "crazyflie2", model: str = "kinem
         raise ConfigError(f"port_base must be an integer in 1024..{65535 - count}, got {port_base!r}.")
     if gcs_port is not None and (not isinstance(gcs_port, int) or not 1024 <= gcs_port <= 65535):
         raise ConfigError(f"gcs_port must be an integer in 1024..65535, got {gcs_port!r}.")
-    if not (isinstance(arena_scale, (int, float)) and math.isfinite(arena_scale) and arena_scale > 0):
-        raise ConfigError(f"arena_scale must be a positive number (arena metres per map metre), got {arena_scale!r}.")
+    frame = ArenaFrame(arena_scale)  # the map <-> arena transform (and its one check of the scale)
     _speed_factor(speed)
     airframe_info = load_airframe(airframe)  # ConfigError for an unknown airframe
     home = GeodeticHome() if home is None else home
@@ -204,7 +204,7 @@ def start_fleet(count: int, *, airframe: str = "crazyflie2", model: str = "kinem
             from viper_sim.sim.scene import default_starts
 
             hull = float(np.hypot(*airframe_info.rotor_xy[0])) + 0.03
-            xy = default_starts(occupancy_map, count, 0.3 / arena_scale, hull / arena_scale) * arena_scale
+            xy = frame.map_to_arena(default_starts(occupancy_map, count, 0.3 / arena_scale, hull / arena_scale))
         else:
             xy = np.stack([np.arange(count, dtype=float), np.zeros(count)], axis=1)
         starts = np.column_stack([xy, np.zeros(count)])
@@ -213,19 +213,19 @@ def start_fleet(count: int, *, airframe: str = "crazyflie2", model: str = "kinem
         if starts.shape != (count, 3) or not np.isfinite(starts).all():
             raise ConfigError(f"starts_enu must be a finite ({count}, 3) array of arena metres, got shape "
                               f"{starts.shape}.")
-        if occupancy_map is not None and not occupancy_map.is_free_world(starts[:, :2] / arena_scale).all():
+        if occupancy_map is not None and not occupancy_map.is_free_world(frame.arena_to_map(starts[:, :2])).all():
             raise ConfigError(f"starts_enu {starts[:, :2].round(3).tolist()} (arena metres) are not all in free cells "
                               f"of {occupancy_map.name}.")
         if occupancy_map is not None and model == "mujoco":
             from viper_sim.mavlink.safety import check_fits
 
-            check_fits(occupancy_map, starts[:, :2] / arena_scale, arena_scale, airframe, 0.0, "vehicle")
+            check_fits(occupancy_map, frame.arena_to_map(starts[:, :2]), arena_scale, airframe, 0.0, "vehicle")
     if autopilot not in AUTOPILOTS:
         raise ConfigError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}.")
     if local_frame not in ("takeoff", "arena"):
         raise ConfigError(f"local_frame must be takeoff or arena, got {local_frame!r}.")
     if model == "mujoco":
-        sim_model = MujocoModel(starts, occupancy_map=occupancy_map, airframe=airframe, arena_scale=arena_scale,
+        sim_model = MujocoModel(starts, frame=frame, occupancy_map=occupancy_map, airframe=airframe,
                                 wall_height=wall_height)
         homes = sim_model.positions()   # resting on the floor: the local origin is where the EKF would start
     else:
@@ -233,7 +233,7 @@ def start_fleet(count: int, *, airframe: str = "crazyflie2", model: str = "kinem
         homes = starts.copy()
     origins = homes.copy() if local_frame == "takeoff" else np.zeros_like(homes)
     del seed  # both models are deterministic; kept for the contract (noise would take it)
-    fleet_params = starting_params(airframe, origins, occupancy_map, arena_scale,
+    fleet_params = starting_params(airframe, origins, occupancy_map, frame,
                                    3 * wall_height if alt_max_m is None else alt_max_m, params)
     fleet = VehicleFleet(sim_model, origins, port_base=port_base, gcs_port=gcs_port, home=home, speed=speed,
                          signing_key=signing_key, tlog_dir=tlog_dir, params=fleet_params,

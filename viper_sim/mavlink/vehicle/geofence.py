@@ -7,17 +7,20 @@ import numpy as np
 
 from viper_sim.mavlink.link import mavutil
 from viper_sim.mavlink.vehicle.state import VehicleState
+from viper_sim.sim.arena_frame import ArenaFrame
 
 mavlink = mavutil.mavlink
 
 
-def fence_params(occupancy_map, arena_scale: float, origin_arena: np.ndarray, alt_max: float) -> dict:
-    """A geofence box around the map's extent (arena metres), in one vehicle's local NED frame."""
+def fence_params(occupancy_map, frame: ArenaFrame, origin_arena: np.ndarray, alt_max: float) -> dict:
+    """A geofence box around the map's extent (arena metres, through ``frame``), in one vehicle's local NED
+    frame."""
     width, height = occupancy_map.size_m
     x0 = occupancy_map.origin[0] - occupancy_map.cell_size / 2
     y0 = occupancy_map.origin[1] - occupancy_map.cell_size / 2
-    east = (np.array([x0, x0 + width]) * arena_scale) - origin_arena[0]
-    north = (np.array([y0, y0 + height]) * arena_scale) - origin_arena[1]
+    lo, hi = frame.map_to_arena([[x0, y0], [x0 + width, y0 + height]])   # south-west and north-east corners
+    east = np.array([lo[0], hi[0]]) - origin_arena[0]
+    north = np.array([lo[1], hi[1]]) - origin_arena[1]
     return {"GF_N_MIN": float(north[0]), "GF_N_MAX": float(north[1]), "GF_E_MIN": float(east[0]),
             "GF_E_MAX": float(east[1]), "GF_ALT_MIN": -0.5, "GF_ALT_MAX": float(alt_max)}
 

@@ -19,7 +19,7 @@ AIRFRAME_DEFAULTS = {  # take-off altitude, cruise speed, climb speed (m/s) per 
 }
 
 
-def starting_params(airframe: str, origins_arena, occupancy_map, arena_scale: float, alt_max_m: float,
+def starting_params(airframe: str, origins_arena, occupancy_map, frame, alt_max_m: float,
                     overrides: dict | None) -> list[dict]:
     """Each vehicle's parameters: px4.PARAMS defaults, the airframe's, the geofence around the map (in that
     vehicle's local frame, up to ``alt_max_m``) when there is a map, then ``overrides`` (px4.PARAMS names)."""
@@ -29,7 +29,7 @@ def starting_params(airframe: str, origins_arena, occupancy_map, arena_scale: fl
     for origin in origins_arena:
         p = dict(base)
         if occupancy_map is not None:
-            p.update(fence_params(occupancy_map, arena_scale, origin, alt_max_m))
+            p.update(fence_params(occupancy_map, frame, origin, alt_max_m))
         for name, value in (overrides or {}).items():
             if name not in px4.PARAMS:
                 raise ConfigError(f"vehicle parameter {name!r} is unknown; known: {', '.join(px4.PARAMS)}.")

@@ -11,7 +11,7 @@ the wall time per step lies between max(bridge, peer) and bridge + peer CPU; on 
 machine the wake-ups wait for a core and the load decides where in (or above) that range it lands.
 
     python benchmarks/hil_lockstep.py [--runs 5] [--steps 2500] [--port 4860]
-    python benchmarks/hil_lockstep.py --autopilot betaflight [--runs 5] [--steps 3000]
+    python benchmarks/hil_lockstep.py --autopilot betaflight [--runs 5] [--steps 3000] [--wall-clock]
 
 Last line: ``hil_lockstep_steps_per_s: VALUE`` (target >= 2000, 8x real time, for one drone).
 
@@ -19,7 +19,8 @@ Last line: ``hil_lockstep_steps_per_s: VALUE`` (target >= 2000, 8x real time, fo
 0.5 m with Betaflight 4.6 SITL (the cached build of ``viper-sim firmware betaflight``) in lockstep,
 one state packet per motor packet, 1 ms of simulated time each; each window times ``--steps`` state
 packets. Last line ``betaflight_lockstep_steps_per_s: VALUE`` (target >= 1000, real time), the
-real-time factor on the line before.
+real-time factor on the line before. The SITL runs on its packet clock (time follows the packets, runs
+repeat exactly); ``--wall-clock`` flies the same build on its own wall clock instead, for comparison.
 """
 
 from __future__ import annotations
@@ -63,6 +64,8 @@ def main() -> None:
                     help="how the stand-in autopilot decodes: struct (C++-like cost) or pymavlink (~100 us/msg)")
     ap.add_argument("--autopilot", choices=("px4", "betaflight"), default="px4",
                     help="px4: the scripted PX4-like peer; betaflight: Betaflight SITL itself")
+    ap.add_argument("--wall-clock", action="store_true",
+                    help="betaflight: fly the SITL on its own wall clock, not on the packet clock")
     args = ap.parse_args()
     if args.autopilot == "betaflight":
         return betaflight(args)
@@ -125,7 +128,7 @@ def betaflight(args) -> None:
 
     steps = args.steps if args.steps != 2500 else 3000
     sim = MultiDroneSim(build_scene(None, 1, airframe="whoop75", timestep=0.001))
-    with betaflight_fleet(sim) as (bridge, pilot, procs, build):
+    with betaflight_fleet(sim, packet_clock=False if args.wall_clock else None) as (bridge, pilot, procs, build):
         pilot.arm()
         pilot.take_off()
         pilot.run_until(lambda: pilot.done.all(), 10.0)
@@ -143,8 +146,9 @@ def betaflight(args) -> None:
                   f"CPU per step: bridge {cpu_us[-1]:.0f} us, firmware {fw_us[-1]:.0f} us; late steps "
                   f"{v.stats.late_steps - late0}, load {os.getloadavg()[0]:.1f}", flush=True)
         z = sim.truth().position[0, 2]
-        print(f"Betaflight {build.info['firmware_version']} SITL (patches {', '.join(build.info['patches'])}); "
-              f"whoop at z = {z:.3f} m after {sim.time:.1f} s simulated; CPU cores {os.cpu_count()}")
+        print(f"Betaflight {build.info['firmware_version']} SITL (patches {', '.join(build.info['patches'])}; "
+              f"{'packet' if procs[0].packet_clock else 'wall'} clock); whoop at z = {z:.3f} m after "
+              f"{sim.time:.1f} s simulated; CPU cores {os.cpu_count()}")
     median = statistics.median(rates)
     print(f"real-time factor (median): {median * 0.001:.2f}")
     print(f"betaflight_lockstep_steps_per_s: {median:.0f}")

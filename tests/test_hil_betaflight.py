@@ -1,5 +1,7 @@
 """Betaflight SITL in the loop: packets, configuration as code, frame conventions per axis checked
 against the firmware itself, and lockstep flights of the whoop75 checked against their setpoints.
+The flights run the firmware on its packet clock, so they repeat exactly (tests/test_betaflight_packet_clock.py)
+and their bounds sit just above what they fly.
 
 The firmware tests need the SITL binary that ``viper-sim firmware betaflight`` builds and caches
 (CI builds it before pytest); without it they skip with that command as the reason.
@@ -102,10 +104,11 @@ def test_patches_match_the_shipped_source_once(tmp_path):
 
 
 # ---------------------------------------------------------------------------- with the firmware
-# The SITL schedules its tasks on its own wall clock, so on a loaded 2-core machine a flight test was seen
-# to fail on timing (no CLI prompt; a SITL that stopped answering) and pass on the next try. Each flying
-# test gets two more tries with fresh SITL processes; a real fault fails all three.
-SITL_TIMING = pytest.mark.flaky(reruns=2)
+# The flights run the SITL on its packet clock: its time and every packet it takes are the bridge's, so a
+# flight repeats bit for bit and needs no retry. Two tests still drive a SITL on its wall clock (the frame
+# test asks MSP between packets, the refusal test only talks CLI): on a loaded 2-core machine such a
+# test was seen to fail on timing and pass on the next try, so those two get two more tries.
+WALL_CLOCK_TIMING = pytest.mark.flaky(reruns=2)
 
 
 @pytest.fixture(scope="module")
@@ -120,11 +123,21 @@ def sitl_build():
 def sitl(sitl_build, tmp_path):
     inst = free_instances(1, BASE)
     proc = configure_sitl(sitl_build, inst, tmp_path / "sitl")
+    assert proc.packet_clock  # the build of betaflight_build.DEFAULT_PATCHES has it
     yield proc
     proc.stop()
 
 
-@SITL_TIMING
+@pytest.fixture
+def sitl_wall_clock(sitl_build, tmp_path):
+    """A SITL on its wall clock: it keeps running (and answering MSP) while no state packet comes."""
+    inst = free_instances(1, BASE + 2)
+    proc = configure_sitl(sitl_build, inst, tmp_path / "sitl", packet_clock=False)
+    yield proc
+    proc.stop()
+
+
+@WALL_CLOCK_TIMING
 def test_configuration_that_reads_back_differently_is_refused(sitl_build, tmp_path):
     inst = free_instances(1, BASE + 10)
 
@@ -182,10 +195,10 @@ def _quat_flu(roll=0.0, pitch=0.0, yaw=0.0):
                      cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
 
 
-@SITL_TIMING
-def test_frame_conventions_per_axis_against_the_firmware(sitl):
+@WALL_CLOCK_TIMING
+def test_frame_conventions_per_axis_against_the_firmware(sitl_wall_clock):
     """Each state field's frame, checked by what the firmware reads (MSP) and how its PID loop answers."""
-    rig = PacketRig(sitl)
+    rig = PacketRig(sitl_wall_clock)
     try:
         disarmed = (1500, 1500, 1000, 1500, 1000, 1800)
         assert rig.run(3000, disarmed).tolist() == [0.0, 0.0, 0.0, 0.0]  # boot, gyro calibration: motors off
@@ -249,7 +262,6 @@ def _track(pilot, record):
     return on_step
 
 
-@SITL_TIMING
 def test_hover_square_yaw_and_land_in_lockstep(sitl):
     sim, bridge, pilot = _flight(sitl)
     with bridge:
@@ -263,7 +275,8 @@ def test_hover_square_yaw_and_land_in_lockstep(sitl):
         h = np.array(rec)
         assert h[-1, 0] - h[0, 0] >= 9.99
         err = np.linalg.norm(h[:, 1:4] - np.array([0.0, 0.0, 0.5]), axis=1)
-        assert err.max() < 0.05, f"hover error up to {err.max():.3f} m"
+        # the issue asks 5 cm; on the packet clock it flies 2.1 mm
+        assert err.max() < 0.01, f"hover error up to {err.max():.4f} m"
         # a 1 m square at 0.5 m, back to the start
         corners = np.array([[1.0, 0.0, 0.5], [1.0, 1.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 0.5]])
         pilot.fly([corners])
@@ -271,31 +284,31 @@ def test_hover_square_yaw_and_land_in_lockstep(sitl):
         assert pilot.run_until(lambda: pilot.done[0], 30.0, _track(pilot, rec))
         h = np.array(rec)
         track = np.linalg.norm(h[:, 1:4] - h[:, 4:7], axis=1)
-        # the firmware's scheduler runs on its own clock (wall time scaled by the packet rate), so runs
-        # differ: runs peaked at 0.05-0.27 m behind or beside the moving setpoint (a corner's braking),
-        # rms up to 0.10 m; the corners themselves are reached within the 5 cm acceptance radius
-        assert track.max() < 0.35 and np.sqrt(np.mean(track ** 2)) < 0.12, \
-            f"square: truth up to {track.max():.3f} m (rms {np.sqrt(np.mean(track ** 2)):.3f}) from the setpoint"
+        # on the packet clock every run flies the same: up to 0.066 m behind or beside the moving setpoint
+        # (a corner's braking), rms 0.043 m (on the wall clock runs differed, peaks 0.05-0.27 m); the
+        # corners themselves are reached within the 5 cm acceptance radius
+        assert track.max() < 0.08 and np.sqrt(np.mean(track ** 2)) < 0.05, \
+            f"square: truth up to {track.max():.4f} m (rms {np.sqrt(np.mean(track ** 2)):.4f}) from the setpoint"
         for c in corners:  # every corner reached
             assert np.linalg.norm(h[:, 1:4] - c, axis=1).min() < 0.05
         assert np.linalg.norm(sim.truth().position[0] - corners[-1]) < 0.05
         # a yaw command (90 deg counter-clockwise, ENU) turns the drone that way, and back
         pilot.fly([corners[-1:]], yaw=math.pi / 2)
         pilot.run_until(lambda: False, 3.0)
-        assert float(yaw_of(sim.truth().quaternion[:1])[0]) == pytest.approx(math.pi / 2, abs=math.radians(5))
+        assert float(yaw_of(sim.truth().quaternion[:1])[0]) == pytest.approx(math.pi / 2, abs=math.radians(1))
         pilot.fly([corners[-1:]], yaw=0.0)
         pilot.run_until(lambda: False, 3.0)
-        assert float(yaw_of(sim.truth().quaternion[:1])[0]) == pytest.approx(0.0, abs=math.radians(5))
+        assert float(yaw_of(sim.truth().quaternion[:1])[0]) == pytest.approx(0.0, abs=math.radians(1))
         assert np.linalg.norm(sim.truth().position[0] - corners[-1]) < 0.05
         pilot.land()
         assert pilot.run_until(lambda: pilot.phase[0] == "landed", 10.0)
         pilot.run_until(lambda: False, 0.5)
         assert sim.truth().position[0, 2] < 0.02 and max(bridge.vehicles[0].outputs) == 0.0  # down and disarmed
         st = bridge.vehicles[0].stats
-        assert st.late_steps < 0.01 * st.state_packets and not sim.crashed[0]
+        # on the packet clock every state packet gets its motor packet, in time
+        assert st.late_steps == 0 and st.motor_packets == st.state_packets and not sim.crashed[0]
 
 
-@SITL_TIMING
 def test_a_wrong_way_gyro_roll_axis_makes_the_hover_fail(sitl):
     """The same flight with the gyro's roll sign flipped in the bridge: the frame test has teeth."""
     sim, bridge, pilot = _flight(sitl, gyro_sign=(-1.0, 1.0, 1.0))
@@ -315,7 +328,6 @@ def test_instances_get_their_own_ports():
     assert ports(3) == {"pwm_raw": 9031, "pwm": 9032, "state": 9033, "rc": 9034, "cli": 5791}
 
 
-@SITL_TIMING
 def test_betaflight_mission_finishes_with_the_firmware_in_the_summary(sitl_build, tmp_path, monkeypatch):
     """missions/betaflight.yaml: two whoops, each on its own SITL, the recommended planner, to the end."""
     from viper_sim.mavlink import betaflight_run
@@ -329,7 +341,8 @@ def test_betaflight_mission_finishes_with_the_firmware_in_the_summary(sitl_build
     bf = s["betaflight"]
     assert bf["firmware"] == "Betaflight 4.6.0 SITL" and bf["sdist"] == "betaflight==0.0.6"
     assert bf["patches"] == list(sitl_build.info["patches"]) and bf["flags_hash"] == sitl_build.info["flags_hash"]
-    assert bf["landing"]["ok"] and bf["late_steps"] < 0.01 * bf["state_packets"]
+    assert bf["landing"]["ok"] and bf["late_steps"] == 0  # the packet clock answers every state packet
+    assert "packet_clock" in bf["patches"] and "loopback_only" in bf["patches"]
     assert (tmp_path / "out" / "summary.json").is_file()
 
 
@@ -346,7 +359,6 @@ def test_a_missing_compiler_is_one_sentence_with_the_command(monkeypatch, tmp_pa
     assert bb.find_sitl() is None and "run `viper-sim firmware betaflight`" in bb.missing_reason()
 
 
-@SITL_TIMING
 def test_betaflight_on_the_flow_ekf_flies_a_decision_step(sitl_build, tmp_path, monkeypatch):
     """flight.fidelity betaflight+flow: the position controller above the firmware flies on each drone's
     flow/IMU/range EKF; the believed positions drift from the true ones, the firmware still lands them."""

@@ -30,9 +30,11 @@ against the firmware itself (MSP_RAW_IMU, MSP_ATTITUDE and the motor response):
 - ``pressure``: Pa, ISA at the home altitude plus height.
 
 Lockstep (a build with ``SIMULATOR_GYROPID_SYNC``): each step sends one state packet per drone,
-waits for each drone's motor packet (up to ``late_timeout_s`` of wall time; past it the step goes
-on with the last motor command and counts a *late step*), applies the motors and advances the
-physics by one firmware PID period. A motor packet that arrives late is taken as the next step's.
+waits for each drone's motor packet (the first up to ``first_answer_timeout_s``, then up to
+``late_timeout_s`` of wall time; past it the step goes on with the last motor command and counts a
+*late step*), applies the motors and advances the physics by one firmware PID period. A motor packet
+that arrives late is taken as the next step's. On the packet clock (``SitlProcess(packet_clock=True)``,
+the default for a flying SITL) the firmware's time is the packets', so a flight repeats exactly.
 Without lockstep (a free-running build) the bridge paces itself at real time and flies the latest
 motor packet.
 """
@@ -102,6 +104,9 @@ class BetaflightBridgeConfig:
     first_instance: int = 0  # drone i talks to SITL instance first_instance + i (ports + 10 (first + i))
     lockstep: bool = True
     late_timeout_s: float = 0.05  # wall time to wait for a motor packet before the step goes on
+    # wall time for a SITL's first answer: on the packet clock it answers the first state packet once its
+    # virtual boot has run (a second of firmware time, well under a second of wall time on a quiet machine)
+    first_answer_timeout_s: float = 10.0
     # a SITL late this many steps in a row has stopped answering: LinkError, not a flight that crawls on
     # at late_timeout_s a step (a CI run waited minutes so)
     max_late_in_a_row: int = 200
@@ -112,6 +117,11 @@ class BetaflightBridgeConfig:
         if not (isinstance(self.first_instance, int) and 0 <= self.first_instance <= MAX_INSTANCE):
             raise ConfigError(f"betaflight bridge first_instance must be an integer in 0..{MAX_INSTANCE}, got "
                               f"{self.first_instance!r}.")
+        if not (isinstance(self.host, str) and self.host.startswith("127.")):
+            raise ConfigError(f"betaflight bridge host must be a loopback address (127.x.x.x), got {self.host!r}.")
+        if not (isinstance(self.first_answer_timeout_s, (int, float)) and 0.0 < self.first_answer_timeout_s <= 600.0):
+            raise ConfigError(f"betaflight bridge first_answer_timeout_s must be in (0, 600] s, got "
+                              f"{self.first_answer_timeout_s!r}.")
         if not (isinstance(self.late_timeout_s, (int, float)) and 0.0 < self.late_timeout_s <= 60.0):
             raise ConfigError(f"betaflight bridge late_timeout_s must be in (0, 60] s, got {self.late_timeout_s!r}.")
         if not (isinstance(self.max_late_in_a_row, int) and self.max_late_in_a_row >= 1):
@@ -156,15 +166,28 @@ def parse_servo_packet(data: bytes):
 
 # ---------------------------------------------------------------------------- the SITL process
 class SitlProcess:
-    """One Betaflight SITL instance in its own working folder (its ``eeprom.bin`` lives there)."""
+    """One Betaflight SITL instance in its own working folder (its ``eeprom.bin`` lives there).
 
-    def __init__(self, build: SitlBuild, instance: int, workdir: str | os.PathLike, host: str = "127.0.0.1"):
-        self.build, self.instance = build, instance
+    ``packet_clock``: the firmware's time follows the state packets (a build with the ``packet_clock``
+    patch; see betaflight_build): runs repeat exactly. Its main loop then waits, CLI and MSP included,
+    whenever no state packet is due, so a SITL that is configured over its CLI, or asked over MSP
+    between packets, runs on its wall clock (the default).
+    """
+
+    def __init__(self, build: SitlBuild, instance: int, workdir: str | os.PathLike, host: str = "127.0.0.1",
+                 *, packet_clock: bool = False):
+        if packet_clock and not build.packet_clock:
+            raise ConfigError(f"Betaflight SITL {build.binary} was built without the packet_clock patch; rebuild "
+                              f"it with `viper-sim firmware betaflight --force`.")
+        if not host.startswith("127."):
+            raise ConfigError(f"Betaflight SITL host must be a loopback address (127.x.x.x), got {host!r}: the "
+                              f"patched SITL talks to 127.0.0.1 only.")
+        self.build, self.instance, self.packet_clock = build, instance, packet_clock
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.ports = ports(instance)
         self.log_path = self.workdir / "sitl.log"
-        cmd = [str(build.binary), host, str(PORT_STRIDE * instance)]
+        cmd = [str(build.binary), host, str(PORT_STRIDE * instance)] + (["packet-clock"] if packet_clock else [])
         if shutil.which("stdbuf"):  # its stdout is block-buffered into a file otherwise
             cmd = ["stdbuf", "-oL", "-eL", *cmd]
         self._log = open(self.log_path, "ab")
@@ -352,10 +375,17 @@ class BetaflightBridge:
 
     def _wait(self) -> None:
         waiting = [v for v in self.vehicles if v.engaged]
-        if len(waiting) < len(self.vehicles):  # a SITL that never answered: its first answer, briefly
+        if len(waiting) < len(self.vehicles):
+            # a SITL's first answer: every state packet is answered from the first on (strict lockstep,
+            # and on the packet clock the same packets in the same order every run), so wait for it
+            deadline = self.clock() + self.config.first_answer_timeout_s
             for v in self.vehicles:
-                if not v.engaged:
-                    r, _, _ = select.select([v], [], [], 0.002)
+                while not v.engaged:
+                    remaining = deadline - self.clock()
+                    if remaining <= 0:
+                        raise LinkError(f"Betaflight SITL of drone {v.index} did not answer its first state packet "
+                                        f"within {self.config.first_answer_timeout_s:g} s.")
+                    r, _, _ = select.select([v], [], [], remaining)
                     if r:
                         self._read(v)
         deadline = self.clock() + self.config.late_timeout_s

@@ -238,10 +238,13 @@ def check_read_back(lines: list[CliLine], got: dict[int, str], path, instance: i
 
 
 def configure_sitl(build, instance: int, workdir, cli_file=DEFAULT_CLI_FILE, *, host: str = "127.0.0.1",
-                   tamper=None):
+                   tamper=None, packet_clock: bool | None = None):
     """Apply ``cli_file`` to SITL ``instance`` (working folder ``workdir``), verify it after a restart,
     and return the running ``SitlProcess`` ready to fly. ``tamper(cli)`` (tests) runs after the file,
-    before ``save``, to show that a difference is refused."""
+    before ``save``, to show that a difference is refused. The SITL that flies runs on the packet clock
+    where the build has it (``packet_clock=None``); the CLI sessions before it on their wall clock."""
+    if packet_clock is None:
+        packet_clock = build.packet_clock
     lines = parse_cli_file(cli_file)
     for stage in ("apply", "verify"):
         proc = SitlProcess(build, instance, workdir, host)
@@ -263,7 +266,7 @@ def configure_sitl(build, instance: int, workdir, cli_file=DEFAULT_CLI_FILE, *, 
                 pass
         finally:
             proc.stop()
-    proc = SitlProcess(build, instance, workdir, host)
+    proc = SitlProcess(build, instance, workdir, host, packet_clock=packet_clock)
     try:
         proc.wait_ready()
     except Exception:

@@ -24,8 +24,10 @@ SEARCH_FROM = 0
 
 @contextlib.contextmanager
 def betaflight_fleet(sim, *, cli_file=DEFAULT_CLI_FILE, first_instance: int | None = None, workdir=None,
-                     late_timeout_s: float = 0.5, plan: FlightPlan | None = None, log=None, state_source=None):
-    """(bridge, pilot, processes) for every drone of ``sim``; every SITL is stopped on leaving."""
+                     late_timeout_s: float = 0.5, plan: FlightPlan | None = None, log=None, state_source=None,
+                     packet_clock: bool | None = None):
+    """(bridge, pilot, processes, build) for every drone of ``sim``; every SITL is stopped on leaving.
+    The SITLs fly on their packet clock where the build has it (``packet_clock=None``): runs repeat."""
     build = find_sitl()
     if build is None:
         raise ConfigError(missing_reason() + ".")
@@ -37,7 +39,8 @@ def betaflight_fleet(sim, *, cli_file=DEFAULT_CLI_FILE, first_instance: int | No
         stack.callback(lambda: [p.stop() for p in procs])
         for i in range(sim.n):
             t0 = time.monotonic()
-            procs.append(configure_sitl(build, first + i, root / f"sitl{first + i}", cli_file))
+            procs.append(configure_sitl(build, first + i, root / f"sitl{first + i}", cli_file,
+                                        packet_clock=packet_clock))
             if log is not None:
                 log(f"betaflight[{i}] SITL instance {first + i} configured from {cli_file} and read back "
                     f"({time.monotonic() - t0:.1f} s); ports {procs[-1].ports}")

@@ -25,7 +25,8 @@ def register(subparsers) -> None:
 def _firmware(args) -> int:
     from viper_sim.mavlink.betaflight_build import DEFAULT_PATCHES, build_sitl, find_sitl
 
-    patches = tuple(p for p in DEFAULT_PATCHES if not (args.no_lockstep and p == "lockstep"))
+    # the packet clock needs the lockstep PID loop: --no-lockstep leaves both out
+    patches = tuple(p for p in DEFAULT_PATCHES if not (args.no_lockstep and p in ("lockstep", "packet_clock")))
     cached = None if args.force else find_sitl(patches)
     t0 = time.monotonic()
     build = cached or build_sitl(force=args.force, patches=patches, log=lambda m: print(m, file=sys.stderr, flush=True))

@@ -268,5 +268,7 @@ def test_the_flight_clock_follows_time_boot_ms_skips_a_reboot_and_falls_back_to_
     assert clock.elapsed(rebooting) == 2.0
     rebooting.boot_s = 1.5
     assert clock.elapsed(rebooting) == 3.0
+    rebooting.boot_s = 41.5                       # a jump ahead counts one link timeout (3 s) at most
+    assert clock.elapsed(rebooting) == 6.0
     assert clock.elapsed(frozen) == pytest.approx(clock.wall(), abs=0.1)   # time_boot_ms stuck at 0: wall time
     assert "own clock" in clock.says([running]) and "did not advance" in clock.says([running, frozen])

@@ -93,7 +93,9 @@ def test_vehicles_standing_off_the_starts_refused_by_starts_flown_by_vehicles_an
         assert len(flown) == 2 * (s["steps"] + 1) and occ.is_free_world(flown).all()
         assert s["drift"]["measured"] is False and "not measured" in format_summary(s)
     # `viper-sim vehicle --mission` stands its drones on the mission's starts: align starts then flies
-    path_s = write(tmp_path, "rehearsal", mission_dict(free_udp_ports(2), align="starts", align_tolerance_m=0.05))
+    rehearsal = mission_dict(free_udp_ports(2), align="starts", align_tolerance_m=0.05, alt_max_m=1.0)
+    rehearsal["flight"]["wall_height_m"] = 0.1   # floor markers: the vehicles' geofence is the mission's 1 m, not 0.3
+    path_s = write(tmp_path, "rehearsal", rehearsal)
     proc = subprocess.Popen([sys.executable, "-m", "viper_sim.cli", "vehicle", "--mission", str(path_s),
                              "--speed", "4", "--duration", "300", "--every", "60"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -177,8 +177,8 @@ class _FlightClock:
     """Seconds each vehicle has flown since a wait began, on its own clock (``time_boot_ms``), or wall time
     for a vehicle whose clock has not moved (an autopilot that leaves time_boot_ms at 0)."""
 
-    def __init__(self, vehicles) -> None:
-        self.t0 = time.monotonic()
+    def __init__(self, vehicles, jump_s: float = LINK_TIMEOUT_S) -> None:
+        self.t0, self.jump_s = time.monotonic(), float(jump_s)
         self.last = {v.index: v.boot_s for v in vehicles}
         self.flown = {v.index: 0.0 for v in vehicles}
 
@@ -188,7 +188,9 @@ class _FlightClock:
     def elapsed(self, v: _Vehicle) -> float:
         b, last = v.boot_s, self.last[v.index]
         if b is not None and last is not None and b > last:
-            self.flown[v.index] += b - last   # a clock going back (a reboot, the 49-day wrap) adds nothing
+            # a clock going back (a reboot, the 49-day wrap) adds nothing, a jump ahead at most one link
+            # timeout (the vehicle is silent longer than that only when its link is lost)
+            self.flown[v.index] += min(b - last, self.jump_s)
         if b is not None:
             self.last[v.index] = b
         return self.flown[v.index] if self.flown[v.index] > 0 else self.wall()
@@ -459,7 +461,7 @@ class Handoff:
         ``watch(late)``: a further check each round (it raises to end the wait)."""
         vehicles = self.vehicles if vehicles is None else vehicles
         timeout_s = self.step_timeout if timeout_s is None else timeout_s
-        clock = _FlightClock(vehicles)
+        clock = _FlightClock(vehicles, self.link_timeout)
         while True:
             late = [v for v in vehicles if not done(v)]
             if not late:

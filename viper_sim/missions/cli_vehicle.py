@@ -16,6 +16,7 @@ from pathlib import Path
 from viper_sim.cli_args import float_in, int_in, output_dir, seed
 from viper_sim.errors import ConfigError, ViperError
 from viper_sim.sim.airframe import AIRFRAMES
+from viper_sim.sim.arena_frame import ArenaFrame
 
 
 def _speed(text: str):
@@ -98,14 +99,14 @@ def _vehicle(args) -> int:
     airframe = args.airframe or got.get("airframe", "crazyflie2")
     model = args.model or got.get("model", "kinematic")
     port_base = args.port_base or got.get("port_base", 14540)
-    scale = args.arena_scale or got.get("arena_scale", 1.0)
+    frame = ArenaFrame(args.arena_scale or got.get("arena_scale", 1.0))
     starts = parse_starts(args.starts, count) if args.starts else got.get("starts")
     if starts is not None and len(starts) != count:
         raise ViperError(f"--count {count} but the mission {args.mission} has {len(starts)} starts.")
-    starts_enu = None if starts is None else np.c_[np.asarray(starts, float) * scale, np.zeros(count)]
+    starts_enu = None if starts is None else np.c_[frame.map_to_arena(np.asarray(starts, float)), np.zeros(count)]
     fleet = start_fleet(count, airframe=airframe, model=model, port_base=port_base, occupancy_map=occ,
                         starts_enu=starts_enu, speed=args.speed, gcs_port=args.gcs_port, signing_key=key,
-                        tlog_dir=args.tlog_dir, arena_scale=scale, wall_height=got.get("wall_height", 0.5),
+                        tlog_dir=args.tlog_dir, arena_scale=frame.arena_scale, wall_height=got.get("wall_height", 0.5),
                         autopilot=args.autopilot, alt_max_m=got.get("alt_max_m"))
     presents = "" if args.autopilot == "px4" else f", as {args.autopilot}"
     print(f"{count} x {airframe} ({model}{presents}, speed {args.speed}) on udp 127.0.0.1:"
@@ -115,8 +116,9 @@ def _vehicle(args) -> int:
           + (f", standing on {Path(args.mission).name}'s starts" if args.mission and not args.starts else "")
           + "; Ctrl-C stops", flush=True)
     for i, p in enumerate(fleet.origins_enu):
+        m = frame.arena_to_map(p)
         print(f"vehicle {i} (port {port_base + i}) stands at arena ({p[0]:.3f}, {p[1]:.3f}) m = map "
-              f"({p[0] / scale:.3f}, {p[1] / scale:.3f}) m", flush=True)
+              f"({m[0]:.3f}, {m[1]:.3f}) m", flush=True)
     start = time.monotonic()
     try:
         while args.duration is None or time.monotonic() - start < args.duration:

@@ -133,14 +133,59 @@ def test_complementary_mode_feeds_the_ekf_and_drifts_about_as_the_true_attitude(
     assert rms["complementary"] < 1.5 * rms["true"]
 
 
-def test_missions_fly_on_the_true_attitude_until_the_filter_flies_the_demo():
-    """The complementary filter is a mission option, not yet the default: in the demo mission the estimate
-    diverged with it and a drone hit a wall in every one of 10 seeds (issue 25 stays open for it)."""
+def test_missions_fly_on_the_complementary_filter_by_default():
     from viper_sim.missions.spec import SensorsSpec
 
-    assert SensorsSpec().attitude == "true"
+    assert SensorsSpec().attitude == "complementary"
     with pytest.raises(ConfigError, match="attitude"):
         SensorSuite(attitude="magnetometer").validate()
+
+
+def _hover_over_a_wall_top(suite, ekf_config, seed, height=0.45, wall=0.1):
+    """Altitude error (m) of the odometry flying 2 m and hovering, with a wall top ``wall`` high under the drone
+    for 5 s of the hover (the range and the flow see it), as the demo's drones did where drift took them."""
+    from viper_sim.estimation.flow_sensor import AnalyticFlowSensor
+    from viper_sim.estimation.odometry import DroneOdometry
+    from viper_sim.sim.rangefinder import RangeNoiseModel
+
+    truth = min_jerk_path(np.array([[0, 0, height], [2.0, 0, height]]), 1.0, hover_s=15.0)
+    rng = np.random.default_rng(seed)
+    imu, flow, ranger = ImuNoiseModel(suite.imu, rng), AnalyticFlowSensor(noise=suite.flow, rng=rng), \
+        RangeNoiseModel(suite.range, rng)
+    odo = DroneOdometry(truth.position[0], truth.rot[0], suite, flow.model.flow_sigma(0.01), ekf_config=ekf_config)
+    end, errs = truth.t[-1], []
+    for k in range(1, len(truth)):
+        g, a = imu.sample(truth.omega[k], truth.specific_force[k], truth.dt)
+        rot, p, v = truth.rot[k], truth.position[k], truth.velocity[k]
+        z = p[2] - (wall if end - 10 < truth.t[k] < end - 5 else 0.0)  # height above what lies below
+        odo.tick(truth.dt, g, a, rot,
+                 lambda gy, dt, rot=rot, v=v, z=z, k=k: flow.measure(rot.T @ v, rot[2, 2], z, truth.omega[k], gy, dt,
+                                                                       1.0),
+                 lambda rot=rot, z=z: ranger.apply(z / rot[2, 2]))
+        errs.append(abs(odo.ekf.position[2] - p[2]))
+    return max(errs)
+
+
+def test_a_wall_top_under_the_drone_does_not_run_the_altitude_off_with_the_filter():
+    """The demo's crashes (attitude_filter, "Found on the demo flights"): the EKF's allowance for the filter's
+    tilt leak once went to the z accelerometer bias too; a range step over a wall top then went into that bias
+    and the altitude estimate ran off. The allowance is horizontal only: the filter's altitude error over a
+    wall top is the true attitude's (measured 0.017-0.024 against 0.019-0.027 m), the old allowance's 0.11-0.37 m."""
+    from dataclasses import replace
+
+    true_suite = SensorSuite.preset("full", attitude="true")
+    suite = SensorSuite.preset("full", attitude="complementary")
+    cfg = suite.ekf_config()
+    assert cfg.tilt_leak_walk > 10 * cfg.accel_bias_walk  # the allowance is there, on x and y
+    old = replace(cfg, accel_bias_walk=math.hypot(cfg.accel_bias_walk, cfg.tilt_leak_walk), tilt_leak_walk=0.0)
+    for seed in range(3):
+        with_true = _hover_over_a_wall_top(true_suite, true_suite.ekf_config(), seed)
+        with_filter = _hover_over_a_wall_top(suite, cfg, seed)
+        assert with_true < 0.04
+        # the wall's 0.1 m step never reaches the estimate: the gate rejects it while the covariance is small
+        assert with_filter < 0.04 and with_filter < 1.5 * with_true
+        if seed < 2:  # seed 2 ran off 0.109 m: past the wall's height, but close to it
+            assert _hover_over_a_wall_top(suite, old, seed) > 0.2
 
 
 def test_the_odometry_subtracts_the_ekf_acceleration_so_the_lean_is_gone():
@@ -174,3 +219,42 @@ def test_the_odometry_subtracts_the_ekf_acceleration_so_the_lean_is_gone():
     assert hover < max(tilt_plain)  # the plain filter leans past the hover bound (0.039 rad)
     assert max(tilt_odo) < 0.4 * max(tilt_plain)  # measured 0.011 rad: the lag of the acceleration estimate
     assert max(tilt_odo[-500:]) <= hover  # and back within the hover bound once it stops
+
+
+@pytest.mark.slow
+def test_the_demo_mission_flies_on_the_filter_without_crashing(tmp_path):
+    """The flight that found the bug: the demo mission, seed 0, on the complementary filter (the default). With the
+    z-axis allowance its drone 1 believed itself 0.5 m off in height and hit a wall at step 28 (75.8 s); now the
+    30 steps fly. Bounds: the rangefinder reads the floor to millimetres, so believing a wall's height (0.1 m)
+    off means a wall top's reading was taken for the floor; horizontally the drift model's own terms at 3 sigma,
+    the flow's scale error x the displacement from take-off and the yaw error (z gyro bias x time, unobservable
+    without a magnetometer) x the distance flown, plus the EKF's few centimetres."""
+    import csv
+    from pathlib import Path
+
+    from viper_sim.missions.mission import Mission
+    from viper_sim.missions.spec import SensorsSpec
+    from viper_sim.sim.imu import ImuNoise
+
+    demo = Path(__file__).resolve().parents[1] / "missions" / "demo.yaml"
+    mission = Mission.from_file(demo, {"seed": 0, "limits.max_steps": 30, "outputs.gif_2d": False,
+                                       "outputs.video_3d": False, "outputs.plots": False})
+    assert mission.spec.sensors.attitude == SensorsSpec().attitude == "complementary"
+    summary = mission.run(out=tmp_path / "demo", progress=False).summary
+    assert summary["crashes"] == [] and summary["end"] != "crash"
+    assert summary["steps"] >= 30 or summary["end"] in ("success", "length")
+    with open(tmp_path / "demo" / "trajectories.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    scale = mission.spec.flight.arena_scale
+    drift = summary["drift"]
+    flight_s = summary["flight_time_s"]
+    scale_sigma, bias_sigma = 0.03, ImuNoise().gyro_bias_sigma  # flow_sensor.FlowNoise, sim/imu.py
+    for agent in range(summary["team_size"]):
+        mine = [r for r in rows if int(r["agent"]) == agent]
+        dz = max(abs(float(r["believed_z"]) - float(r["true_z"])) for r in mine)
+        assert dz < 0.1, (agent, dz)
+        xy = np.array([[float(r["true_x"]), float(r["true_y"])] for r in mine]) * scale  # arena metres
+        displacement = float(np.linalg.norm(xy - xy[0], axis=1).max())
+        flown = drift["distance_flown_m_per_agent"][agent]
+        bound = 3 * scale_sigma * displacement + 3 * bias_sigma * flight_s * flown + 0.05
+        assert drift["final_error_m"][agent] < bound, (agent, drift["final_error_m"][agent], bound)

@@ -201,3 +201,39 @@ def test_the_sigma_adds_the_flow_scale_uncertainty_times_the_distance_from_take_
     assert mover._believed_sigma() == pytest.approx([np.hypot(0.02, 0.03 * 5.0) / 0.1])
     mover.spec = replace_path(spec, "sensors.drift", False)  # no scale error drawn: none assumed
     assert mover._believed_sigma() == pytest.approx([0.02 / 0.1])
+
+
+def test_the_odometry_sigma_adds_the_drifts_the_ekf_has_no_state_for():
+    """DroneOdometry.horizontal_sigma: the EKF's worst axis; + the flow's scale sigma x the displacement from
+    take-off (ekf+scale); + the heading sigma of an estimated attitude, z gyro bias b t and its walk w (w^2 t^3 / 3),
+    x the displacement (ekf+drift). Without drift (no scale error, no biases) the three agree."""
+    from dataclasses import replace
+
+    from viper_sim.errors import ConfigError
+    from viper_sim.estimation.odometry import DroneOdometry, SensorSuite
+
+    def odometry(suite):
+        odo = DroneOdometry(np.array([0.5, 0.5, 0.3]), np.eye(3), suite, flow_sigma=0.01)
+        odo.ekf.kf.P[:2, :2] = np.diag([0.01 ** 2, 0.02 ** 2])
+        odo.ekf.kf.x[:2] = [3.0, 4.0]  # 5 m from take-off
+        odo.t = 100.0
+        return odo
+
+    suite = SensorSuite.preset("full", attitude="complementary")
+    odo = odometry(suite)
+    assert odo.horizontal_sigma("ekf") == pytest.approx(0.02)
+    assert odo.horizontal_sigma("ekf+scale") == pytest.approx(np.hypot(0.02, 0.03 * 5.0))
+    b, w = suite.imu.gyro_bias_sigma, suite.imu.gyro_bias_walk
+    heading = np.sqrt((b * 100.0) ** 2 + w ** 2 * 100.0 ** 3 / 3)  # 0.1 rad after 100 s at the default 1e-3 rad/s
+    assert heading == pytest.approx(0.1, rel=0.01)
+    assert odo.horizontal_sigma("ekf+drift") == pytest.approx(np.sqrt(0.02 ** 2 + (0.03 * 5) ** 2 + (heading * 5) ** 2))
+    assert odo.horizontal_sigma() == odo.horizontal_sigma("ekf+drift")
+    # the true attitude has no heading error
+    true_att = odometry(replace(suite, attitude="true"))
+    assert true_att.horizontal_sigma("ekf+drift") == pytest.approx(true_att.horizontal_sigma("ekf+scale"))
+    # no drift: no scale error drawn and no gyro bias (missions' sensors.drift: false)
+    still = odometry(replace(suite, flow=replace(suite.flow, scale_sigma=0.0),
+                             imu=replace(suite.imu, gyro_bias_sigma=0.0, gyro_bias_walk=0.0)))
+    assert still.horizontal_sigma("ekf+drift") == pytest.approx(0.02)
+    with pytest.raises(ConfigError, match="sigma mode"):
+        odo.horizontal_sigma("ekf+magic")

@@ -28,6 +28,28 @@ estimate (0.011 rad on the same square). The firmware's complementary estimator 
 such term; with the flow deck the Crazyflie runs its Kalman estimator instead, whose
 attitude error states the flow corrects.
 
+Found on the demo flights (issue 25, 2026-12-18): with this filter the demo mission's
+drones hit a wall in 10 of 10 seeds. Not a loop through the filter: on seed 0 the tilt
+error stayed under 0.09 rad up to the crash (the EKF's acceleration fed back into the
+filter can only lower its gain, by the share of a tilt leak the flow lets into the EKF's
+velocity), and the gains are the firmware's. The yaw error grew
+exactly as the z gyro bias (-3.5e-3 rad/s measured against a drawn -3.49e-3: no
+magnetometer, yaw is unobservable from gyro, accelerometer, flow and range alike, as on a
+Crazyflie 2.1), so the estimate turned about the take-off point and the drones drifted
+over the mock-up walls; that much is physics. The crash came next: the EKF's allowance
+for the filter's tilt leak (``SensorSuite.ekf_config``, g x the gyro bias sigma as an
+accelerometer-bias walk) was given to all three body axes, the z bias state among them,
+50 times the IMU's own walk. Hovering over a wall top, the range reads 0.1 m short; the
+gate first rejects it, then the z bias absorbs the step and the altitude estimate runs
+off (0.5 m on seed 0, true height 0.1-1.0 m, then into a wall). A tilt leaks g x tilt
+into the horizontal and g (1 - cos tilt) into z, so the allowance now goes to body x and
+y only (``EkfConfig.tilt_leak_walk``): over a 0.1 m wall top in hover the altitude error
+is 0.017-0.024 m with the filter, 0.019-0.027 m with the true attitude (3 seeds), and
+0.11-0.37 m with the old allowance (tests/test_attitude_filter.py). The yaw drift stays:
+a 1e-3 rad/s bias (1 sigma, sim/imu.py) turns the estimate by about 0.1 rad per 100 s of
+flight, an error of that fraction of the distance from take-off, on top of the flow's
+scale error.
+
 Error budget (small angles; :func:`tilt_error_bound`), per tilt axis:
 
 - a gyro bias b is held off by a standing error b / Kp (the integral term, with its

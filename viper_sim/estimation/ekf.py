@@ -38,6 +38,9 @@ class EkfConfig(Checked):
     accel_density: float = field(default=1.72e-3, metadata=bounds(0))  # m/s^2/sqrt(Hz), accel white noise
     accel_extra: float = field(default=0.02, metadata=bounds(0))  # m/s^2 per prediction, unmodelled dynamics
     accel_bias_walk: float = field(default=2.0e-4, metadata=bounds(0))  # m/s^3/sqrt(Hz)
+    # extra bias walk on the body x and y axes only (m/s^3/sqrt(Hz)): an estimated attitude's tilt error
+    # leaks g x tilt into the horizontal, and only g x tilt^2 / 2 into z (odometry.SensorSuite.ekf_config)
+    tilt_leak_walk: float = field(default=0.0, metadata=bounds(0))
     accel_bias_sigma0: float = field(default=0.02, metadata=bounds(0))  # m/s^2, initial bias std
     pos_sigma0: float = field(default=0.005, metadata=bounds(0))  # m, take-off position is the origin: known well
     vel_sigma0: float = field(default=0.01, metadata=bounds(0))  # m/s, starts at rest
@@ -127,6 +130,8 @@ class FlowOdometryEkf:
         q[:3, 3:6] = q[3:6, :3] = g0 * g1 * var_a * eye
         q[3:6, 3:6] = g1 * g1 * var_a * eye
         q[6:, 6:] = c.accel_bias_walk ** 2 * dt * eye
+        q[6, 6] += c.tilt_leak_walk ** 2 * dt
+        q[7, 7] += c.tilt_leak_walk ** 2 * dt
         kf.Q = q
 
     # -- updates ------------------------------------------------------------------------

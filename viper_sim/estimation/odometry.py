@@ -24,7 +24,7 @@ from viper_sim.estimation.attitude_filter import ComplementaryAttitudeFilter
 from viper_sim.estimation.ekf import AttitudeIntegrator, EkfConfig, FlowOdometryEkf
 from viper_sim.estimation.flow_sensor import AnalyticFlowSensor, FlowNoise, FlowSample
 from viper_sim.estimation.kinematic_truth import KinematicTruth
-from viper_sim.estimation.sensor_modes import NOISE_PRESETS, AttitudeMode, FlowMode
+from viper_sim.estimation.sensor_modes import NOISE_PRESETS, SIGMA_MODES, AttitudeMode, FlowMode
 from viper_sim.sim.imu import ImuNoise, ImuNoiseModel
 from viper_sim.sim.rangefinder import RangeNoise, RangeNoiseModel, RangeSample
 from viper_sim.typed_config import Checked, bounds
@@ -58,16 +58,18 @@ class SensorSuite(Checked):
 
     def ekf_config(self, sensor_offset: float = 0.0, **kw) -> EkfConfig:
         """EKF noise figures matched to this suite's IMU."""
-        bias_walk = max(self.imu.accel_bias_walk, 1e-6)
+        tilt_leak = 0.0
         if self.attitude in ("gyro", "complementary"):
-            # a gyro bias tilts the integrated attitude at gyro_bias rad/s, which leaks gravity
-            # into the horizontal: the filter sees an accelerometer bias drifting ~g x that fast.
-            # The complementary filter's tilt error is bounded but moves (b / Kp, what is left of the
-            # lean while accelerating): with the same allowance a kinematic 1 m square at 0.5 m/s drifts
-            # 0.22 m RMS (true attitude 0.20, without the allowance 0.26; 4 seeds)
-            bias_walk = math.hypot(bias_walk, 9.81 * max(self.imu.gyro_bias_sigma, 1e-4))
+            # a gyro bias tilts the estimated attitude at gyro_bias rad/s, which leaks gravity into the
+            # horizontal: the filter sees a body x/y accelerometer bias drifting ~g x that fast. Only x/y: a
+            # tilt leaks g (1 - cos tilt), nothing, into z. Given to z as well (as before 2026-12-18), the
+            # allowance let the z bias state wander 50 times faster than the IMU's: a range step over a
+            # wall top went into the bias, the altitude estimate ran off and the demo's drones flew into
+            # walls (attitude_filter, "Found on the demo flights")
+            tilt_leak = 9.81 * max(self.imu.gyro_bias_sigma, 1e-4)
         base = EkfConfig(accel_density=max(self.imu.accel_density, 1e-4),
-                         accel_bias_walk=bias_walk,
+                         accel_bias_walk=max(self.imu.accel_bias_walk, 1e-6),
+                         tilt_leak_walk=tilt_leak,
                          accel_bias_sigma0=max(self.imu.accel_bias_sigma, 1e-3),
                          sensor_offset=sensor_offset)
         return replace(base, **kw)
@@ -174,6 +176,33 @@ class DroneOdometry:
         self._accel_world += (dt_p / (ACCEL_TAU_S + dt_p)) * ((v - self._v_prev) / dt_p - self._accel_world)
         self._v_prev = v
         return True
+
+    def horizontal_sigma(self, mode: str = "ekf+drift") -> float:
+        """1-sigma horizontal position uncertainty (m) along the worst axis, for ``sensing.sigma``.
+
+        ``ekf``: the EKF's covariance alone. The EKF has no state for two drifts that move the
+        estimate in proportion to the displacement D from take-off (both body-frame sensors rotated
+        into the world by the same attitude): the flow's per-flight scale error s (the sensor model's
+        ``FlowNoise.scale_sigma``, drawn once per flight) moves it by s D, ``ekf+scale`` adds that; an
+        estimated attitude's heading error psi (no magnetometer: the z gyro bias integrates, its
+        switch-on sigma b times t plus its random walk w, psi_sigma^2 = b^2 t^2 + w^2 t^3 / 3) turns it
+        by psi D, ``ekf+drift`` adds both. Measured on the demo mission (seed 0, 40 steps, 120
+        agent-steps, the complementary filter): the true error lay within 1 sigma at 12 / 27 / 47 % of
+        agent-steps and beyond 3 sigma at 16.7 / 10.0 / 0.0 % for ekf / ekf+scale / ekf+drift (a 2D
+        Gaussian with this sigma on its worst axis: at least 39 % and at most 1.1 %).
+        """
+        if mode not in SIGMA_MODES:
+            raise ConfigError(f"sigma mode must be one of {SIGMA_MODES}, got {mode!r}.")
+        var = float(np.linalg.eigvalsh(self.ekf.kf.P[:2, :2]).max())
+        if mode == "ekf":
+            return math.sqrt(max(var, 0.0))
+        moved = float(np.linalg.norm(self.ekf.position[:2] - self.ekf.takeoff[:2]))
+        var += (self.suite.flow.scale_sigma * moved) ** 2
+        if mode == "ekf+drift" and self.attitude is not None:
+            imu, t = self.suite.imu, self.t
+            heading_var = (imu.gyro_bias_sigma * t) ** 2 + imu.gyro_bias_walk ** 2 * t ** 3 / 3.0
+            var += heading_var * moved ** 2
+        return math.sqrt(max(var, 0.0))
 
 
 def run_kinematic(truth: KinematicTruth, suite: SensorSuite, seed: int, takeoff: np.ndarray | None = None,

@@ -15,7 +15,11 @@ NoisePreset = Literal["full", "white", "off"]
 FlowMode = Literal["analytic", "rendered"]
 # the estimator's attitude: the simulator's, integrated gyro, gyro + accelerometer (attitude_filter.py)
 AttitudeMode = Literal["true", "gyro", "complementary"]
+# a flown agent's position sigma (odometry.DroneOdometry.horizontal_sigma): the EKF's covariance alone, with the
+# flow's scale error x the displacement, or with the scale and the heading error (unobservable z gyro bias)
+SigmaMode = Literal["ekf", "ekf+scale", "ekf+drift"]
 
 NOISE_PRESETS: tuple[str, ...] = get_args(NoisePreset)
 FLOW_MODES: tuple[str, ...] = get_args(FlowMode)
 ATTITUDE_MODES: tuple[str, ...] = get_args(AttitudeMode)
+SIGMA_MODES: tuple[str, ...] = get_args(SigmaMode)

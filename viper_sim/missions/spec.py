@@ -94,10 +94,10 @@ class SensorsSpec:
     noise: NoisePreset = "full"
     drift: bool = True  # flow scale error and IMU biases (off: white noise at most)
     flow: FlowMode = "analytic"
-    # the estimator's attitude: true: the simulator's; complementary: the Crazyflie's complementary filter
-    # (gyro + accelerometer); gyro: integrated with no correction. Not yet complementary by default: with it
-    # the demo mission's estimates diverged and a drone hit a wall in 10 of 10 seeds (issue 25, 2026-12-18)
-    attitude: AttitudeMode = "true"
+    # the estimator's attitude: complementary: the Crazyflie's complementary filter (gyro + accelerometer),
+    # the default for the flown fidelities; true: the simulator's (controlled experiments); gyro: integrated
+    # with no correction. Ideal and mujoco fidelities have no estimator and ignore it
+    attitude: AttitudeMode = "complementary"
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,19 @@ def test_timeout_names_the_step_the_vehicle_and_its_distance(tmp_path, capsys):
     assert "FAILURE (timeout)" in text
 
 
+def test_a_take_off_that_does_not_reach_the_altitude_in_time_is_a_timeout_with_each_height(tmp_path, capsys):
+    base = free_udp_ports(2)
+    data = mission_dict(base)
+    data["flight"]["step_timeout_s"] = 3
+    path = write(tmp_path, "slow_climb", data)
+    with fleet_on_the_starts(path, base, speed="max", params={"MPC_Z_VEL_MAX_UP": 0.05}):   # 0.15 m in 3 s
+        code, s, _ = run_cli(path, tmp_path / "out", capsys)
+    assert s["end"] == "timeout" and code == EXIT_STATUS["timeout"] and s["steps"] == 0
+    assert s["end_detail"].startswith("at take-off: hand-off: the take-off did not reach 0.5 m within "
+                                      "step_timeout_s = 3 s (counted on the vehicle's own clock")
+    assert s["end_detail"].count(" m up") == 2 and s["landing"] == {"ok": True}
+
+
 def test_a_vehicle_reporting_a_crash_ends_the_mission_with_crash(tmp_path):
     base = free_udp_ports(2)
     path = write(tmp_path, "crash", mission_dict(base))

@@ -554,8 +554,16 @@ class Handoff:
 
         self._commands(mavlink.MAV_CMD_NAV_TAKEOFF,
                        lambda v: (0, 0, 0, math.nan, math.nan, math.nan, takeoff_altitude(v)), what="takeoff")
-        self._wait(lambda v: abs(float(local_ned_to_arena(self.frame, v.index, v.position_ned)[2]) - self.altitude_m)
-                   <= self.radius and self._settled(v), "reach the take-off altitude", flight=True)
+        def height(v) -> float:
+            return float(local_ned_to_arena(self.frame, v.index, v.position_ned)[2])
+
+        def not_up(late, how: str) -> None:
+            raise StepTimeout(f"hand-off: the take-off did not reach {self.altitude_m:g} m within step_timeout_s = "
+                              f"{self.step_timeout:g} s{how}: " + "; ".join(
+                                  f"{self._name(v)} is {height(v):.2f} m up" for v in late) + ".")
+
+        self._wait(lambda v: abs(height(v) - self.altitude_m) <= self.radius and self._settled(v),
+                   "reach the take-off altitude", flight=True, on_timeout=not_up)
         self._airborne = True
         return self.positions_map_enu()
 

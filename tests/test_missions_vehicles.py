@@ -164,3 +164,18 @@ def test_a_motion_capture_frame_aligns_by_its_origin_and_the_team_flies_from_whe
     assert frame["method"] == "origin" and frame["origins_arena_enu_m"] == [[0.0, 0.0, 0.0]] * 2
     assert np.array(frame["measured_map_xy"]) == pytest.approx(standing, abs=1e-3)   # no geodetic rounding here
     assert frame["offsets_to_starts_m"] == pytest.approx([0.2, 0.2], abs=1e-3)
+
+
+def test_a_mission_flown_by_vehicles_presenting_as_ardupilot_flies_its_three_steps_in_guided(tmp_path):
+    base = free_udp_ports(2)
+    path = write(tmp_path, "ardupilot", mission_dict(base))
+    mission = Mission.from_file(path)
+    occ, starts = mission.validate().occ, mission.start_xy()
+    modes = []
+    with start_fleet(2, occupancy_map=occ, arena_scale=SCALE, starts_enu=np.c_[starts * SCALE, np.zeros(2)],
+                     port_base=base, speed="max", autopilot="ardupilot") as fleet:
+        mission.add_callback(lambda m, info: modes.append({s["mode"] for s in fleet.status()}))
+        s = mission.run(out=tmp_path / "out", progress=False).summary
+        assert all(not v["armed"] for v in fleet.status())   # landed (LAND mode) and disarmed
+    assert s["end"] == "steps" and s["steps"] == 3 and modes == [{"GUIDED"}] * 3
+    assert s["vehicles_frame"]["autopilots"] == ["ArduPilot", "ArduPilot"] and s["landing"] == {"ok": True}

@@ -10,6 +10,7 @@
 - ``mujoco``, ``mujoco_flow``: a 2-drone mission (missions/demo.yaml on a generated 8 x 8 tile map, 3 steps)
   flown in MuJoCo on the truth and on the flow/IMU/range EKF;
 - ``eval_greedy``: ``viper-sim eval --planner greedy`` on 2 generated maps;
+- ``odometry``: ``viper-sim odometry``, one Crazyflie flying a 2 m square on its flow EKF (track, plot, summary);
 - ``handoff``: a 2-step mission through the MAVLink hand-off to simulated vehicles on MuJoCo physics
   (missions/hil_sim_vehicles.yaml), the .tlog files left out (they carry wall-clock timestamps). The vehicles
   run on the wall clock (telemetry rates, when a setpoint lands), so two runs of the same code differ by
@@ -20,7 +21,7 @@
 
 ``compare`` checks the two folders file by file: the same file names, the same bytes, except for wall-clock
 fields, which are masked: in JSON (and the JSON lines of ``*.jsonl``) the keys named in WALL_CLOCK_KEYS, in CSV
-the columns named there, in text the 'wall time ...' lines, and the run's own folder path.
+the columns named there, in text the 'wall time ...' lines and 'real-time factor N x', and the run's own folder path.
 Exit 0 when all match, 1 otherwise (a script, not a test: it runs the same commands on two checkouts, and the
 "before" side must be an older commit's code, which a test of this tree cannot hold).
 """
@@ -39,9 +40,9 @@ import time
 from pathlib import Path
 
 # Fields that hold wall-clock time (or figures derived from it): masked in the comparison.
-WALL_CLOCK_KEYS = frozenset({"wall_s", "timing_s", "timings_s", "wall_time_s", "real_time_factor", "cpu_time_s",
-                             "started", "finished", "started_utc", "finished_utc", "elapsed_s", "decision_ms",
-                             "decision_time_s", "plan_ms", "timings", "created", "time_utc"})
+# (eval: summary.json and runs.csv wall_s; missions: summary.json timing_s; odometry: its summary's wall_time_s,
+# real_time_factor and cpu_time_s.)
+WALL_CLOCK_KEYS = frozenset({"wall_s", "timing_s", "wall_time_s", "real_time_factor", "cpu_time_s"})
 
 MISSION = "missions/demo.yaml"
 SMALL_MISSION = ["--set", "map.tiles=8", "--set", "map.seed=4", "--set", "team.size=2", "--set", "limits.max_steps=3",
@@ -55,6 +56,7 @@ RUNS: dict[str, list[str]] = {
                     "--quiet"],
     "eval_greedy": ["eval", "--planner", "greedy", "--agents", "2", "--maps", "generated:2", "--max-steps", "20",
                     "--seed", "3", "--out", "{out}", "--no-plot", "--quiet"],
+    "odometry": ["odometry", "--path", "square", "--length", "2", "--seed", "1", "--out", "{out}"],
     "handoff": ["run", "missions/hil_sim_vehicles.yaml", "--set", "vehicles.model=mujoco", "--set", "team.size=2",
                 "--set", "limits.max_steps=2", "--set", "vehicles.port_base=14960", "--set", "outputs.gif_2d=false",
                 "--set", "outputs.video_3d=false", "--set", "outputs.plots=false", "--out", "{out}", "--quiet"],
@@ -63,8 +65,7 @@ SKIP_SUFFIXES = (".tlog",)
 # Runs paced by the wall clock: (files compared number by number, absolute difference up to TOLERANCE map
 # metres, the time fields named left out; files not compared); the others byte for byte.
 WALL_PACED_RUNS = {"handoff": (("trajectories.csv",), ("steps.csv", "summary.json", "stdout.txt"))}
-WALL_PACED_TIME_FIELDS = frozenset({"t_s", "flight_s", "flight_time_s", "error_pct_of_distance",
-                                    "error_pct_of_own_distance"})
+WALL_PACED_TIME_FIELDS = frozenset({"t_s"})
 TOLERANCE = 0.05
 
 
@@ -122,6 +123,7 @@ def normalised(path: Path, root: Path) -> bytes:
         return buf.getvalue().encode()
     if path.suffix in (".txt", ".md", ".log"):
         text = re.sub(r"wall time[^\n]*", "wall time <wall>", text)
+        text = re.sub(r"real-time factor [0-9.]+x", "real-time factor <wall>", text)
         return text.encode()
     return data
 

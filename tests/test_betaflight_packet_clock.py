@@ -117,11 +117,11 @@ def _hover(first_instance: int):
 
 def test_two_identical_hovers_give_identical_motor_packets(sitl_build):
     """The packet clock: the firmware's time and every packet it takes are the bridge's, so the same
-    flight twice (other ports, other processes, whatever the machine's load) is the same flight."""
+    flight twice (other ports, other processes, whatever the machine's load: the bridge waits for every
+    answer) is the same flight."""
     first = free_instances(1, BASE + 4)
     motors_a, truth_a, stats_a = _hover(first)
     motors_b, truth_b, stats_b = _hover(free_instances(1, first + 1))
-    assert stats_a.late_steps == stats_b.late_steps == 0
     assert stats_a.motor_packets == stats_a.state_packets == stats_b.state_packets == stats_b.motor_packets
     assert len(motors_a) == len(motors_b) == 2000
     assert motors_a.max() > 0.3  # flying, not a quiet idle that would repeat trivially

@@ -110,6 +110,9 @@ class BetaflightBridgeConfig:
     # a SITL late this many steps in a row has stopped answering: LinkError, not a flight that crawls on
     # at late_timeout_s a step (a CI run waited minutes so)
     max_late_in_a_row: int = 200
+    # wait for every motor packet, however late (a packet-clock SITL answers each state packet once):
+    # a wait past late_timeout_s counts a late step, past max_late_in_a_row of them is a LinkError
+    strict_lockstep: bool = False
     rc_period_s: float = 0.01  # RC packets every 10 ms of simulated time (a 100 Hz receiver)
     step_s: float = 0.001  # simulated time per state packet: the PID period the firmware is configured for
 
@@ -388,21 +391,33 @@ class BetaflightBridge:
                     r, _, _ = select.select([v], [], [], remaining)
                     if r:
                         self._read(v)
-        deadline = self.clock() + self.config.late_timeout_s
+        cfg = self.config
+        start = self.clock()
+        deadline = start + cfg.late_timeout_s
+        # strict: the step waits on past the deadline (counting a late step), up to all the late
+        # timeouts a SITL may miss in a row; going on without the answer would pair the next state
+        # packet with this one's answer
+        give_up = start + cfg.late_timeout_s * cfg.max_late_in_a_row if cfg.strict_lockstep else deadline
         while True:
             pending = [v for v in waiting if not v.answered]
             if not pending:
                 break
-            remaining = deadline - self.clock()
-            if remaining <= 0:
+            now = self.clock()
+            if now >= give_up:
                 break
-            ready, _, _ = select.select(pending, [], [], remaining)
+            ready, _, _ = select.select(pending, [], [], (deadline if now < deadline else give_up) - now)
             for v in ready:
                 self._read(v)
+        late = self.clock() > deadline
         for v in waiting:
             if v.answered:
                 v.stats.answered_steps += 1
                 v.late_in_a_row = 0
+                if late and cfg.strict_lockstep:
+                    v.stats.late_steps += 1
+            elif cfg.strict_lockstep:
+                raise LinkError(f"Betaflight SITL of drone {v.index} stopped answering: no motor packet within "
+                                f"{give_up - start:g} s of its state packet.")
             else:
                 v.stats.late_steps += 1
                 v.late_in_a_row += 1

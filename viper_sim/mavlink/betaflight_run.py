@@ -44,8 +44,10 @@ def betaflight_fleet(sim, *, cli_file=DEFAULT_CLI_FILE, first_instance: int | No
             if log is not None:
                 log(f"betaflight[{i}] SITL instance {first + i} configured from {cli_file} and read back "
                     f"({time.monotonic() - t0:.1f} s); ports {procs[-1].ports}")
-        bridge = stack.enter_context(BetaflightBridge(sim, BetaflightBridgeConfig(first_instance=first,
-                                                                                 late_timeout_s=late_timeout_s)))
+        # on the packet clock every state packet is answered: wait for each answer however loaded the machine
+        strict = all(p.packet_clock for p in procs)
+        bridge = stack.enter_context(BetaflightBridge(sim, BetaflightBridgeConfig(
+            first_instance=first, late_timeout_s=late_timeout_s, strict_lockstep=strict)))
         yield bridge, BetaflightPilot(bridge, plan, state_source=state_source), procs, build
 
 

@@ -1,6 +1,6 @@
 # The demo mission's campaign (`viper-sim campaign missions/campaign_demo.yaml --out out/campaign_demo`):
 # the sim-to-real gap of missions/demo.yaml, ideal -> MuJoCo on the truth -> MuJoCo on each drone's
-# flow/IMU/range EKF (the full drift model, the true attitude: the default), and on the flow
+# flow/IMU/range EKF (the full drift model, attitude from the complementary filter: the default), and on the flow
 # fidelity nominal against conservative clearing (each footprint shrunk by 3 sigma of its own EKF).
 # 12 seeds x 4 combinations = 48 runs on 2 workers: about 29 minutes at the 100.1 runs/h that
 # `python benchmarks/campaign_speed.py --repeats 1` measured for this mission (ideal and mujoco+flow runs,

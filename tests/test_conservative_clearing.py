@@ -187,12 +187,14 @@ def test_the_sigma_adds_the_flow_scale_uncertainty_times_the_distance_from_take_
 
     from viper_sim.missions.movers import FlightMover
     from viper_sim.missions.spec import MissionSpec
+    from viper_sim.sim.arena_frame import ArenaFrame
     from viper_sim.typed_config import replace_path
 
     ekf = SimpleNamespace(kf=SimpleNamespace(P=np.diag([0.01 ** 2, 0.02 ** 2, 1.0])),
                           position=np.array([3.5, 4.5, 0.3]), takeoff=np.array([0.5, 0.5, 0.3]))  # 5 m flown off
     mover = object.__new__(FlightMover)
     mover.sim = SimpleNamespace(n=1)
+    mover.frame = ArenaFrame(0.1)  # the map <-> arena transform the mover builds in start()
     mover.estimator = SimpleNamespace(odometry=lambda i: SimpleNamespace(ekf=ekf))
     spec = replace_path(MissionSpec(), "flight.arena_scale", 0.1)
     mover.spec = replace_path(spec, "sensing.sigma", "ekf")

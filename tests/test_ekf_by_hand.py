@@ -1,0 +1,162 @@
+"""The odometry EKF (estimation/ekf.py) against answers derived by hand.
+
+- A known accelerometer bias is estimated with the right sign and axis: the accelerometer reads the
+  true specific force plus b (body frame), so a drone at rest that fuses zero flow and a constant range
+  must converge to b. A sign flip in the bias Jacobian negates the estimate while the position stays
+  almost right, which drift tests never see. Flown level and yawed 90 degrees, so body x is world y.
+- One prediction from rest: p = a dt^2 / 2, v = a dt with a = R (f - b) + g.
+- The measurement models: derotated flow = R22 (R^T v)_xy / z_s and range = z_s / R22 with z_s the
+  sensor's height, and their Jacobians against finite differences of the models written out here.
+- The chi-square gate at its boundary: at the initial state the innovation covariance is diagonal and
+  known (S = vel_sigma0^2 + sigma^2 per flow axis, pos_sigma0^2 + sigma^2 for the range when level),
+  so a sample just inside the 99.9 % quantile is accepted and one just outside rejected; a rejected
+  sample changes neither the state nor the covariance, an accepted range sample gives the scalar
+  Kalman update.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from scipy.stats import chi2
+
+from viper_sim.estimation.ekf import EkfConfig, FlowOdometryEkf
+
+G = 9.81
+
+
+def hover_with_bias(bias_body, yaw: float, seconds: float = 40.0):
+    rot = Rotation.from_euler("z", yaw).as_matrix()
+    ekf = FlowOdometryEkf(np.array([0.5, -1.0, 1.0]), floor_z=0.0)
+    f_true = rot.T @ np.array([0.0, 0.0, G])              # at rest: the specific force cancels gravity
+    measured = f_true + np.asarray(bias_body, float)
+    for k in range(int(seconds * 100)):
+        ekf.predict(measured, rot, 0.01)
+        ekf.update_flow(np.zeros(2), rot, 0.05)           # at rest: no flow
+        if k % 2 == 0:
+            ekf.update_range(1.0, rot, 0.005)             # 1 m above the floor, level
+    return ekf
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2])
+def test_an_injected_accelerometer_bias_is_estimated_with_its_sign_and_axis(yaw):
+    bias = np.array([0.08, -0.05, 0.12])
+    ekf = hover_with_bias(bias, yaw)
+    np.testing.assert_allclose(ekf.accel_bias, bias, atol=0.01)
+    assert np.abs(ekf.position_local).max() < 0.02        # and the drone is believed where it is
+    assert np.abs(ekf.velocity).max() < 0.01
+    # and without a bias, none is invented
+    ekf = hover_with_bias(np.zeros(3), yaw, seconds=10.0)
+    assert np.abs(ekf.accel_bias).max() < 1e-6
+
+
+def test_one_prediction_from_rest_by_hand():
+    ekf = FlowOdometryEkf(np.zeros(3), floor_z=-1.0)
+    rot = Rotation.from_euler("z", np.pi / 2).as_matrix()  # body x points north
+    ekf.kf.x[6:9] = [0.1, 0.0, 0.0]                       # believed bias 0.1 along body x = world y
+    f = np.array([1.0, 0.0, G])                           # 1 m/s^2 measured along body x
+    ekf.predict(f, rot, 0.01)
+    a = np.array([0.0, 0.9, 0.0])                         # R (f - b) + g
+    np.testing.assert_allclose(ekf.position_local, 0.5 * a * 0.01 ** 2, atol=1e-15)
+    np.testing.assert_allclose(ekf.velocity, a * 0.01, atol=1e-15)
+    np.testing.assert_allclose(ekf.accel_bias, [0.1, 0.0, 0.0])
+
+
+def capture(ekf):
+    """Record the (HJacobian, Hx) pair each update hands to filterpy."""
+    seen = []
+    inner = ekf.kf.update
+
+    def update(z, HJacobian, Hx, R=None, **kw):
+        seen.append((HJacobian, Hx))
+        return inner(z, HJacobian, Hx, R=R, **kw)
+
+    ekf.kf.update = update
+    return seen
+
+
+def numeric_jacobian(fn, x, eps=1e-7):
+    cols = []
+    for i in range(len(x)):
+        dx = np.zeros_like(x)
+        dx[i] = eps
+        cols.append((np.asarray(fn(x + dx)) - np.asarray(fn(x - dx))) / (2 * eps))
+    return np.column_stack(cols)
+
+
+def test_flow_and_range_models_and_their_jacobians():
+    cfg = EkfConfig(sensor_offset=0.02)
+    ekf = FlowOdometryEkf(np.array([0.0, 0.0, 0.8]), floor_z=0.0, config=cfg)
+    seen = capture(ekf)
+    rot = Rotation.from_euler("xyz", [0.1, -0.15, 0.6]).as_matrix()
+    x = np.array([0.1, -0.2, 0.3, 0.4, -0.3, 0.1, 0.01, 0.02, -0.01])
+    ekf.kf.x = x.copy()
+    ekf.update_flow(np.zeros(2), rot, 1e3)                # a huge sigma: accepted, and the models are what we read
+    ekf.update_range(1.0, rot, 1e3)
+    (jac_f, hx_f), (jac_r, hx_r) = seen
+    r22 = rot[2, 2]
+    z_s = x[2] + 0.8 - 0.02 * r22                          # sensor below the IMU by the offset along body -z
+    flow = r22 * (rot.T @ x[3:6])[:2] / z_s
+    np.testing.assert_allclose(hx_f(x), flow, rtol=1e-12)
+    np.testing.assert_allclose(hx_r(x), [z_s / r22], rtol=1e-12)
+    np.testing.assert_allclose(jac_f(x), numeric_jacobian(hx_f, x), atol=1e-6)
+    np.testing.assert_allclose(jac_r(x), numeric_jacobian(hx_r, x), atol=1e-6)
+    # the derotated flow of a level drone 1 m up moving 1 m/s east is 1 rad/s about... along body x
+    level = FlowOdometryEkf(np.array([0.0, 0.0, 1.0]))
+    seen = capture(level)
+    level.update_flow(np.zeros(2), np.eye(3), 1e3)
+    np.testing.assert_allclose(seen[0][1](np.r_[0, 0, 0, 1.0, 0, 0, 0, 0, 0]), [1.0, 0.0], rtol=1e-12)
+
+
+@pytest.mark.parametrize("inside", [True, False])
+def test_the_flow_gate_at_its_boundary_and_a_rejected_sample_changes_nothing(inside):
+    cfg = EkfConfig()
+    ekf = FlowOdometryEkf(np.array([0.0, 0.0, 1.0]), floor_z=0.0, config=cfg)
+    sigma = 0.05
+    s = cfg.vel_sigma0 ** 2 + sigma ** 2                   # H = [0 0 0 | 1 0 0 | 0..] per axis at rest, 1 m up
+    d2 = chi2.ppf(cfg.gate_prob, 2) * (0.99 if inside else 1.01)
+    flow = np.array([np.sqrt(d2 * s), 0.0])
+    x0, p0 = ekf.kf.x.copy(), ekf.covariance
+    accepted = ekf.update_flow(flow, np.eye(3), sigma)
+    assert accepted is inside
+    assert (ekf.stats.flow_accepted, ekf.stats.flow_rejected) == ((1, 0) if inside else (0, 1))
+    if inside:
+        # the scalar update on v_x: gain P/(P + sigma^2), variance P sigma^2 / (P + sigma^2)
+        k = cfg.vel_sigma0 ** 2 / s
+        assert ekf.velocity[0] == pytest.approx(k * flow[0], rel=1e-9)
+        assert ekf.covariance[3, 3] == pytest.approx(cfg.vel_sigma0 ** 2 * sigma ** 2 / s, rel=1e-9)
+    else:
+        assert np.array_equal(ekf.kf.x, x0) and np.array_equal(ekf.covariance, p0)
+
+
+@pytest.mark.parametrize("inside", [True, False])
+def test_the_range_gate_at_its_boundary_and_the_scalar_update(inside):
+    cfg = EkfConfig()
+    ekf = FlowOdometryEkf(np.array([0.0, 0.0, 1.0]), floor_z=0.0, config=cfg)
+    sigma = 0.01
+    s = cfg.pos_sigma0 ** 2 + sigma ** 2
+    innovation = np.sqrt(chi2.ppf(cfg.gate_prob, 1) * s) * (0.99 if inside else 1.01)
+    x0, p0 = ekf.kf.x.copy(), ekf.covariance
+    accepted = ekf.update_range(1.0 + innovation, np.eye(3), sigma)
+    assert accepted is inside
+    assert (ekf.stats.range_accepted, ekf.stats.range_rejected) == ((1, 0) if inside else (0, 1))
+    if inside:
+        k = cfg.pos_sigma0 ** 2 / s
+        assert ekf.position_local[2] == pytest.approx(k * innovation, rel=1e-9)
+        assert ekf.covariance[2, 2] == pytest.approx(cfg.pos_sigma0 ** 2 * sigma ** 2 / s, rel=1e-9)
+    else:
+        assert np.array_equal(ekf.kf.x, x0) and np.array_equal(ekf.covariance, p0)
+
+
+def test_an_outlier_among_good_samples_is_rejected_and_does_not_shrink_the_covariance():
+    ekf = hover_with_bias(np.zeros(3), 0.0, seconds=2.0)
+    rot = np.eye(3)
+    ekf.predict(np.array([0.0, 0.0, G]), rot, 0.01)
+    x0, p0 = ekf.kf.x.copy(), ekf.covariance
+    assert not ekf.update_flow(np.array([3.0, -2.0]), rot, 0.05)     # 3 rad/s at rest: far outside
+    assert not ekf.update_range(2.5, rot, 0.005)                     # 1.5 m off
+    assert np.array_equal(ekf.kf.x, x0) and np.array_equal(ekf.covariance, p0)
+    # the next good sample is fused from exactly that state
+    assert ekf.update_flow(np.zeros(2), rot, 0.05)
+    assert ekf.covariance[3, 3] < p0[3, 3]

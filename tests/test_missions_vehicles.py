@@ -8,7 +8,6 @@ import csv
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -82,7 +81,7 @@ def test_vehicles_standing_off_the_starts_refused_by_starts_flown_by_vehicles_an
         # align: vehicles: the team starts where the vehicles stand (snapped to viewpoints) and flies
         path_v = write(tmp_path, "vehicles", dict(data, vehicles=dict(data["vehicles"], align="vehicles")))
         code, s, _ = run_cli(path_v, tmp_path / "vehicles", capsys)
-        assert code == 0 and s["end"] == "steps" and s["steps"] == 3
+        assert code == 0 and s["end"] == "steps" and s["steps"] == 3, s["end_detail"]
         frame = s["vehicles_frame"]
         assert frame["method"] == "vehicles" and frame["autopilots"] == ["PX4", "PX4"]
         assert np.array(frame["measured_map_xy"]) == pytest.approx(standing, abs=0.05)   # measured, map metres
@@ -100,13 +99,15 @@ def test_vehicles_standing_off_the_starts_refused_by_starts_flown_by_vehicles_an
                              "--speed", "4", "--duration", "300", "--every", "60"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        time.sleep(0.5)
+        said = []   # its drones are up once it has said where each stands (a loaded computer starts it slowly)
+        while sum("stands at arena" in line for line in said) < 2 and (line := proc.stdout.readline()):
+            said.append(line)
         code, s, _ = run_cli(path_s, tmp_path / "rehearsal", capsys)
     finally:
         proc.kill()
-        first = proc.communicate(timeout=10)[0]
+        first = "".join(said) + proc.communicate(timeout=10)[0]
     assert "standing on rehearsal.yaml's starts" in first
-    assert code == 0 and s["end"] == "steps" and s["steps"] == 3
+    assert code == 0 and s["end"] == "steps" and s["steps"] == 3, s["end_detail"]
     assert s["vehicles_frame"]["method"] == "starts" and s["vehicles_frame"]["max_offset_m"] < 0.05
 
 
@@ -159,7 +160,7 @@ def test_a_motion_capture_frame_aligns_by_its_origin_and_the_team_flies_from_whe
                      port_base=base, speed="max", local_frame="arena") as fleet:
         assert (fleet.origins_enu == 0).all()
         code, s, _ = run_cli(path, tmp_path / "out", capsys)
-    assert code == 0 and s["end"] == "steps" and s["steps"] == 3
+    assert code == 0 and s["end"] == "steps" and s["steps"] == 3, s["end_detail"]
     frame = s["vehicles_frame"]
     assert frame["method"] == "origin" and frame["origins_arena_enu_m"] == [[0.0, 0.0, 0.0]] * 2
     assert np.array(frame["measured_map_xy"]) == pytest.approx(standing, abs=1e-3)   # no geodetic rounding here

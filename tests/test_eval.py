@@ -47,7 +47,7 @@ def test_parse_speed():
     assert parse_speed("unbounded") is None
     assert parse_speed("bounded:20") == 20.0
     for bad in ("fast", "bounded:", "bounded:-1", "bounded:inf", "bounded:x"):
-        with pytest.raises(ConfigError, match="--speed"):
+        with pytest.raises(ConfigError, match=r"^speed '"):  # the value in words; eval's CLI adds the flag
             parse_speed(bad)
 
 

@@ -13,6 +13,8 @@ MAX_RUNS = 1_000_000  # maps x team sizes x runs per map of one evaluation
 
 # how resolve_maps names its arguments in errors -> this command's flags (cli_args.flags)
 MAP_FLAGS = {"maps": "--maps", "map range": "--map-range", "map limit": "--limit-maps"}
+# how the harness names its settings in errors -> this command's flags
+RUN_FLAGS = {"speed": "--speed", "ray address": "--ray-address"}
 
 
 def register(subparsers) -> None:
@@ -83,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
     from viper_sim.pursuit import WorldConfig
 
     # Everything is validated here, before the output folder is created: a refused run leaves nothing.
-    speed = parse_speed(args.speed)
+    with flags(RUN_FLAGS):
+        speed = parse_speed(args.speed)
     with flags(MAP_FLAGS):
         maps = resolve_maps(args.maps, limit=args.limit_maps, map_range=args.map_range)
     team_sizes = list(dict.fromkeys(args.agents))
@@ -127,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
         maps_spec=" ".join(args.maps),
         progress=not args.quiet,
     )
-    summary = ev.run()
+    with flags(RUN_FLAGS):
+        summary = ev.run()
     print(format_table(summary))
     if not args.no_plot and summary["runs_done"]:
         # deferred: the CLI imports every command module at start; a command's code loads when it runs

@@ -61,7 +61,7 @@ def run_render(args: argparse.Namespace) -> int:
     from viper_sim.evaluation.replay import render_episode
     from viper_sim.viz.episode_gif import save_gif, save_png
 
-    with flags({"agents": "--agents", "map": "--map"}):
+    with flags({"agents": "--agents", "map": "--map", "speed": "--speed"}):
         result, rec = render_episode(args.map, args.planner, args.agents, args.seed, args.run, args.speed,
                                      args.map_mode, args.max_length, args.fail_at_explored, args.scale,
                                      not args.no_graph, args.frames, args.max_steps)

@@ -69,7 +69,7 @@ def parse_speed(spec: str) -> float | None:
             v = float("nan")
         if math.isfinite(v) and v > 0:
             return v
-    raise ConfigError(f"--speed {spec!r}: expected 'unbounded' or 'bounded:V' with V a positive number "
+    raise ConfigError(f"speed {spec!r}: expected 'unbounded' or 'bounded:V' with V a positive number "
                       "of metres per step.")
 
 
@@ -262,12 +262,13 @@ def dispatch_ray(tasks: list, address: str, on_result: Callable[[dict], None], r
         try:
             import ray as ray_module  # noqa: PLC0415
         except ImportError:
-            raise ConfigError("--ray-address needs the 'ray' package (pip install 'ray[default]').") from None
+            raise ConfigError("ray address: running on a Ray cluster needs the 'ray' package "
+                              "(pip install 'ray[default]').") from None
     ray = ray_module
     try:
         ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=False)
     except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise ConfigError(f"--ray-address {address}: cannot connect to a Ray cluster there ({exc}).") from None
+        raise ConfigError(f"ray address {address}: cannot connect to a Ray cluster there ({exc}).") from None
     remote = ray.remote(fn)
     pending = [remote.remote(t) for t in tasks]
     while pending:
@@ -315,12 +316,12 @@ class Evaluation:
             if not isinstance(theirs, dict):
                 raise ConfigError(f"{path}: expected a JSON object of evaluation settings, "
                                   f"got a {type(theirs).__name__}; "
-                                  f"remove it or use another --out.")
+                                  f"remove it or use another output folder.")
             diff = [k for k in mine if theirs.get(k) != mine[k]]
             if diff:
                 k = diff[0]
                 raise ConfigError(f"{self.out}: holds an evaluation with {k}={theirs.get(k)!r}, not {mine[k]!r}; "
-                                  f"use another --out or the same settings to resume it.")
+                                  f"use another output folder or the same settings to resume it.")
         else:
             write_json_atomic(path, mine)
 

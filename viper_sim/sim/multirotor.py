@@ -9,20 +9,20 @@ Floor contacts are landings, not crashes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from viper_sim.errors import ConfigError
 from viper_sim.sim.scene import Scene
 from viper_sim.sim.state import DroneState, body_z, quat_to_matrix
+from viper_sim.typed_config import Checked, bounds
 
 ROTOR_RADIUS = {"crazyflie2": 0.0225, "x500": 0.127, "whoop75": 0.02}  # m, for the ground-effect model
 
 
-@dataclass
-class PhysicsOptions:
+@dataclass(frozen=True)
+class PhysicsOptions(Checked):
     """Optional aerodynamics. All off by default (the controller benchmarks run without them).
 
     drag_per_kg: linear drag coefficient per kg of vehicle mass (1/s), body axes x, y, z;
@@ -33,30 +33,31 @@ class PhysicsOptions:
     seed: gusts are drawn from this seed.
     """
 
+    WHAT = "physics"
+
     drag: bool = False
-    drag_per_kg: tuple[float, float, float] = (0.28, 0.28, 0.32)
+    drag_per_kg: tuple[float, float, float] = field(default=(0.28, 0.28, 0.32), metadata=bounds(0))
     ground_effect: bool = False
-    wind_mean: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    gust_std: float = 0.0
-    gust_tau: float = 1.0
+    wind_mean: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), metadata=bounds(-1e3, 1e3))
+    gust_std: float = field(default=0.0, metadata=bounds(0))
+    gust_tau: float = field(default=1.0, metadata=bounds(0, lo_open=True))
     seed: int = 0
 
 
-@dataclass
-class Randomisation:
+PERCENT = bounds(0, 100, hi_open=True)  # a percentage in [0, 100)
+
+
+@dataclass(frozen=True)
+class Randomisation(Checked):
     """Per-drone uniform perturbations within +-pct percent, seeded (domain randomisation)."""
 
-    mass_pct: float = 0.0
-    inertia_pct: float = 0.0
-    motor_constant_pct: float = 0.0   # thrust per command and yaw torque per newton, per motor
-    motor_lag_pct: float = 0.0        # motor time constant, per motor
-    seed: int = 0
+    WHAT = "randomisation"
 
-    def __post_init__(self) -> None:
-        for f in ("mass_pct", "inertia_pct", "motor_constant_pct", "motor_lag_pct"):
-            v = getattr(self, f)
-            if not 0 <= v < 100:
-                raise ConfigError(f"Randomisation.{f} must be a percentage in [0, 100), got {v}.")
+    mass_pct: float = field(default=0.0, metadata=PERCENT)
+    inertia_pct: float = field(default=0.0, metadata=PERCENT)
+    motor_constant_pct: float = field(default=0.0, metadata=PERCENT)   # thrust per command and yaw torque per newton
+    motor_lag_pct: float = field(default=0.0, metadata=PERCENT)        # motor time constant, per motor
+    seed: int = 0
 
 
 @dataclass

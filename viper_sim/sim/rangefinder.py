@@ -8,24 +8,34 @@ past 2.5 m. Readings beyond ``max_range`` (4 m) or with no surface hit are inval
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
 from viper_sim.errors import ConfigError
+from viper_sim.typed_config import Checked, bounds
+
+POSITIVE = bounds(0, lo_open=True)
 
 
 @dataclass(frozen=True)
-class RangeNoise:
-    max_range: float = 4.0  # m
-    std_a: float = 0.0025  # m, std at d_a
-    d_a: float = 2.5  # m
-    std_b: float = 0.2  # m, std at d_b
-    d_b: float = 4.0  # m
-    outlier_prob: float = 0.0
+class RangeNoise(Checked):
+    WHAT = "rangefinder"
+
+    max_range: float = field(default=4.0, metadata=POSITIVE)  # m
+    std_a: float = field(default=0.0025, metadata=POSITIVE)  # m, std at d_a
+    d_a: float = field(default=2.5, metadata=bounds(0))  # m
+    std_b: float = field(default=0.2, metadata=POSITIVE)  # m, std at d_b
+    d_b: float = field(default=4.0, metadata=bounds(0))  # m
+    outlier_prob: float = field(default=0.0, metadata=bounds(0, 1))
     enabled: bool = True  # False: exact distances (still limited by max_range)
-    rate_hz: float = 40.0  # the driver's 25 ms measurement period
+    rate_hz: float = field(default=40.0, metadata=POSITIVE)  # the driver's 25 ms measurement period
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.d_a == self.d_b:  # sigma's growth rate divides by d_b - d_a
+            raise ConfigError(f"rangefinder d_a and d_b must differ, both are {self.d_a!r}.")
 
     @classmethod
     def off(cls) -> "RangeNoise":
@@ -47,9 +57,7 @@ class RangeSample:
 
 class RangeNoiseModel:
     def __init__(self, noise: RangeNoise | None = None, rng: np.random.Generator | int | None = 0):
-        self.noise = noise or RangeNoise()
-        if not self.noise.max_range > 0:
-            raise ConfigError(f"rangefinder max_range={self.noise.max_range} must be positive.")
+        self.noise = noise or RangeNoise()  # checked when built (RangeNoise is Checked)
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
 
     def apply(self, d_true: float) -> RangeSample:

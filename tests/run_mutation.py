@@ -27,6 +27,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
+def own(source: str, *tests: str) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]:
+    """One module of viper_sim/ (``control/pid.py``) against its own test files (``test_x.py`` in tests/)."""
+    return (f"viper_sim/{source}",), tuple(f"tests/{t}" for t in tests), ()
+
+
 # module key -> (source files, their own test files, mutant-name globs or () for every function)
 MODULES: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
     "world": (("viper_sim/pursuit/world.py",), ("tests/test_rules_by_hand.py", "tests/test_world_scenarios.py"), ()),
@@ -47,7 +52,83 @@ MODULES: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
             "row_key", "_parse_row", "read_runs", "_read_runs", "rows_to_csv", "read_traces", "read_summary"))
         + ("viper_sim.evaluation.harness.xǁEvaluationǁrun__mutmut_*",),
     ),
+
+    # --- issue 27: every module of the core packages, each against its own test files ---
+    # pursuit
+    "graph": own("pursuit/graph.py", "test_world_graph.py", "test_rules_by_hand.py"),
+    "pursuit_config": own("pursuit/config.py", "test_typed_config_properties.py", "test_world_scenarios.py"),
+    "gym_env": own("pursuit/gym_env.py", "test_world_adapters.py"),
+    "pettingzoo_env": own("pursuit/pettingzoo_env.py", "test_world_adapters.py"),
+    "spaces": own("pursuit/spaces.py", "test_world_adapters.py"),
+    "scenarios": own("pursuit/scenarios.py", "test_world_scenarios.py"),
+    # planners
+    "greedy": own("planners/greedy.py", "test_planners.py"),
+    "search": own("planners/search.py", "test_search_belief.py"),
+    "policy_planner": own("planners/policy_planner.py", "test_policy_loop_breaker.py", "test_policy_recommended.py"),
+    "policy_net": own("planners/policy_net.py", "test_policy_net.py"),
+    "belief_sight": own("planners/belief_sight.py", "test_planners.py", "test_search_belief.py"),
+    # learning
+    "rollout": own("learning/rollout.py", "test_learning_trainer.py"),
+    "trainer": own("learning/trainer.py", "test_learning_trainer.py"),
+    "replay": own("learning/replay.py", "test_learning_sac.py", "test_learning_trainer.py"),
+    "expert": own("learning/expert.py", "test_learning_expert.py"),
+    "search_teacher": own("learning/search_teacher.py", "test_search_teacher.py"),
+    "checkpoint": own("learning/checkpoint.py", "test_learning_trainer.py", "test_learning_sac.py"),
+    # missions (the episode loop, which the missions runner used to own, lives in episode/runner.py)
+    "runner": own("episode/runner.py", "test_episode_runner.py", "test_episode_properties.py"),
+    "movers": own("missions/movers.py", "test_missions_run.py", "test_conservative_clearing.py"),
+    "report": own("missions/report.py", "test_missions_report.py"),
+    "evaders": own("missions/evaders.py", "test_missions_evaders.py"),
+    "spec": own("missions/spec.py", "test_missions_spec.py"),
+    "mission": own("missions/mission.py", "test_missions_run.py", "test_mission_api_misuse.py"),
+    # estimation
+    "ekf": own("estimation/ekf.py", "test_ekf_by_hand.py", "test_ekf_properties.py", "test_estimation.py"),
+    "flow_sensor": own("estimation/flow_sensor.py", "test_sensors.py", "test_estimation.py"),
+    "odometry": own("estimation/odometry.py", "test_odometry.py", "test_estimation.py"),
+    "estimator_source": own("estimation/estimator_source.py", "test_odometry.py"),
+    # control
+    "pid": own("control/pid.py", "test_pid_by_hand.py", "test_control_pid_inner.py", "test_control_flight.py"),
+    "geometric": own("control/geometric.py", "test_control_flight.py"),
+    "mixer": own("control/mixer.py", "test_control_flight.py", "test_control_pid_inner.py"),
+    "waypoints": own("control/waypoints.py", "test_control_flight.py", "test_control_pid_inner.py"),
+    "attitude": own("control/attitude.py", "test_control_pid_inner.py", "test_control_config.py"),
+    "trajectories": own("control/trajectories.py", "test_missions_run.py", "test_control_flight.py"),
+    "tuning": own("control/tuning.py", "test_tune_cli.py", "test_control_flight.py"),
+    # sim
+    "scene": own("sim/scene.py", "test_sim_scene.py"),
+    "multirotor": own("sim/multirotor.py", "test_sim_physics.py"),
+    "imu": own("sim/imu.py", "test_sensors.py"),
+    "rangefinder": own("sim/rangefinder.py", "test_sensors.py"),
+    "camera": own("sim/camera.py", "test_sensors.py"),
+    # mavlink
+    "vehicle": own("mavlink/vehicle.py", "test_mavlink_vehicle.py"),
+    "link": own("mavlink/link.py", "test_mavlink_clients.py", "test_mavlink_safety.py"),
+    "safety": own("mavlink/safety.py", "test_safety_properties.py", "test_mavlink_safety.py"),
+    "handoff": own("mavlink/handoff.py", "test_mavlink_handoff.py"),
+    "arena": own("mavlink/arena.py", "test_mavlink_safety.py", "test_mavlink_align.py"),
+    "frames": own("mavlink/frames.py", "test_mavlink_safety.py", "test_hil_sensors.py"),
+    "px4_bridge": own("mavlink/px4_bridge.py", "test_hil_px4.py"),
+    "ardupilot_bridge": own("mavlink/ardupilot_bridge.py", "test_hil_ardupilot.py"),
+    "hil_sensors": own("mavlink/hil_sensors.py", "test_hil_sensors.py"),
+    "hil_motors": own("mavlink/hil_motors.py", "test_hil_sensors.py"),
+    "crazyflie_export": own("mavlink/crazyflie_export.py", "test_export_properties.py", "test_mavlink_export.py"),
+    # maps, configs, command lines
+    "dungeon": own("maps/dungeon.py", "test_maps_dungeon.py"),
+    "maps_io": own("maps/io.py", "test_maps_io.py"),
+    "validate": own("maps/validate.py", "test_maps_validate_by_hand.py", "test_maps_dungeon.py"),
+    "typed_config": own("typed_config.py", "test_typed_config.py", "test_typed_config_properties.py"),
+    "cli_args": own("cli_args.py", "test_cli_args_by_hand.py"),
 }
+
+
+# Modules over about 400 mutants run a one-in-five sample unless --all is given (issue 27 allows at least one in
+# five, named in the table): mutant names ending in 0 or 5. mutmut 3 makes about 1.4 to 1.8 mutants per source line
+# here (world.py: 623 lines, 1101 mutants; durham.py: 264 lines, 426), so these are the modules over 250 lines.
+ONE_IN_FIVE = "*_mutmut_*[05]"
+SAMPLED: dict[str, str] = {key: ONE_IN_FIVE for key in (
+    "world", "graph", "search", "policy_net", "rollout", "trainer", "report", "spec", "mission", "movers",
+    "flow_sensor", "odometry", "tuning", "scene", "multirotor", "vehicle", "handoff", "px4_bridge",
+    "ardupilot_bridge", "hil_sensors", "dungeon", "maps_io", "typed_config", "durham")}
 
 
 def mutmut_section(sources: tuple[str, ...], tests: tuple[str, ...]) -> str:
@@ -98,15 +179,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-children", type=int, default=2, help="mutants tested in parallel (default 2)")
     ap.add_argument("--only", action="append", default=[], metavar="GLOB",
                     help="test only mutants whose names match (repeatable), e.g. a sample: --only '*_mutmut_*[05]'")
+    ap.add_argument("--all", action="store_true", help="every mutant of a module that is sampled by default")
     args = ap.parse_args(argv)
     if args.list or args.module is None:
         for key, (sources, tests, names) in MODULES.items():
             note = f"  ({len(names)} function globs)" if names else ""
+            if key in SAMPLED:
+                note += f"  (sampled: --only '{SAMPLED[key]}' unless --all)"
             print(f"{key:15s} {' '.join(sources):40s} {' '.join(tests)}{note}")
         return 0
     sources, tests, names = MODULES[args.module]
     if args.only and names:
         ap.error(f"--only samples a whole module; {args.module} already runs a selection of functions")
+    if not names and not args.only and not args.all and args.module in SAMPLED:
+        args.only = [SAMPLED[args.module]]
+        print(f"{args.module}: a one-in-five sample ({SAMPLED[args.module]}); --all for every mutant")
     names = names or tuple(args.only)
     scratch = Path(tempfile.mkdtemp(prefix=f"viper-mutmut-{args.module}-"))
     try:

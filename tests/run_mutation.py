@@ -78,7 +78,7 @@ MODULES: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
     "runner": own("episode/runner.py", "test_episode_runner.py", "test_episode_properties.py"),
     "movers": own("missions/movers.py", "test_missions_run.py", "test_conservative_clearing.py"),
     "report": own("missions/report.py", "test_missions_report.py"),
-    "evaders": own("missions/evaders.py", "test_missions_evaders.py"),
+    "evaders": own("missions/evaders.py", "test_evaders_by_hand.py", "test_missions_evaders.py"),
     "spec": own("missions/spec.py", "test_missions_spec.py"),
     "mission": own("missions/mission.py", "test_missions_run.py", "test_mission_api_misuse.py"),
     # estimation

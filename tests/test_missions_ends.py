@@ -168,3 +168,16 @@ def test_a_dry_run_says_so_in_the_summary_the_progress_line_and_the_reports_firs
     assert text.out.splitlines()[0].startswith("DRY RUN: nothing flew")
     assert "DRY RUN (nothing flies) | step   3/3" in text.err
     assert s["drift"]["measured"] is False
+
+
+def test_mujoco_vehicles_refused_at_spawn_name_the_wall_and_their_drift_is_not_measured(tmp_path, capsys):
+    base = free_udp_ports(2)
+    data = mission_dict(base)
+    data["vehicles"] = dict(data["vehicles"], kind="simulated", model="mujoco", endpoints=[])
+    path = write(tmp_path, "spawn", data)   # arena scale 0.25: a start 0.05 m from a wall, inside a Crazyflie's reach
+    code, s, text = run_cli(path, tmp_path / "out", capsys)
+    assert s["end"] == "refused" and code == EXIT_STATUS["refused"] and s["steps"] == 0
+    assert s["end_detail"].startswith("the vehicles were refused at start: vehicle 0's start at map (")
+    assert "from the wall at cell row " in s["end_detail"] and "needs 0.068 m (its rotor tips)" in s["end_detail"]
+    assert s["drift"] == {"measured": False, "why": "the simulated vehicles never flew", "distance_flown_m": 0.0}
+    assert "drift: not measured (the simulated vehicles never flew)" in text and "0.000 m" not in text

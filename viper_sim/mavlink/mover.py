@@ -13,8 +13,8 @@ and adds what a flight with vehicles the toolkit may not have started needs:
   ``refused``) and one sentence; ``close`` lands, and a vehicle still armed after the landing
   timeout is ``landing["ok"] = False`` with the command that disarms it;
 - ``report_extras()``: the frame (transform, each vehicle's measured offset), the autopilots, the
-  landing, and whether this was a dry run; ``measures_truth``: False for real vehicles, whose drift
-  is then "not measured" (telemetry is all there is) rather than 0.
+  landing, and whether this was a dry run; ``measures_truth``: whether a true position was read
+  (simulated vehicles that flew), else drift is "not measured" (``drift_why``) rather than 0.
 
 ``vehicles.kind: simulated`` starts simulated vehicles on the mission's starts (``model``:
 kinematic or mujoco; ``autopilot``: px4 or ardupilot); ``real`` connects to ``vehicles.endpoints``.
@@ -79,9 +79,7 @@ class MavlinkMover:
         self.frame_record: dict | None = None
         self.landing: dict | None = None
         self.crash_events: list = []   # a simulated MuJoCo vehicle's contacts (the summary's crashes), kept at close
-        v = self.spec.vehicles
-        # real vehicles: telemetry is all there is, so drift cannot be measured
-        self.measures_truth = v.kind == "simulated" and not v.dry_run
+        self._truth_read = False   # a simulated vehicle's true position was read: drift is measured
 
     def _key(self) -> bytes | None:
         k = self.spec.vehicles.signing_key
@@ -194,6 +192,7 @@ class MavlinkMover:
             except (LinkError, TypeError, ValueError):  # no telemetry yet (a link lost before the first position)
                 believed = self._here
             true = self.frame.arena_to_map(self.fleet.truth_positions_enu())[:, :2] if self.fleet else believed
+            self._truth_read = self._truth_read or self.fleet is not None
         dt = time.perf_counter() - t0
         self._t_flown += dt
         s, alt = self.spec.flight.arena_scale, self.spec.flight.altitude_m
@@ -224,6 +223,21 @@ class MavlinkMover:
             self.timings["mavlink"] += time.perf_counter() - t0
 
     # ---------------------------------------------------------------- the report
+    @property
+    def measures_truth(self) -> bool:
+        return self._truth_read
+
+    @property
+    def drift_why(self) -> str:
+        """Why drift is not measured, when it is not."""
+        v = self.spec.vehicles
+        if v.dry_run:
+            return "a dry run: nothing flew"
+        if v.kind == "real":
+            return ("real vehicles report only their own estimate (telemetry); no independent position to compare "
+                    "it with")
+        return "the simulated vehicles never flew"
+
     def tlog_files(self) -> list[str]:
         if self.tlog_dir is None or not self.tlog_dir.is_dir():
             return []

@@ -456,8 +456,7 @@ class Mission:
             final = err[-1]
             if not getattr(mover, "measures_truth", True):   # telemetry only: nothing to compare it with
                 return rows, paths_true, paths_believed, {
-                    "measured": False, "why": "real vehicles report only their own estimate (telemetry); no "
-                    "independent position to compare it with", "distance_flown_m": float(dist.sum())}
+                    "measured": False, "why": mover.drift_why, "distance_flown_m": float(dist.sum())}
             drift = {"measured": True,"final_error_m": final.tolist(), "final_error_m_mean": float(final.mean()),
                      "final_error_m_max": float(final.max()), "rms_error_m": float(np.sqrt(np.mean(err ** 2))),
                      "distance_flown_m": float(dist.sum()), "distance_flown_m_per_agent": dist.tolist(),

@@ -55,7 +55,7 @@ MODULES: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
 
     # --- issue 27: every module of the core packages, each against its own test files ---
     # pursuit
-    "graph": own("pursuit/graph.py", "test_world_graph.py", "test_rules_by_hand.py"),
+    "graph": own("pursuit/graph.py", "test_graph_properties.py", "test_world_graph.py", "test_rules_by_hand.py"),
     "pursuit_config": own("pursuit/config.py", "test_typed_config_properties.py", "test_world_scenarios.py"),
     "gym_env": own("pursuit/gym_env.py", "test_world_adapters.py"),
     "pettingzoo_env": own("pursuit/pettingzoo_env.py", "test_world_adapters.py"),

@@ -15,6 +15,7 @@ import math
 from viper_sim.cli_args import float_in, int_in, positive_float, seed
 from viper_sim.errors import ConfigError
 from viper_sim.estimation.sensor_modes import NOISE_PRESETS
+from viper_sim.mavlink.choices import HIL_AUTOPILOTS
 from viper_sim.sim.airframe import AIRFRAMES
 
 MAX_VEHICLES = 16
@@ -24,7 +25,7 @@ PORT_BASE_MAX = 65000
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("hil", help="HIL/SITL bridge: PX4, ArduPilot or Betaflight flies the MuJoCo drones")
-    p.add_argument("--autopilot", required=True, choices=("px4", "ardupilot", "betaflight"))
+    p.add_argument("--autopilot", required=True, choices=HIL_AUTOPILOTS)
     p.add_argument("--count", type=int_in(1, MAX_VEHICLES), default=1, help="drones in the scene, one autopilot each")
     p.add_argument("--airframe", choices=AIRFRAMES, help="default x500 (PX4, ArduPilot), whoop75 (Betaflight)")
     src = p.add_mutually_exclusive_group()

@@ -33,9 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from viper_sim.errors import ConfigError
+from viper_sim.mavlink.choices import HIL_AUTOPILOTS
 from viper_sim.sim.airframe import Airframe, load_airframe
 
-AUTOPILOTS = ("px4", "ardupilot", "betaflight")
+AUTOPILOTS = HIL_AUTOPILOTS
 # autopilot output j (0-based): (sign of body x FLU, sign of body y FLU, spins counter-clockwise seen from above)
 QUAD_X_OUTPUTS = ((+1, -1, True), (-1, +1, True), (+1, +1, False), (-1, -1, False))
 # Betaflight SITL sends 0..1 per motor in this same quad X order (sitl.c remaps its QUADX M1..M4 so);

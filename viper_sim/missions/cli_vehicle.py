@@ -15,6 +15,7 @@ from pathlib import Path
 
 from viper_sim.cli_args import float_in, int_in, output_dir, seed
 from viper_sim.errors import ConfigError, ViperError
+from viper_sim.mavlink.choices import VEHICLE_AUTOPILOTS, VEHICLE_MODELS
 from viper_sim.sim.airframe import AIRFRAMES
 from viper_sim.sim.arena_frame import ArenaFrame
 
@@ -41,9 +42,9 @@ def register(subparsers) -> None:
     src.add_argument("--seed", type=seed, help="generate a dungeon map with this seed")
     src.add_argument("--mission", help="a mission file: its map, starts, scale, team, model and ports")
     p.add_argument("--starts", default=None, help="drone starts in map metres, 'x,y;x,y;...' (one per vehicle)")
-    p.add_argument("--model", default=None, choices=("kinematic", "mujoco"),
+    p.add_argument("--model", default=None, choices=VEHICLE_MODELS,
                    help="default kinematic, or the mission's vehicles.model")
-    p.add_argument("--autopilot", default="px4", choices=("px4", "ardupilot"),
+    p.add_argument("--autopilot", default="px4", choices=VEHICLE_AUTOPILOTS,
                    help="present the vehicles as PX4 (default) or ArduPilot (ArduCopter's modes)")
     p.add_argument("--speed", type=_speed, default="realtime", help="realtime, max, or a factor of real time")
     p.add_argument("--arena-scale", type=float_in(1e-3, 10), default=None,

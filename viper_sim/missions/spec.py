@@ -25,10 +25,12 @@ from viper_sim.estimation.sensor_modes import AttitudeMode, FlowMode, NoisePrese
 from viper_sim.learning import search_teacher  # noqa: F401 (fills the registry's teacher: entry)
 from viper_sim.maps.dungeon import generate_dungeon
 from viper_sim.maps.io import load_map
+from viper_sim.mavlink.choices import AlignMethod, HandoffMode, VehicleAutopilot, VehicleModel
 from viper_sim.missions.movers import check_mavlink
 from viper_sim.planners.registry import PlannerChoice, resolve_planner
 from viper_sim.pursuit import World, WorldConfig
 from viper_sim.pursuit.config import AgentFailure
+from viper_sim.sim.airframe import AirframeName
 from viper_sim.sim.textures import FloorTexture
 from viper_sim.typed_config import bounds, from_dict, read_yaml_mapping, replace_path, to_dict
 
@@ -50,7 +52,7 @@ class MapSpec:
 @dataclass(frozen=True)
 class TeamSpec:
     size: int = field(default=3, metadata=bounds(1, 16))
-    airframe: Literal["crazyflie2", "x500", "whoop75"] = "crazyflie2"  # whoop75: flight.fidelity betaflight
+    airframe: AirframeName = "crazyflie2"  # whoop75: flight.fidelity betaflight
     # (x, y) map metres per agent, each snapped to the nearest viewpoint node; None: drawn near the start marker
     starts: tuple[tuple[float, float], ...] | None = None
 
@@ -116,25 +118,25 @@ class SensingSpec:
 @dataclass(frozen=True)
 class VehiclesSpec:
     kind: Literal["simulated", "real"] = "simulated"
-    model: Literal["kinematic", "mujoco"] = "kinematic"  # simulated MAVLink vehicles
+    model: VehicleModel = "kinematic"  # simulated MAVLink vehicles
     endpoints: tuple[str, ...] = ()  # real vehicles: one MAVLink endpoint per agent (udpin:..., tcp:...)
     port_base: int = field(default=14540, metadata=bounds(1024, 65000))
     gcs_port: int | None = field(default=None, metadata=bounds(1024, 65535))
     signing_key: str | None = None  # hex key for MAVLink 2 signing
-    mode: Literal["offboard", "mission"] = "offboard"
+    mode: HandoffMode = "offboard"
     dry_run: bool = False  # check the plan against the safety limits; fly nothing
     safety_margin_m: float = field(default=0.1, metadata=bounds(0, 10))
     alt_min_m: float = field(default=0.1, metadata=bounds(0, 100))
     alt_max_m: float = field(default=2.0, metadata=bounds(0, 500))
     # where the vehicles stand, measured at connection (viper_sim/mavlink/align.py): starts (each on its start,
     # within align_tolerance_m), vehicles (the team starts where they stand), origin (a motion-capture frame)
-    align: Literal["starts", "vehicles", "origin"] = "starts"
+    align: AlignMethod = "starts"
     align_tolerance_m: float = field(default=0.3, metadata=bounds(0, 100, lo_open=True))  # arena metres
     geodetic_origin: tuple[float, float, float] | None = None  # lat, lon, alt of arena (0, 0, 0); None: PX4 SITL's
     origin_xy: tuple[float, float] | None = None  # align origin: the capture frame's origin, map metres
     origin_heading_deg: float = field(default=0.0, metadata=bounds(-360, 360))  # its north, clockwise from the map's
     land_timeout_s: float = field(default=30.0, metadata=bounds(1, 600))  # still armed after this: land_failed
-    autopilot: Literal["px4", "ardupilot"] = "px4"  # what simulated vehicles present themselves as
+    autopilot: VehicleAutopilot = "px4"  # what simulated vehicles present themselves as
 
 
 @dataclass(frozen=True)

@@ -11,13 +11,15 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal, get_args
 
 import numpy as np
 
 from viper_sim.errors import ConfigError
 
 ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets"
-AIRFRAMES = ("crazyflie2", "x500", "whoop75")
+AirframeName = Literal["crazyflie2", "x500", "whoop75"]  # each has assets/<name>/<name>.xml
+AIRFRAMES: tuple[str, ...] = get_args(AirframeName)
 GRAVITY = 9.81
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from viper_sim.errors import ConfigError
+from viper_sim.mavlink.choices import VEHICLE_AUTOPILOTS, VEHICLE_MODELS
 from viper_sim.mavlink.frames import GeodeticHome
 from viper_sim.mavlink.link import open_link
 from viper_sim.mavlink.models import KinematicModel, MujocoModel
@@ -18,8 +19,8 @@ from viper_sim.mavlink.vehicle.parameters import starting_params
 from viper_sim.mavlink.vehicle.sim_vehicle import SimVehicle
 from viper_sim.sim.arena_frame import ArenaFrame
 
-MODELS = ("kinematic", "mujoco")
-AUTOPILOTS = ("px4", "ardupilot")   # what the vehicles present themselves as (modes, HEARTBEAT autopilot)
+MODELS = VEHICLE_MODELS
+AUTOPILOTS = VEHICLE_AUTOPILOTS   # what the vehicles present themselves as (modes, HEARTBEAT autopilot)
 
 
 def _speed_factor(speed) -> float:

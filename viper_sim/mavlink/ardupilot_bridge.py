@@ -33,7 +33,7 @@ import select
 import socket
 import struct
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -42,6 +42,7 @@ from viper_sim.errors import ConfigError
 from viper_sim.mavlink.frames import GeodeticHome
 from viper_sim.mavlink.hil_motors import PWM_MIN, motor_map
 from viper_sim.mavlink.hil_sensors import HilSensorConfig, HilSensors
+from viper_sim.typed_config import Checked, bounds
 
 MAGIC_16, MAGIC_32 = 18458, 29569
 SERVO_16 = struct.Struct("<HHI16H")  # 40 bytes
@@ -50,16 +51,13 @@ DEFAULT_PHYSICS_DT = 1.0 / 1200.0
 
 
 @dataclass(frozen=True)
-class ArduPilotBridgeConfig:
-    host: str = "127.0.0.1"
-    port_base: int = 9002  # vehicle i listens on port_base + 10 i
-    late_timeout_s: float = 0.25  # several vehicles: wait this long for the others' frames
+class ArduPilotBridgeConfig(Checked):
+    WHAT = "ardupilot bridge"
 
-    def __post_init__(self) -> None:
-        if not (isinstance(self.port_base, int) and 1 <= self.port_base <= 65000):
-            raise ConfigError(f"ardupilot bridge port_base must be an integer in 1..65000, got {self.port_base!r}.")
-        if not (isinstance(self.late_timeout_s, (int, float)) and 0.0 < self.late_timeout_s <= 60.0):
-            raise ConfigError(f"ardupilot bridge late_timeout_s must be in (0, 60] s, got {self.late_timeout_s!r}.")
+    host: str = "127.0.0.1"
+    port_base: int = field(default=9002, metadata=bounds(1, 65000))  # vehicle i listens on port_base + 10 i
+    # several vehicles: wait this long for the others' frames, s
+    late_timeout_s: float = field(default=0.25, metadata=bounds(0, 60, lo_open=True))
 
 
 @dataclass

@@ -60,6 +60,7 @@ from viper_sim.mavlink.frames import GeodeticHome, pressure_at_altitude
 from viper_sim.mavlink.hil_motors import motor_map
 from viper_sim.mavlink.hil_sensors import HilSensorConfig, HilSensors
 from viper_sim.mavlink.px4_bridge import RealtimePacer
+from viper_sim.typed_config import Checked, bounds
 
 FDM = struct.Struct("<18d")
 RC = struct.Struct("<d16H")
@@ -99,39 +100,33 @@ def free_instances(count: int, start: int = 0, host: str = "127.0.0.1") -> int:
 
 
 @dataclass(frozen=True)
-class BetaflightBridgeConfig:
+class BetaflightBridgeConfig(Checked):
+    WHAT = "betaflight bridge"
+
     host: str = "127.0.0.1"
-    first_instance: int = 0  # drone i talks to SITL instance first_instance + i (ports + 10 (first + i))
+    # drone i talks to SITL instance first_instance + i (ports + 10 (first + i))
+    first_instance: int = field(default=0, metadata=bounds(0, MAX_INSTANCE))
     lockstep: bool = True
-    late_timeout_s: float = 0.05  # wall time to wait for a motor packet before the step goes on
+    # wall time to wait for a motor packet before the step goes on, s
+    late_timeout_s: float = field(default=0.05, metadata=bounds(0, 60, lo_open=True))
     # wall time for a SITL's first answer: on the packet clock it answers the first state packet once its
     # virtual boot has run (a second of firmware time, well under a second of wall time on a quiet machine)
-    first_answer_timeout_s: float = 10.0
+    first_answer_timeout_s: float = field(default=10.0, metadata=bounds(0, 600, lo_open=True))
     # a SITL late this many steps in a row has stopped answering: LinkError, not a flight that crawls on
     # at late_timeout_s a step (a CI run waited minutes so)
-    max_late_in_a_row: int = 200
+    max_late_in_a_row: int = field(default=200, metadata=bounds(1))
     # wait for every motor packet, however late (a packet-clock SITL answers each state packet once):
     # a wait past late_timeout_s counts a late step, past max_late_in_a_row of them is a LinkError
     strict_lockstep: bool = False
-    rc_period_s: float = 0.01  # RC packets every 10 ms of simulated time (a 100 Hz receiver)
-    step_s: float = 0.001  # simulated time per state packet: the PID period the firmware is configured for
+    # RC packets every 10 ms of simulated time (a 100 Hz receiver)
+    rc_period_s: float = field(default=0.01, metadata=bounds(1e-4, 1))
+    # simulated time per state packet: the PID period the firmware is configured for, s
+    step_s: float = field(default=0.001, metadata=bounds(1e-4, 0.01))
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.first_instance, int) and 0 <= self.first_instance <= MAX_INSTANCE):
-            raise ConfigError(f"betaflight bridge first_instance must be an integer in 0..{MAX_INSTANCE}, got "
-                              f"{self.first_instance!r}.")
+        super().__post_init__()
         if not (isinstance(self.host, str) and self.host.startswith("127.")):
             raise ConfigError(f"betaflight bridge host must be a loopback address (127.x.x.x), got {self.host!r}.")
-        if not (isinstance(self.first_answer_timeout_s, (int, float)) and 0.0 < self.first_answer_timeout_s <= 600.0):
-            raise ConfigError(f"betaflight bridge first_answer_timeout_s must be in (0, 600] s, got "
-                              f"{self.first_answer_timeout_s!r}.")
-        if not (isinstance(self.late_timeout_s, (int, float)) and 0.0 < self.late_timeout_s <= 60.0):
-            raise ConfigError(f"betaflight bridge late_timeout_s must be in (0, 60] s, got {self.late_timeout_s!r}.")
-        if not (isinstance(self.max_late_in_a_row, int) and self.max_late_in_a_row >= 1):
-            raise ConfigError(f"betaflight bridge max_late_in_a_row must be an integer >= 1, got "
-                              f"{self.max_late_in_a_row!r}.")
-        if not (isinstance(self.step_s, (int, float)) and 1e-4 <= self.step_s <= 0.01):
-            raise ConfigError(f"betaflight bridge step_s must be in [1e-4, 0.01] s, got {self.step_s!r}.")
 
 
 @dataclass

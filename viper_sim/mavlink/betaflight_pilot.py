@@ -23,7 +23,7 @@ legs, land (down to the floor, throttle low) and disarm.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -32,24 +32,38 @@ from viper_sim.errors import ConfigError, LinkError
 from viper_sim.mavlink.betaflight_bridge import RC_MAX, RC_MID, RC_MIN
 from viper_sim.sim.airframe import GRAVITY
 from viper_sim.sim.state import DroneState, yaw_of
+from viper_sim.typed_config import Checked, bounds
 
 ARM_HIGH = 1800
 MOTOR_IDLE = 0.055  # Betaflight motor_idle 550 (5.5 %): the armed floor of the analog range
 MIN_CHECK = 1050
 
 
+GAIN = bounds(0)  # a gain or limit: a finite number >= 0
+
+
 @dataclass(frozen=True)
-class RcPositionGains:
-    kp_xy: float = 3.0  # 1/s^2
-    kd_xy: float = 2.6  # 1/s
-    kp_z: float = 6.0
-    kd_z: float = 4.0
-    ki_z: float = 3.0  # 1/s^3
-    k_yaw: float = 2.0  # 1/s: yaw rate per rad of heading error
-    max_tilt_deg: float = 25.0
-    angle_limit_deg: float = 30.0  # the .cli file's angle_limit
-    yaw_rate_max_deg_s: float = 200.0  # the .cli file's yaw rate at full stick
-    max_integral_m_s2: float = 4.0
+class RcPositionGains(Checked):
+    WHAT = "RC position gains"
+
+    kp_xy: float = field(default=3.0, metadata=GAIN)  # 1/s^2
+    kd_xy: float = field(default=2.6, metadata=GAIN)  # 1/s
+    kp_z: float = field(default=6.0, metadata=GAIN)
+    kd_z: float = field(default=4.0, metadata=GAIN)
+    ki_z: float = field(default=3.0, metadata=GAIN)  # 1/s^3
+    k_yaw: float = field(default=2.0, metadata=GAIN)  # 1/s: yaw rate per rad of heading error
+    max_tilt_deg: float = field(default=25.0, metadata=bounds(0, 90, lo_open=True, hi_open=True))
+    # the .cli file's angle_limit
+    angle_limit_deg: float = field(default=30.0, metadata=bounds(0, 90, lo_open=True, hi_open=True))
+    # the .cli file's yaw rate at full stick
+    yaw_rate_max_deg_s: float = field(default=200.0, metadata=bounds(0, lo_open=True))
+    max_integral_m_s2: float = field(default=4.0, metadata=GAIN)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.max_tilt_deg >= self.angle_limit_deg:  # the stick would saturate before the tilt limit
+            raise ConfigError(f"max_tilt_deg {self.max_tilt_deg} must stay below angle_limit_deg "
+                              f"{self.angle_limit_deg}.")
 
 
 class RcPositionController:
@@ -57,10 +71,7 @@ class RcPositionController:
 
     def __init__(self, n: int, mass: float, motors, gains: RcPositionGains | None = None):
         self.n, self.mass, self.motors = n, float(mass), motors
-        self.g = gains or RcPositionGains()
-        if self.g.max_tilt_deg >= self.g.angle_limit_deg:
-            raise ConfigError(f"max_tilt_deg {self.g.max_tilt_deg} must stay below angle_limit_deg "
-                              f"{self.g.angle_limit_deg}.")
+        self.g = gains or RcPositionGains()  # checked when built
         self.integral_z = np.zeros(n)
 
     def reset(self) -> None:

@@ -23,13 +23,13 @@ frame. Frames and units on the wire:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from viper_sim.errors import ConfigError
 from viper_sim.estimation.flow_sensor import AnalyticFlowSensor, FlowNoise
-from viper_sim.estimation.sensor_modes import NOISE_PRESETS
+from viper_sim.estimation.sensor_modes import NoisePreset
 from viper_sim.mavlink.frames import (
     GeodeticHome,
     enu_to_ned,
@@ -40,6 +40,7 @@ from viper_sim.mavlink.frames import (
 )
 from viper_sim.sim.imu import Imu, ImuNoise
 from viper_sim.sim.rangefinder import Rangefinder, RangeNoise
+from viper_sim.typed_config import Checked, bounds
 
 FIELDS_UPDATED_ALL_BUT_AIRSPEED = 7167  # HIL_SENSOR bits 0-9, 11, 12: accel, gyro, mag, baro, pressure alt, temp
 SENSOR_ROTATION_DOWNWARD = 25  # MAV_SENSOR_ROTATION_PITCH_270
@@ -55,36 +56,31 @@ def _noise_preset(name: str) -> tuple[ImuNoise, FlowNoise, RangeNoise]:
 
 
 @dataclass(frozen=True)
-class HilSensorConfig:
+class HilSensorConfig(Checked):
     """Rates, noise and environment of the HIL sensor set (one for every drone of a bridge)."""
 
-    sensor_rate_hz: float = 250.0  # HIL_SENSOR (and the lockstep step) rate
+    WHAT = "hil sensors"
+
+    sensor_rate_hz: float = field(default=250.0, metadata=bounds(10, 2000))  # HIL_SENSOR (and the lockstep step)
     gps: bool = True  # False: indoor flight, no HIL_GPS
-    gps_rate_hz: float = 10.0
-    gps_noise_m: tuple[float, float] = (0.05, 0.08)  # white noise std, horizontal / vertical
-    flow_rate_hz: float = 100.0
-    state_rate_hz: float = 250.0  # HIL_STATE_QUATERNION (ground truth)
-    noise: str = "full"  # full | white | off: IMU, flow and range noise presets (estimation.odometry)
-    baro_noise_m: float = 0.05
-    mag_field_ned: tuple[float, float, float] = (0.2182, 0.0111, 0.4347)  # gauss, Zurich (WMM), 0.486 G
+    gps_rate_hz: float = field(default=10.0, metadata=bounds(1, 50))
+    # white noise std, horizontal / vertical, m
+    gps_noise_m: tuple[float, float] = field(default=(0.05, 0.08), metadata=bounds(0, 100))
+    flow_rate_hz: float = field(default=100.0, metadata=bounds(1, 500))
+    state_rate_hz: float = field(default=250.0, metadata=bounds(1, 2000))  # HIL_STATE_QUATERNION (ground truth)
+    noise: NoisePreset = "full"  # IMU, flow and range noise presets (estimation.odometry)
+    baro_noise_m: float = field(default=0.05, metadata=bounds(0, 10))
+    # gauss, Zurich (WMM), 0.486 G
+    mag_field_ned: tuple[float, float, float] = field(default=(0.2182, 0.0111, 0.4347), metadata=bounds(-100, 100))
     floor_z: float = 0.0  # m, the floor the flow sensor sees
-    texture_quality: float = 1.0  # flow quality the floor allows (low-texture floors: < 0.35)
+    texture_quality: float = field(default=1.0, metadata=bounds(0, 1))  # flow quality the floor allows (low: < 0.35)
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("sensor_rate_hz", 10.0, 2000.0), ("gps_rate_hz", 1.0, 50.0), ("flow_rate_hz", 1.0, 500.0),
-                             ("state_rate_hz", 1.0, 2000.0), ("baro_noise_m", 0.0, 10.0),
-                             ("texture_quality", 0.0, 1.0)):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
-                raise ConfigError(f"hil sensors.{name} must be a number in [{lo:g}, {hi:g}], got {v!r}.")
-        if self.noise not in NOISE_PRESETS:
-            raise ConfigError(f"hil sensors.noise must be one of {NOISE_PRESETS}, got {self.noise!r}.")
-        if len(self.mag_field_ned) != 3 or not all(math.isfinite(float(v)) for v in self.mag_field_ned):
-            raise ConfigError(f"hil sensors.mag_field_ned must be 3 finite numbers (gauss), "
-                              f"got {self.mag_field_ned!r}.")
-        if len(self.gps_noise_m) != 2 or not all(0.0 <= float(v) <= 100.0 for v in self.gps_noise_m):
-            raise ConfigError(f"hil sensors.gps_noise_m must be 2 numbers in [0, 100] m, got {self.gps_noise_m!r}.")
+        super().__post_init__()
+        for name, n in (("gps_noise_m", 2), ("mag_field_ned", 3)):
+            if len(getattr(self, name)) != n:
+                raise ConfigError(f"hil sensors {name} must be {n} numbers, got {getattr(self, name)!r}.")
 
 
 class _Due:

@@ -35,7 +35,7 @@ import select
 import socket
 import struct
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -44,6 +44,7 @@ from viper_sim.mavlink.frames import GeodeticHome
 from viper_sim.mavlink.hil_motors import MotorMap, motor_map
 from viper_sim.mavlink.hil_sensors import HilSensorConfig, HilSensors
 from viper_sim.mavlink.link import mavutil, open_link, parse_endpoint
+from viper_sim.typed_config import Checked, bounds
 
 mavlink = mavutil.mavlink
 SAFETY_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -53,11 +54,14 @@ BAD_DATA = mavlink.MAVLINK_MSG_ID_BAD_DATA
 
 
 @dataclass(frozen=True)
-class Px4BridgeConfig:
+class Px4BridgeConfig(Checked):
+    WHAT = "px4 bridge"
+
     host: str = "127.0.0.1"  # where the TCP servers listen
-    port_base: int = 4560  # vehicle i listens on port_base + i
+    port_base: int = field(default=4560, metadata=bounds(1, 65000))  # vehicle i listens on port_base + i
     lockstep: bool = True  # False: real-time pacing (serial HITL)
-    late_timeout_s: float = 0.25  # wall-clock wait for an answer before the step goes ahead
+    # wall-clock wait for an answer before the step goes ahead, s
+    late_timeout_s: float = field(default=0.25, metadata=bounds(0, 60, lo_open=True))
     serial: str | None = None  # e.g. "serial:/dev/ttyACM0:921600": one vehicle, real time
     system_id: int = 1  # MAVLink system id of the simulator's messages
     component_id: int = 51  # MAV_COMP_ID_... simulators use
@@ -65,10 +69,7 @@ class Px4BridgeConfig:
     max_lag_s: float = 0.1  # real-time mode: further behind than this, the backlog is dropped
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.port_base, int) and 1 <= self.port_base <= 65000):
-            raise ConfigError(f"px4 bridge port_base must be an integer in 1..65000, got {self.port_base!r}.")
-        if not (isinstance(self.late_timeout_s, (int, float)) and 0.0 < self.late_timeout_s <= 60.0):
-            raise ConfigError(f"px4 bridge late_timeout_s must be in (0, 60] s, got {self.late_timeout_s!r}.")
+        super().__post_init__()
         if self.serial is not None:
             if parse_endpoint(self.serial).kind != "serial":
                 raise ConfigError(f"px4 bridge serial must be a serial connection such as "

@@ -21,22 +21,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from viper_sim.errors import ConfigError, PlanRefused
-from viper_sim.typed_config import bounds
+from viper_sim.typed_config import Checked, bounds
 
 
 @dataclass(frozen=True)
-class SafetyLimits:
+class SafetyLimits(Checked):
     """Margins a plan must keep: wall clearance (arena metres) and the altitude band (arena metres)."""
+
+    WHAT = "safety"
 
     margin_m: float = field(default=0.05, metadata=bounds(0.0, 100.0, doc="clearance from walls, arena metres"))
     alt_min_m: float = field(default=0.1, metadata=bounds(0.0, 1000.0, doc="lowest waypoint height, m"))
     alt_max_m: float = field(default=2.0, metadata=bounds(0.0, 1000.0, doc="highest waypoint height, m"))
 
     def __post_init__(self) -> None:
-        for name in ("margin_m", "alt_min_m", "alt_max_m"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ConfigError(f"safety.{name} must be a finite number >= 0, got {v!r}.")
+        super().__post_init__()
         if self.alt_min_m > self.alt_max_m:
             raise ConfigError(f"safety.alt_min_m ({self.alt_min_m:g}) must not exceed safety.alt_max_m "
                               f"({self.alt_max_m:g}).")

@@ -632,8 +632,10 @@ class Campaign:
     def _run(self, out: Path, infos: list[dict]) -> dict:
         ship = bool(self.ray_address)
         todo = []
-        for info in infos:
-            for seed in self.plan.seeds:
+        # seed by seed, every combination of one seed before the next seed: a campaign cut short (or read
+        # while it runs) holds paired runs to compare, not all of one combination and none of the next
+        for seed in self.plan.seeds:
+            for info in infos:
                 folder = run_folder(out, info["index"], seed)
                 if finished_summary(folder) is not None:
                     continue  # finished: never run again

@@ -87,7 +87,8 @@ MODULES: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
     "odometry": own("estimation/odometry.py", "test_odometry.py", "test_estimation.py"),
     "estimator_source": own("estimation/estimator_source.py", "test_odometry.py"),
     # control
-    "pid": own("control/pid.py", "test_pid_by_hand.py", "test_control_pid_inner.py", "test_control_flight.py"),
+    # the flight tests (test_control_flight.py) exercise pid.py too, but take minutes per mutant on 2 shared cores
+    "pid": own("control/pid.py", "test_pid_by_hand.py", "test_control_pid_inner.py"),
     "geometric": own("control/geometric.py", "test_control_flight.py"),
     "mixer": own("control/mixer.py", "test_control_flight.py", "test_control_pid_inner.py"),
     "waypoints": own("control/waypoints.py", "test_control_flight.py", "test_control_pid_inner.py"),

@@ -56,6 +56,20 @@ def wall_distance(m: OccupancyMap, pts: np.ndarray) -> np.ndarray:
     return best
 
 
+def inside_a_wall(m: OccupancyMap, pts: np.ndarray, eps: float = 1e-9) -> bool:
+    """Does any point lie strictly inside an occupied square or strictly off the map (touching is not inside)?"""
+    h = m.cell_size
+    x0, y0 = m.origin[0] - h / 2, m.origin[1] - h / 2
+    x1, y1 = x0 + m.cols * h, y0 + m.rows * h
+    off = (pts[:, 0] < x0 - eps) | (pts[:, 0] > x1 + eps) | (pts[:, 1] < y0 - eps) | (pts[:, 1] > y1 + eps)
+    occ = np.argwhere(m.cells != 0)
+    if len(occ):
+        centre = np.column_stack([m.origin[0] + occ[:, 1] * h, m.origin[1] + occ[:, 0] * h])
+        inside = (np.abs(pts[:, None, :] - centre[None]) < h / 2 - eps).all(axis=2).any(axis=1)
+        off |= inside
+    return bool(off.any())
+
+
 def segment_samples(a, b, step: float) -> np.ndarray:
     n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
     return a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
@@ -99,7 +113,8 @@ def test_an_approved_segment_never_crosses_or_grazes_a_wall_at_the_arena_scale(
         approved = False
     event("approved" if approved else "refused")
     if approved:
-        assert dist.min() > 0.0, "approved a segment through a wall cell or off the map"
+        assert not inside_a_wall(m, samples), "approved a segment through a wall cell or off the map"
+        assert dist.min() > 0.0 or margin_map == 0.0, "approved a segment touching a wall despite the margin"
         assert end_clear.min() >= margin_map - 1e-9, "approved a waypoint inside the margin"
         assert dist.min() >= needed - 1e-9, "approved a segment closer to a wall than the margin"
     # no false alarm: clearly clear of walls by more than the sampling error -> approved

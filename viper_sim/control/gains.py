@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, Union
 
-from viper_sim.typed_config import bounds
+from viper_sim.typed_config import Checked, bounds
 
 Vec3 = tuple[float, float, float]
 MAX_GAIN = 1e9
@@ -36,13 +36,13 @@ def _tilt_limit():
 
 
 @dataclass(frozen=True)
-class PidRates:
+class PidRates(Checked):
     position: float = _rate()  # position and velocity loops, Hz
     attitude: float = _rate()  # attitude and rate loops, Hz
 
 
 @dataclass(frozen=True)
-class PidPosition:
+class PidPosition(Checked):
     kp: Vec3 = _vec3()
     ki: Vec3 = _vec3()
     i_limit: Vec3 = _vec3()
@@ -50,7 +50,7 @@ class PidPosition:
 
 
 @dataclass(frozen=True)
-class PidVelocity:
+class PidVelocity(Checked):
     kp: Vec3 = _vec3()
     ki: Vec3 = _vec3()
     i_limit: Vec3 = _vec3()
@@ -58,7 +58,7 @@ class PidVelocity:
 
 
 @dataclass(frozen=True)
-class PidAttitude:
+class PidAttitude(Checked):
     kp: Vec3 = _vec3()
     ki: Vec3 = _vec3()
     kd: Vec3 = _vec3()
@@ -66,7 +66,7 @@ class PidAttitude:
 
 
 @dataclass(frozen=True)
-class PidRate:
+class PidRate(Checked):
     kp: Vec3 = _vec3()
     ki: Vec3 = _vec3()
     kd: Vec3 = _vec3()
@@ -75,7 +75,7 @@ class PidRate:
 
 
 @dataclass(frozen=True)
-class PidUnits:
+class PidUnits(Checked):
     """How the firmware's output units map onto SI (see viper_sim/control/pid.py)."""
 
     tilt_unit: Literal["deg", "rad"] = "deg"
@@ -85,7 +85,7 @@ class PidUnits:
 
 
 @dataclass(frozen=True)
-class PidGains:
+class PidGains(Checked):
     airframe: str
     controller: Literal["pid"]
     rates_hz: PidRates
@@ -105,12 +105,12 @@ class PidGains:
 
 
 @dataclass(frozen=True)
-class LeeRates:
+class LeeRates(Checked):
     control: float = _rate()  # the whole law runs at one rate, Hz
 
 
 @dataclass(frozen=True)
-class LeePosition:
+class LeePosition(Checked):
     kx: Vec3 = _vec3()
     kv: Vec3 = _vec3()
     ki: Vec3 = _vec3()
@@ -119,13 +119,13 @@ class LeePosition:
 
 
 @dataclass(frozen=True)
-class LeeAttitude:
+class LeeAttitude(Checked):
     kR: Vec3 = _vec3()
     kOmega: Vec3 = _vec3()
 
 
 @dataclass(frozen=True)
-class LeeGains:
+class LeeGains(Checked):
     airframe: str
     controller: Literal["lee"]
     rates_hz: LeeRates

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, Sequence
+from typing import Literal, Sequence, get_args
 
 import numpy as np
 import torch
@@ -46,7 +46,13 @@ from torch import nn
 from viper_sim.errors import ConfigError
 from viper_sim.pursuit.graph import N_SLOTS, STAY_SLOT
 from viper_sim.pursuit.observation import AGENT_COLUMNS, N_FEATURES, TEAM_COLUMNS
-from viper_sim.typed_config import bounds, from_dict, to_dict
+from viper_sim.typed_config import Checked, bounds, from_dict, to_dict
+
+# attention: gather O(N*25), dense O(N^2) reference, auto: resolve_form
+AttentionForm = Literal["gather", "dense", "auto"]
+ATTENTION_FORMS: tuple[str, ...] = get_args(AttentionForm)
+# agent_features: encoder (paper) or decoder (team-shared; module docstring)
+AgentFeatures = Literal["encoder", "decoder"]
 
 # Finite instead of -inf: softmax still gives exactly 0.0, and 0 * log(0)-style terms stay finite.
 MASKED_LOGIT = -1e9
@@ -54,31 +60,23 @@ POINTER_CLIP = 10.0  # logits = C * tanh(score), as in attention-model pointers:
 
 
 @dataclass(frozen=True)
-class PolicyNetConfig:
+class PolicyNetConfig(Checked):
     """Sizes of the policy (and critic) network. Defaults are the paper's (about 1.45 M parameters)."""
+
+    WHAT = "network"
 
     embed_dim: int = field(default=128, metadata=bounds(1, 4096))
     n_layers: int = field(default=6, metadata=bounds(0, 64))
     n_heads: int = field(default=4, metadata=bounds(1, 64))
     ff_dim: int = field(default=512, metadata=bounds(1, 16384))
     n_features: int = field(default=N_FEATURES, metadata=bounds(1, 1024))
-    # attention: gather O(N*25), dense O(N^2) reference, auto: resolve_form
-    attention: Literal["gather", "dense", "auto"] = "gather"
-    # agent_features: encoder (paper) or decoder (team-shared; module docstring)
-    agent_features: Literal["encoder", "decoder"] = "encoder"
+    attention: AttentionForm = "gather"
+    agent_features: AgentFeatures = "encoder"
 
     def __post_init__(self) -> None:
-        for name in ("embed_dim", "n_heads", "ff_dim", "n_features"):
-            if int(getattr(self, name)) <= 0:
-                raise ConfigError(f"network.{name} must be positive, got {getattr(self, name)}.")
-        if self.n_layers < 0:
-            raise ConfigError(f"network.n_layers must be >= 0, got {self.n_layers}.")
+        super().__post_init__()  # the bounds and choices above
         if self.embed_dim % self.n_heads:
             raise ConfigError(f"embed_dim ({self.embed_dim}) must be divisible by n_heads ({self.n_heads}).")
-        if self.attention not in ("gather", "dense", "auto"):
-            raise ConfigError(f"network.attention must be 'gather', 'dense' or 'auto', got {self.attention!r}.")
-        if self.agent_features not in ("encoder", "decoder"):
-            raise ConfigError(f"network.agent_features must be 'encoder' or 'decoder', got {self.agent_features!r}.")
         if self.agent_features == "decoder" and self.n_features != N_FEATURES:
             raise ConfigError(f"agent_features 'decoder' needs the world's {N_FEATURES} features, "
                               f"got n_features {self.n_features}.")

@@ -35,15 +35,17 @@ from viper_sim.typed_config import Checked, bounds
 
 
 @dataclass(frozen=True)
-class FlowDeckSpec:
+class FlowDeckSpec(Checked):
     """Figures of the PMW3901 flow deck (DESIGN.md, Crazyflie firmware)."""
 
-    npix: int = 35  # pixels across the aperture
-    aperture_deg: float = 42.0
-    rate_hz: float = 100.0
-    min_height: float = 0.08  # m, below it the lens cannot focus
-    max_rate: float = 7.0  # rad/s, above it the sensor loses track
-    px_per_count: float = 0.1  # the deck reports counts of 0.1 px
+    WHAT = "flow deck"
+
+    npix: int = field(default=35, metadata=bounds(1))  # pixels across the aperture
+    aperture_deg: float = field(default=42.0, metadata=bounds(0, 180, lo_open=True, hi_open=True))
+    rate_hz: float = field(default=100.0, metadata=bounds(0, lo_open=True))
+    min_height: float = field(default=0.08, metadata=bounds(0))  # m, below it the lens cannot focus
+    max_rate: float = field(default=7.0, metadata=bounds(0, lo_open=True))  # rad/s, above it the sensor loses track
+    px_per_count: float = field(default=0.1, metadata=bounds(0, lo_open=True))  # the deck reports counts of 0.1 px
 
     @property
     def theta_pix(self) -> float:
@@ -65,9 +67,12 @@ class FlowNoise(Checked):
     noise_counts: float = field(default=2.0, metadata=bounds(0))  # white noise std, counts (0.2 px)
     quantise: bool = True  # round to whole counts
     outlier_prob: float = field(default=0.005, metadata=bounds(0, 1))  # chance a sample is an outlier
-    outlier_counts: tuple[float, float] = (10.0, 25.0)  # outlier offset magnitude range, counts
-    min_quality: float = 0.35  # below it the sample is dropped (low texture / low light)
-    good_quality: float = 0.7  # above it no texture dropout; linear dropout chance between
+    # outlier offset magnitude range, counts
+    outlier_counts: tuple[float, float] = field(default=(10.0, 25.0), metadata=bounds(0))
+    # below it the sample is dropped (low texture / low light)
+    min_quality: float = field(default=0.35, metadata=bounds(0, 1))
+    # above it no texture dropout; linear dropout chance between
+    good_quality: float = field(default=0.7, metadata=bounds(0, 1))
 
     @classmethod
     def off(cls) -> "FlowNoise":

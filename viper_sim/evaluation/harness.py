@@ -55,6 +55,7 @@ from viper_sim.learning import search_teacher  # noqa: F401 (fills the registry'
 from viper_sim.planners import make_planner
 from viper_sim.pursuit import AgentFailure, World, WorldConfig
 from viper_sim.pursuit.config import default_max_length
+from viper_sim.typed_config import Checked, bounds
 
 
 def parse_speed(spec: str) -> float | None:
@@ -78,15 +79,18 @@ def speed_label(speed: float | None) -> str:
 
 
 @dataclass(frozen=True)
-class EvalSettings:
+class EvalSettings(Checked):
     """What decides an episode's outcome besides the map, the team size and the run index."""
 
+    WHAT = "evaluation"
+
     planner: str = "durham"
-    speed: float | None = None
+    speed: float | None = field(default=None, metadata=bounds(0, lo_open=True))  # m per step; None: unbounded
     known_map: bool = False
-    max_length: float | None = None  # None: 1000 m, or 3000 m for maps larger than 100 m
-    max_steps: int = 128
-    fail_at_explored: float | None = None
+    # None: 1000 m, or 3000 m for maps larger than 100 m
+    max_length: float | None = field(default=None, metadata=bounds(0, lo_open=True))
+    max_steps: int = field(default=128, metadata=bounds(1))
+    fail_at_explored: float | None = field(default=None, metadata=bounds(0, 1))
     seed: int = 0
     trace: bool = True
 

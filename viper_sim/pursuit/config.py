@@ -6,16 +6,18 @@ import math
 from dataclasses import dataclass, field
 
 from viper_sim.errors import ConfigError
-from viper_sim.typed_config import bounds, from_dict
+from viper_sim.typed_config import Checked, bounds, from_dict
 
 
 @dataclass(frozen=True)
-class AgentFailure:
+class AgentFailure(Checked):
     """From the first step at which any given condition holds, ``agent`` neither moves nor senses.
 
     at_step: decision step index (0 = the first step after reset);
     at_cleared / at_explored: team cleared / explored rate in [0, 1].
     """
+
+    WHAT = "agent failure"
 
     agent: int = field(metadata=bounds(0, 63))
     at_step: int | None = field(default=None, metadata=bounds(0, 100_000))
@@ -32,7 +34,11 @@ class AgentFailure:
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """See viper_sim/pursuit/README.md for the meaning of every field."""
+    """See viper_sim/pursuit/README.md for the meaning of every field.
+
+    Not a :class:`~viper_sim.typed_config.Checked` config: the bounds below are for values read from files,
+    and code builds worlds past them on purpose (``episode.runner.truth_config``: no step or length limit).
+    """
 
     n_agents: int = field(default=4, metadata=bounds(1, 64))
     sensor_range: float = field(default=20.0, metadata=bounds(0, 1000, lo_open=True))

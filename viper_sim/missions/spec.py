@@ -32,7 +32,7 @@ from viper_sim.pursuit import World, WorldConfig
 from viper_sim.pursuit.config import AgentFailure
 from viper_sim.sim.airframe import AirframeName
 from viper_sim.sim.textures import FloorTexture
-from viper_sim.typed_config import bounds, from_dict, read_yaml_mapping, replace_path, to_dict
+from viper_sim.typed_config import Checked, bounds, from_dict, read_yaml_mapping, replace_path, to_dict
 
 Fidelity = Literal["ideal", "mujoco", "mujoco+flow", "mavlink", "betaflight", "betaflight+flow"]  # missions/movers.py
 FIDELITIES: tuple[str, ...] = get_args(Fidelity)
@@ -40,7 +40,7 @@ FLIGHT_FIDELITIES = ("mujoco", "mujoco+flow", "betaflight", "betaflight+flow")
 
 
 @dataclass(frozen=True)
-class MapSpec:
+class MapSpec(Checked):
     file: str | None = None  # a map file (ViPER PNG, PNG, NPY); None: the project's dungeon generator
     seed: int = field(default=0, metadata=bounds(0, 2**31 - 1))  # generator seed
     tiles: int = field(default=8, metadata=bounds(3, 40))  # generated map: tiles x tiles of 5 m
@@ -50,7 +50,7 @@ class MapSpec:
 
 
 @dataclass(frozen=True)
-class TeamSpec:
+class TeamSpec(Checked):
     size: int = field(default=3, metadata=bounds(1, 16))
     airframe: AirframeName = "crazyflie2"  # whoop75: flight.fidelity betaflight
     # (x, y) map metres per agent, each snapped to the nearest viewpoint node; None: drawn near the start marker
@@ -58,20 +58,20 @@ class TeamSpec:
 
 
 @dataclass(frozen=True)
-class SimulatedEvader:
+class SimulatedEvader(Checked):
     kind: Literal["random_walk", "worst_case"] = "worst_case"
     count: int = field(default=1, metadata=bounds(1, 100))
     speed_m_per_step: float = field(default=8.0, metadata=bounds(0, 1000, lo_open=True))  # random walk only
 
 
 @dataclass(frozen=True)
-class EvaderSpec:
+class EvaderSpec(Checked):
     speed_m_per_step: float | None = field(default=None, metadata=bounds(0, 1000, lo_open=True))  # None: unbounded
     simulated: tuple[SimulatedEvader, ...] = ()
 
 
 @dataclass(frozen=True)
-class FlightSpec:
+class FlightSpec(Checked):
     fidelity: Fidelity = "ideal"
     arena_scale: float = field(default=0.1, metadata=bounds(0, 10, lo_open=True))  # arena metres per map metre
     altitude_m: float = field(default=0.3, metadata=bounds(0.1, 50))  # arena metres, of drone 0
@@ -92,7 +92,7 @@ class FlightSpec:
 
 
 @dataclass(frozen=True)
-class SensorsSpec:
+class SensorsSpec(Checked):
     noise: NoisePreset = "full"
     drift: bool = True  # flow scale error and IMU biases (off: white noise at most)
     flow: FlowMode = "analytic"
@@ -103,7 +103,7 @@ class SensorsSpec:
 
 
 @dataclass(frozen=True)
-class SensingSpec:
+class SensingSpec(Checked):
     # nominal: a cell is cleared when the believed position's footprint covers it; conservative: each
     # agent's footprint is shrunk by k_sigma x its own position uncertainty (the EKF's) before it clears
     # or guards anything, so a believed-cleared cell is truly cleared while the true position lies within
@@ -116,7 +116,7 @@ class SensingSpec:
 
 
 @dataclass(frozen=True)
-class VehiclesSpec:
+class VehiclesSpec(Checked):
     kind: Literal["simulated", "real"] = "simulated"
     model: VehicleModel = "kinematic"  # simulated MAVLink vehicles
     endpoints: tuple[str, ...] = ()  # real vehicles: one MAVLink endpoint per agent (udpin:..., tcp:...)
@@ -140,14 +140,14 @@ class VehiclesSpec:
 
 
 @dataclass(frozen=True)
-class LimitsSpec:
+class LimitsSpec(Checked):
     max_length_m: float | None = field(default=None, metadata=bounds(0, 1e6, lo_open=True))  # None: 1000 m (3000 m)
     max_steps: int = field(default=128, metadata=bounds(1, 100_000))
     wall_time_s: float | None = field(default=None, metadata=bounds(0, 1e6, lo_open=True))
 
 
 @dataclass(frozen=True)
-class OutputsSpec:
+class OutputsSpec(Checked):
     dir: str = "out/mission"
     plots: bool = True
     gif_2d: bool = True
@@ -157,7 +157,7 @@ class OutputsSpec:
 
 
 @dataclass(frozen=True)
-class MissionSpec:
+class MissionSpec(Checked):
     name: str = "mission"
     description: str = ""
     seed: int = field(default=0, metadata=bounds(0, 2**31 - 1))

@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from viper_sim.evaluation.harness import EvalSettings, Evaluation, format_table, length_as_counted, read_runs, summarize
+from viper_sim.evaluation.cli_eval import format_table
+from viper_sim.evaluation.harness import EvalSettings, Evaluation, length_as_counted, read_runs, summarize
 from viper_sim.evaluation.map_sources import resolve_maps
 
 

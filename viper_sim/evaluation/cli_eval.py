@@ -79,7 +79,7 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # deferred: the CLI imports every command module at start; a command's code loads when it runs
-    from viper_sim.evaluation.harness import EvalSettings, Evaluation, format_table, make_planner, parse_speed
+    from viper_sim.evaluation.harness import EvalSettings, Evaluation, make_planner, parse_speed
     from viper_sim.evaluation.map_sources import load_map_source, resolve_maps
     from viper_sim.maps.validate import evaluation_problem
     from viper_sim.pursuit import WorldConfig
@@ -142,3 +142,23 @@ def run(args: argparse.Namespace) -> int:
         plot_cleared_vs_length([read_evaluation(args.out)], png)
         print(f"wrote {Path(args.out) / 'runs.csv'}, {Path(args.out) / 'summary.json'}, {png}")
     return 0
+
+
+def format_table(summary: dict) -> str:
+    """Table-1 style text: success rate, mean length the paper's way (failures at the budget) in parentheses,
+    then the mean length as reached and over successes only."""
+    head = (f"planner {summary['planner']} | {summary['map_mode']} maps | {summary['speed']} evader | "
+            f"{summary['n_maps']} maps x {summary['runs_per_map']} run(s)"
+            + (f" | agent fails at {summary['fail_at_explored']:g} explored"
+               if summary.get("fail_at_explored") is not None else ""))
+    lines = [head, f"{'n':>3}  {'success (mean length m, failures at budget)':>43}  {'mean length reached':>19}  "
+                   f"{'mean length, successes':>22}  {'runs':>9}"]
+    for n, s in summary["by_n"].items():
+        mls = f"{s['mean_length_success']:.1f}" if s["mean_length_success"] is not None else "-"
+        lines.append(f"{n:>3}  {100 * s['success_rate']:>27.1f} % ({s['mean_length']:>7.1f})    "
+                     f"{s['mean_length_reached']:>19.1f}  {mls:>22}  "
+                     f"{s['runs']:>4}/{summary['runs_expected_per_n'].get(n, s['runs']):<4}")
+    if not summary["complete"]:
+        lines.append(f"(incomplete: {summary['runs_done']} of {summary['runs_total']} runs; "
+                     "rerun the same command to resume)")
+    return "\n".join(lines)

@@ -214,26 +214,6 @@ def summarize(rows: list[dict]) -> dict:
     return by_n
 
 
-def format_table(summary: dict) -> str:
-    """Table-1 style text: success rate, mean length the paper's way (failures at the budget) in parentheses,
-    then the mean length as reached and over successes only."""
-    head = (f"planner {summary['planner']} | {summary['map_mode']} maps | {summary['speed']} evader | "
-            f"{summary['n_maps']} maps x {summary['runs_per_map']} run(s)"
-            + (f" | agent fails at {summary['fail_at_explored']:g} explored"
-               if summary.get("fail_at_explored") is not None else ""))
-    lines = [head, f"{'n':>3}  {'success (mean length m, failures at budget)':>43}  {'mean length reached':>19}  "
-                   f"{'mean length, successes':>22}  {'runs':>9}"]
-    for n, s in summary["by_n"].items():
-        mls = f"{s['mean_length_success']:.1f}" if s["mean_length_success"] is not None else "-"
-        lines.append(f"{n:>3}  {100 * s['success_rate']:>27.1f} % ({s['mean_length']:>7.1f})    "
-                     f"{s['mean_length_reached']:>19.1f}  {mls:>22}  "
-                     f"{s['runs']:>4}/{summary['runs_expected_per_n'].get(n, s['runs']):<4}")
-    if not summary["complete"]:
-        lines.append(f"(incomplete: {summary['runs_done']} of {summary['runs_total']} runs; "
-                     "rerun the same command to resume)")
-    return "\n".join(lines)
-
-
 # ---------------------------------------------------------------- dispatch
 
 

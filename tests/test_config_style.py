@@ -10,16 +10,33 @@ import typing
 import pytest
 
 from viper_sim.cli import build_parser, main
+from viper_sim.control.gains import PidRate
 from viper_sim.errors import ConfigError
 from viper_sim.estimation.ekf import EkfConfig
-from viper_sim.estimation.flow_sensor import FlowNoise
+from viper_sim.estimation.flow_sensor import FlowDeckSpec, FlowNoise
 from viper_sim.estimation.odometry import SensorSuite
 from viper_sim.estimation.sensor_modes import ATTITUDE_MODES, FLOW_MODES, NOISE_PRESETS
+from viper_sim.evaluation.harness import EvalSettings, parse_speed
 from viper_sim.evaluation.map_sources import resolve_maps
 from viper_sim.learning.config import SacSection
 from viper_sim.learning.sac import SACConfig, SACKnobs
-from viper_sim.missions.spec import SensorsSpec
+from viper_sim.mavlink.ardupilot_bridge import ArduPilotBridgeConfig
+from viper_sim.mavlink.betaflight_bridge import BetaflightBridgeConfig
+from viper_sim.mavlink.betaflight_pilot import RcPositionGains
+from viper_sim.mavlink.choices import ALIGN_METHODS, HANDOFF_MODES, HIL_AUTOPILOTS, VEHICLE_AUTOPILOTS, VEHICLE_MODELS
+from viper_sim.mavlink.hil_motors import AUTOPILOTS as MOTOR_MAP_AUTOPILOTS
+from viper_sim.mavlink.hil_sensors import HilSensorConfig
+from viper_sim.mavlink.px4_bridge import Px4BridgeConfig
+from viper_sim.mavlink.safety import SafetyLimits
+from viper_sim.mavlink.vehicle import AUTOPILOTS as FLEET_AUTOPILOTS
+from viper_sim.mavlink.vehicle import MODELS as FLEET_MODELS
+from viper_sim.missions.spec import SensorsSpec, TeamSpec, VehiclesSpec
+from viper_sim.planners.policy_net import ATTENTION_FORMS, PolicyNetConfig
+from viper_sim.pursuit.config import AgentFailure
+from viper_sim.sim.airframe import AIRFRAMES
 from viper_sim.sim.imu import ImuNoise
+from viper_sim.sim.multirotor import PhysicsOptions, Randomisation
+from viper_sim.sim.rangefinder import RangeNoise
 
 
 @pytest.mark.parametrize("build, message", [
@@ -32,6 +49,31 @@ from viper_sim.sim.imu import ImuNoise
     (lambda: EkfConfig(gate_prob=1.0), "EKF gate_prob must be in (0.5, 1), got 1.0."),
     (lambda: SACConfig(gamma=1.5), "SAC gamma must be in [0, 1], got 1.5."),
     (lambda: SACConfig(attention="sparse"), "SAC attention must be one of 'auto', 'dense', 'gather'"),
+    (lambda: RangeNoise(max_range=0.0), "rangefinder max_range must be > 0, got 0.0."),
+    (lambda: RangeNoise(d_a=4.0, d_b=4.0), "rangefinder d_a and d_b must differ, both are 4.0."),
+    (lambda: PhysicsOptions(gust_tau=0.0), "physics gust_tau must be > 0, got 0.0."),
+    (lambda: PhysicsOptions(drag_per_kg=(0.3, -0.1, 0.3)), "physics drag_per_kg must be >= 0, got -0.1."),
+    (lambda: Randomisation(mass_pct=100.0), "randomisation mass_pct must be in [0, 100), got 100.0."),
+    (lambda: FlowDeckSpec(npix=0), "flow deck npix must be >= 1, got 0."),
+    (lambda: FlowNoise(good_quality=1.5), "flow noise good_quality must be in [0, 1], got 1.5."),
+    (lambda: PidRate(kp=(1.0, -1.0, 1.0), ki=(0, 0, 0), kd=(0, 0, 0), i_limit=(0, 0, 0)),
+     "PidRate kp must be in [0, 1e+09], got -1.0."),
+    (lambda: PolicyNetConfig(n_heads=0), "network n_heads must be in [1, 64], got 0."),
+    (lambda: PolicyNetConfig(attention="sparse"), "network attention must be one of 'gather', 'dense', 'auto'"),
+    (lambda: EvalSettings(max_steps=0), "evaluation max_steps must be >= 1, got 0."),
+    (lambda: AgentFailure(agent=-1), "agent failure agent must be in [0, 63], got -1."),
+    (lambda: SafetyLimits(margin_m=-1.0), "safety margin_m must be in [0, 100], got -1.0."),
+    (lambda: HilSensorConfig(gps_rate_hz=0.5), "hil sensors gps_rate_hz must be in [1, 50], got 0.5."),
+    (lambda: HilSensorConfig(noise="loud"), "hil sensors noise must be one of 'full', 'white', 'off'; got 'loud'."),
+    (lambda: HilSensorConfig(mag_field_ned=(0.2, 0.0)), "hil sensors mag_field_ned must be 3 numbers"),
+    (lambda: Px4BridgeConfig(late_timeout_s=0.0), "px4 bridge late_timeout_s must be in (0, 60], got 0.0."),
+    (lambda: ArduPilotBridgeConfig(port_base=0), "ardupilot bridge port_base must be in [1, 65000], got 0."),
+    (lambda: BetaflightBridgeConfig(step_s=0.1), "betaflight bridge step_s must be in [0.0001, 0.01], got 0.1."),
+    (lambda: BetaflightBridgeConfig(rc_period_s=0.0), "betaflight bridge rc_period_s must be in [0.0001, 1]"),
+    (lambda: RcPositionGains(kp_xy=-1.0), "RC position gains kp_xy must be >= 0, got -1.0."),
+    (lambda: RcPositionGains(max_tilt_deg=40.0), "max_tilt_deg 40.0 must stay below angle_limit_deg 30.0."),
+    (lambda: TeamSpec(size=0), "TeamSpec size must be in [1, 16], got 0."),
+    (lambda: VehiclesSpec(model="gazebo"), "VehiclesSpec model must be one of 'kinematic', 'mujoco'; got 'gazebo'."),
 ])
 def test_a_config_built_in_code_is_checked_on_construction(build, message):
     with pytest.raises(ConfigError) as exc:
@@ -45,6 +87,30 @@ def test_defaults_and_presets_pass_their_own_checks():
             for attitude in ATTITUDE_MODES:
                 assert SensorSuite.preset(name, flow_mode=flow, attitude=attitude).flow_mode == flow
     assert EkfConfig().gate_prob == 0.999 and SACConfig().gamma == 1.0
+    for cls in (RangeNoise, PhysicsOptions, Randomisation, FlowDeckSpec, EvalSettings, SafetyLimits, HilSensorConfig,
+                Px4BridgeConfig, ArduPilotBridgeConfig, BetaflightBridgeConfig, RcPositionGains, PolicyNetConfig):
+        assert dataclasses.is_dataclass(cls()) and cls.__dataclass_params__.frozen
+    assert RangeNoise.off().enabled is False and FlowNoise.off().good_quality == 0.0
+    assert HilSensorConfig(gps=False, noise="white").noise == "white"
+
+
+def test_each_mission_and_vehicle_choice_is_defined_once_and_offered_by_the_cli():
+    team, vehicles = typing.get_type_hints(TeamSpec), typing.get_type_hints(VehiclesSpec)
+    assert typing.get_args(team["airframe"]) == AIRFRAMES == ("crazyflie2", "x500", "whoop75")
+    assert typing.get_args(vehicles["model"]) == VEHICLE_MODELS == FLEET_MODELS == ("kinematic", "mujoco")
+    assert typing.get_args(vehicles["autopilot"]) == VEHICLE_AUTOPILOTS == FLEET_AUTOPILOTS == ("px4", "ardupilot")
+    assert typing.get_args(vehicles["align"]) == ALIGN_METHODS == ("starts", "vehicles", "origin")
+    assert typing.get_args(vehicles["mode"]) == HANDOFF_MODES == ("offboard", "mission")
+    assert HIL_AUTOPILOTS == MOTOR_MAP_AUTOPILOTS == ("px4", "ardupilot", "betaflight")
+    assert typing.get_args(typing.get_type_hints(PolicyNetConfig)["attention"]) == ATTENTION_FORMS
+    commands = next(a for a in build_parser()._actions if a.dest == "command").choices
+    vehicle = {a.dest: a for a in commands["vehicle"]._actions}
+    assert tuple(vehicle["model"].choices) == VEHICLE_MODELS
+    assert tuple(vehicle["autopilot"].choices) == VEHICLE_AUTOPILOTS
+    assert tuple(vehicle["airframe"].choices) == AIRFRAMES
+    hil = {a.dest: a for a in commands["hil"]._actions}
+    assert tuple(hil["autopilot"].choices) == HIL_AUTOPILOTS
+    assert tuple(hil["airframe"].choices) == AIRFRAMES
 
 
 def test_each_set_of_sensing_values_is_defined_once_and_offered_by_the_cli():
@@ -82,3 +148,7 @@ def test_library_errors_name_the_value_and_the_cli_names_the_flag(tmp_path, caps
     assert f"--maps {missing}: no such folder or map file" in capsys.readouterr().err
     assert main(["eval", "--maps", str(tmp_path), "--map-range", "9-1", "--out", str(tmp_path / "o")]) == 2
     assert "--map-range '9-1': expected FIRST-LAST" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="^speed 'warp': expected 'unbounded' or 'bounded:V'"):
+        parse_speed("warp")
+    assert main(["eval", "--maps", str(tmp_path), "--speed", "warp", "--out", str(tmp_path / "o")]) == 2
+    assert "--speed 'warp': expected 'unbounded' or 'bounded:V'" in capsys.readouterr().err

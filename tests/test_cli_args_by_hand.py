@@ -55,6 +55,13 @@ def test_float_in_open_ends_and_the_expected_text():
     assert float_in(hi=3, hi_open=True).__name__ == "a number < 3"
     assert float_in().__name__ == "a number finite"
     assert float_in(1e20, 2.5e20).__name__ == "a number in [1e+20, 2.5e+20]"
+    # whole numbers print as integers below 1e15, in %g form from there on
+    assert float_in(0, 1e6).__name__ == "a number in [0, 1000000]"
+    assert float_in(hi=1e15 - 1).__name__ == "a number <= 999999999999999"
+    assert float_in(hi=1e15).__name__ == "a number <= 1e+15"
+    assert float_in(0.25, 2.5).__name__ == "a number in [0.25, 2.5]"
+    with pytest.raises(argparse.ArgumentTypeError, match=r"^must be a number in \[0, 2\], got 'x'$"):
+        float_in(0, 2)("x")
     assert positive_float("1e-9") == 1e-9
     with pytest.raises(argparse.ArgumentTypeError, match="> 0"):
         positive_float("0")
@@ -92,6 +99,24 @@ def test_one_line_parser_names_the_option_and_exits_2(capsys):
     with pytest.raises(SystemExit):
         p.parse_args(["--bogus"])
     assert capsys.readouterr().err == "viper-sim maps show: error: unrecognized arguments: --bogus. (see --help)\n"
+    with pytest.raises(SystemExit):
+        p.parse_args(["--boX"])                              # nothing but a trailing period is stripped
+    assert capsys.readouterr().err == "viper-sim maps show: error: unrecognized arguments: --boX. (see --help)\n"
+    with pytest.raises(SystemExit):
+        p.parse_args(["--scale", "a: b"])                    # the option ends at the first ": "
+    assert capsys.readouterr().err == ("viper-sim maps show: error: --scale must be an integer in [1, 64], "
+                                       "got 'a: b'. (see --help)\n")
+
+
+def test_a_message_ending_in_a_period_gets_exactly_one(tmp_path, capsys):
+    p = OneLineParser(prog="viper-sim eval")
+    p.add_argument("--out", type=output_dir)
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(SystemExit):
+        p.parse_args(["--out", str(tmp_path / "f")])
+    err = capsys.readouterr().err
+    assert err.startswith("viper-sim eval: error: --out") and err.endswith(". (see --help)\n")
+    assert ".. (see --help)" not in err and str(tmp_path / "f") in err
 
 
 def test_output_paths_are_checked_at_parse_time(tmp_path):
@@ -125,8 +150,13 @@ def test_ray_addresses():
     with socket.socket() as s:                            # a port on 127.0.0.1 that nothing listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    with pytest.raises(ConfigError, match=rf"--head 127.0.0.1:{port}: no Ray cluster answers there"):
+    with pytest.raises(ConfigError) as e:
         check_ray_address(f"127.0.0.1:{port}", option="--head")
+    assert str(e.value) == f"--head 127.0.0.1:{port}: no Ray cluster answers there (connection refused)."
+    with pytest.raises(ConfigError, match="no Ray cluster answers there"):
+        check_ray_address("127.0.0.1:1")                  # port 1 is a port: probed, not refused as malformed
+    with pytest.raises(ConfigError, match="expected HOST:PORT"):
+        check_ray_address(f"127.0.0.1:{port}X/")           # only slashes are stripped from the end
     with socket.socket() as srv:                          # and one that listens: accepted
         srv.bind(("127.0.0.1", 0))
         srv.listen(1)

@@ -30,12 +30,12 @@ curriculum:
   - {until_episode: 1000000, maps: viper, ids: [1, 3880], n_agents: [3, 5]}
 imitation:
   expert: "search-fast"     # the belief planner: labels from what the student can see
-  episodes: 300
+  episodes: 240
   beta_start: 1.0
   beta_end: 0.2
   dataset_size: 60000
   batch_size: 48
-  updates_per_round: 20
+  updates_per_round: 60
   lr: 0.0003
   init_policy: ../../policies/cpu_small
 sac:

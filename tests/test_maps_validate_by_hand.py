@@ -63,6 +63,11 @@ def test_islands_are_the_obstacle_regions_off_the_edge():
     assert n == 3 and sorted(touches.tolist()) == [False, False, True]
     assert count_islands(m) == 2
     assert free_components(m)[1] == 1
+    assert touches.dtype == bool                          # flags, as documented
+    right = draw([".....", "....#", ".....", "....#", "....."])   # in the last column only: on the edge
+    assert count_islands(right) == 0 and obstacle_components(right)[2].tolist() == [True, True]
+    bottom_right = draw([".....", ".....", "...##"])
+    assert count_islands(bottom_right) == 0
     open_edge = draw(["....", ".#..", "...."])
     assert not has_obstacle_border(open_edge) and count_islands(open_edge) == 1
     for side in range(4):                   # one free cell on any side breaks the border
@@ -110,6 +115,12 @@ def test_lattice_nodes_count_blocks_of_the_largest_region():
     assert lattice_nodes(m, 0.2) == 10      # at least one cell per block
     assert lattice_nodes(m, 2.6) == 4       # round(2.6) = 3 cells: 0-2, 3-5, 6-8, 9
     assert lattice_nodes(draw(["###"]), 1.0) == 0
+    # the largest region need not be the first one found: a 2-cell bar in row 0, a 6-cell column after it
+    m = draw(["##..##", "#.####", "#.####", "#.####", "#.####", "#.####", "#.####"])
+    assert free_components(m)[1] == 2 and lattice_nodes(m, 2.0) == 4     # column rows 1-6: row blocks 0-1 .. 6
+    # cells of 0.5 m: 2 m is 4 cells
+    half = OccupancyMap.from_free(np.ones((1, 10), bool), cell_size=0.5, name="half")
+    assert lattice_nodes(half, 2.0) == 3                  # cols 0-3, 4-7, 8-9
 
 
 def test_evaluation_problem_for_too_small_and_too_crowded_maps():
@@ -118,5 +129,7 @@ def test_evaluation_problem_for_too_small_and_too_crowded_maps():
                                                 "lattice: its free space holds 1 node(s), and a run needs at least 2.")
     assert evaluation_problem(tiny, 2, 2.0) is None   # blocks 0-1, 2-3: two nodes, two agents
     assert evaluation_problem(tiny, 3, 1.0) is None
+    five = draw(["....."], name="five")                  # the defaults: one agent, 4 m: cols 0-3 and 4 -> 2 nodes
+    assert evaluation_problem(five) is None
     assert evaluation_problem(tiny, 4, 1.0) == ("tiny: the free space holds at most 3 viewpoint nodes 1 m apart, "
                                                 "fewer than the 4 agents.")

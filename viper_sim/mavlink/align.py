@@ -29,16 +29,15 @@ import numpy as np
 
 from viper_sim.errors import ConfigError, PlanRefused
 from viper_sim.mavlink.arena import ArenaFrame, local_ned_to_map
+from viper_sim.mavlink.choices import ALIGN_METHODS, AlignMethod
 from viper_sim.mavlink.frames import GeodeticHome, ned_to_enu
-
-ALIGN_METHODS = ("starts", "vehicles", "origin")
 
 
 @dataclass(frozen=True)
 class Alignment:
     """How the hand-off ties the vehicles' frames to the map (see the module docstring)."""
 
-    method: str = "starts"
+    method: AlignMethod = "starts"
     tolerance_m: float = 0.3                      # starts: the largest distance (arena m) from a vehicle to its start
     geodetic_origin: GeodeticHome = field(default_factory=GeodeticHome)   # starts, vehicles: arena (0, 0, 0)
     origin_map_xy: tuple[float, float] | None = None   # origin: the arena frame's origin on the map (map metres)

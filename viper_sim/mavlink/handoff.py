@@ -49,13 +49,14 @@ from viper_sim.errors import ConfigError, LinkError
 from viper_sim.mavlink import ardupilot, px4
 from viper_sim.mavlink.align import AlignedTeam, Alignment, VehicleFix, align_team
 from viper_sim.mavlink.arena import ArenaFrame, local_ned_to_arena, local_ned_to_map, map_to_local_ned
+from viper_sim.mavlink.choices import HANDOFF_MODES
 from viper_sim.mavlink.frames import GeodeticHome, ned_to_enu
 from viper_sim.mavlink.link import mavutil, open_link, parse_endpoint, recv_next
 from viper_sim.mavlink.safety import SafetyLimits, check_plan
 
 mavlink = mavutil.mavlink
 
-MODES = ("offboard", "mission")
+MODES = HANDOFF_MODES   # the one definition is mavlink/choices.py; this name stays for callers
 GCS_SYSTEM, GCS_COMPONENT = 255, mavlink.MAV_COMP_ID_MISSIONPLANNER
 COMMAND_RETRY_S = 0.3       # resend a command that got no COMMAND_ACK in this long (wall time)
 MISSION_RETRY_S = 0.3       # resend MISSION_COUNT / the last item when the vehicle says nothing

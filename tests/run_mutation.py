@@ -132,12 +132,19 @@ SAMPLED: dict[str, str] = {key: ONE_IN_FIVE for key in (
     "ardupilot_bridge", "hil_sensors", "dungeon", "maps_io", "typed_config", "durham")}
 
 
+# Data the package reads from beside itself (gain files, airframes, mission files, configs, shipped policies):
+# copied into the scratch folder and, through mutmut's also_copy, into its mutants/ tree where the tests run.
+DATA_DIRS = ("controllers", "assets", "missions", "configs", "policies")
+
+
 def mutmut_section(sources: tuple[str, ...], tests: tuple[str, ...]) -> str:
     quoted = ", ".join(f'"{t}"' for t in tests)
     mutate = ", ".join(f'"{s}"' for s in sources)
+    data = ", ".join(f'"{d}"' for d in DATA_DIRS if (ROOT / d).is_dir())
     return (
         "\n[tool.mutmut]\n"
         'source_paths = ["viper_sim"]\n'
+        f"also_copy = [{data}]\n"
         f"only_mutate = [{mutate}]\n"
         f"pytest_add_cli_args_test_selection = [{quoted}]\n"
         'pytest_add_cli_args = ["-p", "no:cacheprovider", "-p", "no:xdist", "-x"]\n'
@@ -166,6 +173,9 @@ def prepare(scratch: Path, sources: tuple[str, ...], tests: tuple[str, ...]) -> 
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "mutants", ".hypothesis")
     shutil.copytree(ROOT / "viper_sim", scratch / "viper_sim", ignore=ignore)
     shutil.copytree(ROOT / "tests", scratch / "tests", ignore=ignore)
+    for d in DATA_DIRS:
+        if (ROOT / d).is_dir():
+            shutil.copytree(ROOT / d, scratch / d, ignore=ignore)
     text = (ROOT / "pyproject.toml").read_text()
     text = re.sub(r"\n\[tool\.mutmut\][^\[]*", "\n", text)  # ours replaces any section already there
     text = re.sub(r"(?m)^(addopts\s*=.*)$", lambda m: single_process(m.group(1)), text)

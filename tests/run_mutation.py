@@ -124,12 +124,13 @@ MODULES: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
 
 # Modules over about 400 mutants run a one-in-five sample unless --all is given (issue 27 allows at least one in
 # five, named in the table): mutant names ending in 0 or 5. mutmut 3 makes about 1.4 to 1.8 mutants per source line
-# here (world.py: 623 lines, 1101 mutants; durham.py: 264 lines, 426), so these are the modules over 250 lines.
+# here (world.py: 623 lines, 1101 mutants; durham.py: 264 lines, 426), so these are the modules over 250 lines,
+# and pid.py (212 lines but 523 mutants: its gain folding is dense arithmetic).
 ONE_IN_FIVE = "*_mutmut_*[05]"
 SAMPLED: dict[str, str] = {key: ONE_IN_FIVE for key in (
     "world", "graph", "search", "policy_net", "rollout", "trainer", "report", "spec", "mission", "movers",
     "flow_sensor", "odometry", "tuning", "scene", "multirotor", "vehicle", "handoff", "px4_bridge",
-    "ardupilot_bridge", "hil_sensors", "dungeon", "maps_io", "typed_config", "durham")}
+    "ardupilot_bridge", "hil_sensors", "dungeon", "maps_io", "typed_config", "durham", "pid")}
 
 
 # Data the package reads from beside itself (gain files, airframes, mission files, configs, shipped policies):

@@ -48,7 +48,7 @@ from viper_sim.sim.rangefinder import RangeNoise
     (lambda: SensorSuite(attitude="magnetometer"), "sensor suite attitude must be one of 'true', 'gyro'"),
     (lambda: EkfConfig(gate_prob=1.0), "EKF gate_prob must be in (0.5, 1), got 1.0."),
     (lambda: SACConfig(gamma=1.5), "SAC gamma must be in [0, 1], got 1.5."),
-    (lambda: SACConfig(attention="sparse"), "SAC attention must be one of 'auto', 'dense', 'gather'"),
+    (lambda: SACConfig(attention="sparse"), "SAC attention must be one of 'gather', 'dense', 'auto'"),
     (lambda: RangeNoise(max_range=0.0), "rangefinder max_range must be > 0, got 0.0."),
     (lambda: RangeNoise(d_a=4.0, d_b=4.0), "rangefinder d_a and d_b must differ, both are 4.0."),
     (lambda: PhysicsOptions(gust_tau=0.0), "physics gust_tau must be > 0, got 0.0."),

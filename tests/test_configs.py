@@ -130,7 +130,7 @@ BAD_TRAIN = [
           validation={"maps": ["viper:3890", "viper:12"]}),
      "train.yaml: validation.maps[1] viper:12 is also a training map (curriculum[0] ids 1..3880)"),
     (_with("imitation", "warm_start_updates", 5), "train.yaml: imitation: warm_start_updates is 5 but warm_start_from"),
-    (_with("train_attention", None, "fast"), "train.yaml: train_attention must be one of 'auto', 'dense', 'gather'"),
+    (_with("train_attention", None, "fast"), "train.yaml: train_attention must be one of 'gather', 'dense', 'auto'"),
 ]
 
 

@@ -9,6 +9,7 @@ import sys
 from viper_sim.cli_args import check_ray_address, int_in, output_dir, output_file
 from viper_sim.errors import ConfigError
 from viper_sim.io_atomic import check_output_path
+from viper_sim.planners.choices import ATTENTION_FORMS
 from viper_sim.typed_config import replace_path
 
 
@@ -40,7 +41,7 @@ def register(subparsers) -> None:
     s.add_argument("--which", choices=["best", "latest"], default="best")
     s.add_argument(
         "--attention",
-        choices=["gather", "dense", "auto"],
+        choices=ATTENTION_FORMS,
         default=None,
         help="attention form stored for inference (same outputs; default: as trained)",
     )

@@ -21,9 +21,9 @@ from typing import Literal
 
 from viper_sim.errors import ConfigError
 from viper_sim.learning.sac import SACKnobs
-from viper_sim.planners.policy_net import PolicyNetConfig
+from viper_sim.planners.policy_net import AttentionForm, PolicyNetConfig
 from viper_sim.pursuit.config import WorldConfig
-from viper_sim.typed_config import bounds, from_dict, read_yaml_mapping
+from viper_sim.typed_config import Checked, bounds, from_dict, read_yaml_mapping
 
 VIPER_TRAIN_IDS = (1, 3900)  # ViPER maps 3901..4000 are the held-out test set: never trained or validated on
 MAX_EPISODES = 1_000_000_000
@@ -31,7 +31,9 @@ MIN_SOFT_TEMPERATURE = 1e-4  # imitation.soft_target_temperature: 0 (off) or at 
 
 
 @dataclass(frozen=True)
-class MapsConfig:
+class MapsConfig(Checked):
+    WHAT = "maps"
+
     viper_dir: str | None = None  # folder of the ViPER training PNGs (needed by viper curriculum stages)
 
 
@@ -42,8 +44,10 @@ def viper_map_id(spec: str) -> int | None:
 
 
 @dataclass(frozen=True)
-class CurriculumStage:
+class CurriculumStage(Checked):
     """A stage applies while ``episode < until_episode`` (stages in order; the last one goes on)."""
+
+    WHAT = "curriculum stage"
 
     until_episode: int = field(default=MAX_EPISODES, metadata=bounds(0, MAX_EPISODES))
     maps: Literal["generated", "viper"] = "generated"
@@ -52,6 +56,7 @@ class CurriculumStage:
     n_agents: tuple[int, int] = field(default=(4, 4), metadata=bounds(1, 64))  # team size drawn from [min, max]
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not self.tiles or any(t % 2 for t in self.tiles):
             raise ConfigError(f"tiles must be a non-empty list of even map sizes >= 8 tiles (5 m each), "
                               f"got {list(self.tiles)}.")
@@ -62,7 +67,9 @@ class CurriculumStage:
 
 
 @dataclass(frozen=True)
-class ImitationConfig:
+class ImitationConfig(Checked):
+    WHAT = "imitation"
+
     expert: str = "durham"  # planner spec, "lookahead[:PULL]" (expert.py), "search[:OPTIONS]" (search_teacher.py)
     episodes: int = field(default=100, metadata=bounds(0, MAX_EPISODES))
     beta_start: float = field(default=1.0, metadata=bounds(0, 1))  # DAgger: share of steps the expert drives
@@ -82,6 +89,7 @@ class ImitationConfig:
     soft_target_temperature: float = field(default=0.0, metadata=bounds(0, 1e3))
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         t = self.soft_target_temperature
         if 0 < t < MIN_SOFT_TEMPERATURE:
             raise ConfigError(f"soft_target_temperature {t:g}: expected 0 (the expert's labels) or at least "
@@ -109,14 +117,18 @@ class SacSection(SACKnobs):
 
 
 @dataclass(frozen=True)
-class RolloutConfig:
+class RolloutConfig(Checked):
+    WHAT = "rollout"
+
     num_workers: int = field(default=1, metadata=bounds(0, 1024))  # 0: episodes run in the trainer's process
     episodes_per_round: int = field(default=2, metadata=bounds(1, 100_000))
     ray_address: str | None = None  # join this Ray cluster (default: start a local one)
 
 
 @dataclass(frozen=True)
-class ValidationConfig:
+class ValidationConfig(Checked):
+    WHAT = "validation"
+
     every_rounds: int = field(default=10, metadata=bounds(0, 1_000_000))  # 0: never
     maps: tuple[str, ...] = ()  # map specs, e.g. "viper:3881" or "generated:SEED:TILES"
     n_agents: tuple[int, ...] = field(default=(4,), metadata=bounds(1, 64))
@@ -124,6 +136,7 @@ class ValidationConfig:
     runs_per_map: int = field(default=1, metadata=bounds(1, 1000))
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         for spec in self.maps:
             viper_id = viper_map_id(spec)
             if viper_id is not None and viper_id > VIPER_TRAIN_IDS[1]:
@@ -132,23 +145,29 @@ class ValidationConfig:
 
 
 @dataclass(frozen=True)
-class CheckpointConfig:
+class CheckpointConfig(Checked):
+    WHAT = "checkpoint"
+
     every_seconds: float = field(default=300.0, metadata=bounds(0, 1e7))
     every_rounds: int = field(default=0, metadata=bounds(0, 1_000_000))  # 0: by time only
 
 
 @dataclass(frozen=True)
-class LoggingConfig:
+class LoggingConfig(Checked):
+    WHAT = "logging"
+
     tensorboard: bool = True
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(Checked):
+    WHAT = "training config"
+
     name: str = "policy"
     seed: int = field(default=0, metadata=bounds(0, 2**31 - 1))
     run_dir: str = "runs/policy"
     torch_threads: int = field(default=1, metadata=bounds(1, 256))
-    train_attention: Literal["auto", "dense", "gather"] = "auto"  # attention form of updates (same outputs)
+    train_attention: AttentionForm = "auto"  # attention form of updates (same outputs)
     network: PolicyNetConfig = field(default_factory=lambda: PolicyNetConfig(embed_dim=64, n_layers=4, n_heads=4,
                                                                              ff_dim=256))
     critic_network: PolicyNetConfig = field(default_factory=lambda: PolicyNetConfig(embed_dim=64, n_layers=3, n_heads=4,
@@ -164,6 +183,7 @@ class TrainConfig:
     logging: LoggingConfig = field(default_factory=LoggingConfig)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not self.curriculum:
             raise ConfigError("curriculum must be a non-empty list of stages.")
         for i, stage in enumerate(self.curriculum):

@@ -24,14 +24,13 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass, field
-from typing import Literal
 
 import torch
 import torch.nn.functional as F
 
 from viper_sim.learning.critic import CriticNet, critic_inputs
 from viper_sim.learning.replay import policy_inputs, policy_kwargs
-from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig
+from viper_sim.planners.policy_net import AttentionForm, PolicyNet, PolicyNetConfig
 from viper_sim.typed_config import Checked, bounds
 
 
@@ -67,7 +66,7 @@ class SACConfig(SACKnobs):
     # > 0: imitate softmax(expert slot scores / T) where the expert gave scores (else its one label)
     bc_soft_temperature: float = field(default=0.0, metadata=bounds(0, 1e3))
     # attention form for training updates (same outputs, see policy_net.resolve_form)
-    attention: Literal["auto", "dense", "gather"] = "auto"
+    attention: AttentionForm = "auto"
 
 
 def soft_targets(scores: torch.Tensor, temperature: float) -> torch.Tensor:

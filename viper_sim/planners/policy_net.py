@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, Sequence, get_args
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -44,15 +44,13 @@ import torch.nn.functional as F
 from torch import nn
 
 from viper_sim.errors import ConfigError
+
+# the choices are defined in planners/choices.py (torch-free, for the command line); read here too
+from viper_sim.planners.choices import ATTENTION_FORMS as ATTENTION_FORMS
+from viper_sim.planners.choices import AgentFeatures, AttentionForm
 from viper_sim.pursuit.graph import N_SLOTS, STAY_SLOT
 from viper_sim.pursuit.observation import AGENT_COLUMNS, N_FEATURES, TEAM_COLUMNS
 from viper_sim.typed_config import Checked, bounds, from_dict, to_dict
-
-# attention: gather O(N*25), dense O(N^2) reference, auto: resolve_form
-AttentionForm = Literal["gather", "dense", "auto"]
-ATTENTION_FORMS: tuple[str, ...] = get_args(AttentionForm)
-# agent_features: encoder (paper) or decoder (team-shared; module docstring)
-AgentFeatures = Literal["encoder", "decoder"]
 
 # Finite instead of -inf: softmax still gives exactly 0.0, and 0 * log(0)-style terms stay finite.
 MASKED_LOGIT = -1e9

@@ -41,6 +41,11 @@ def bounds(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
     return {"bounds": (lo, hi, lo_open, hi_open), "doc": doc}
 
 
+def bounds_text(meta) -> str:
+    """The range a field's :func:`bounds` metadata allows, as errors word it (``in [1, 16]``, ``>= 0``)."""
+    return _range_text(*meta["bounds"])
+
+
 def _range_text(lo, hi, lo_open, hi_open) -> str:
     if lo is not None and hi is not None:
         return f"in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"

@@ -33,7 +33,7 @@ Everything is deterministic: fixed agent and slot order, ties kept in generation
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Sequence
 
 import numpy as np
@@ -45,26 +45,31 @@ from viper_sim.planners.base import BeliefView, Planner, observation_digest
 from viper_sim.planners.belief_sight import BeliefSight, sight_for
 from viper_sim.pursuit import UNKNOWN as BELIEF_UNKNOWN
 from viper_sim.pursuit.graph import STAY_SLOT
+from viper_sim.typed_config import Checked, bounds, bounds_text
 
 
 @dataclass(frozen=True)
-class SearchSettings:
-    depth: int = 3  # decision steps looked ahead (1: the one-step teacher's choice among its candidates)
-    beam: int = 3  # states kept per level
-    branch: int = 3  # candidate joint moves expanded per state
-    pull_per_metre: float = 0.3  # value per metre of mean graph distance to contaminated space
+class SearchSettings(Checked):
+    WHAT = "search"
+
+    # decision steps looked ahead (1: the one-step teacher's choice among its candidates)
+    depth: int = field(default=3, metadata=bounds(1, 16))
+    beam: int = field(default=3, metadata=bounds(1, 16))  # states kept per level
+    branch: int = field(default=3, metadata=bounds(1, 16))  # candidate joint moves expanded per state
+    # value per metre of mean graph distance to contaminated space
+    pull_per_metre: float = field(default=0.3, metadata=bounds(0, 1000, hi_open=True))
     # belief planner only: value of an unknown cell inside an optimistic footprint, as a share of a cleared cell's
-    explore: float = 0.3
+    explore: float = field(default=0.3, metadata=bounds(0, 1000, hi_open=True))
 
     def __post_init__(self) -> None:
-        for name in ("depth", "beam", "branch"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= 16:
-                raise ConfigError(f"search {name} = {v!r}: expected an integer from 1 to 16.")
-        for name in ("pull_per_metre", "explore"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < 1e3):
-                raise ConfigError(f"search {name} = {v!r}: expected a number from 0 to 1000.")
+        # Checked compares bounds, not types: a depth of 2.5 (a loop count) or a pull of "x" stops here
+        for f in fields(self):
+            v = getattr(self, f.name)
+            integer = f.type in (int, "int")
+            if isinstance(v, bool) or not isinstance(v, int if integer else (int, float)):
+                raise ConfigError(f"search {f.name} must be {'an integer' if integer else 'a number'} "
+                                  f"{bounds_text(f.metadata)}, got {v!r}.")
+        super().__post_init__()
 
 
 # The shipped settings of the belief search (``make_planner("search-fast")``, ...), tuned on validation maps

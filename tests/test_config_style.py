@@ -18,8 +18,19 @@ from viper_sim.estimation.odometry import SensorSuite
 from viper_sim.estimation.sensor_modes import ATTITUDE_MODES, FLOW_MODES, NOISE_PRESETS
 from viper_sim.evaluation.harness import EvalSettings, parse_speed
 from viper_sim.evaluation.map_sources import resolve_maps
-from viper_sim.learning.config import SacSection
+from viper_sim.learning.config import (
+    CheckpointConfig,
+    CurriculumStage,
+    ImitationConfig,
+    LoggingConfig,
+    MapsConfig,
+    RolloutConfig,
+    SacSection,
+    TrainConfig,
+    ValidationConfig,
+)
 from viper_sim.learning.sac import SACConfig, SACKnobs
+from viper_sim.mavlink import align, handoff
 from viper_sim.mavlink.ardupilot_bridge import ArduPilotBridgeConfig
 from viper_sim.mavlink.betaflight_bridge import BetaflightBridgeConfig
 from viper_sim.mavlink.betaflight_pilot import RcPositionGains
@@ -31,7 +42,9 @@ from viper_sim.mavlink.safety import SafetyLimits
 from viper_sim.mavlink.vehicle import AUTOPILOTS as FLEET_AUTOPILOTS
 from viper_sim.mavlink.vehicle import MODELS as FLEET_MODELS
 from viper_sim.missions.spec import SensorsSpec, TeamSpec, VehiclesSpec
+from viper_sim.planners import choices as planner_choices
 from viper_sim.planners.policy_net import ATTENTION_FORMS, PolicyNetConfig
+from viper_sim.planners.search import SHIPPED, SearchSettings
 from viper_sim.pursuit.config import AgentFailure
 from viper_sim.sim.airframe import AIRFRAMES
 from viper_sim.sim.imu import ImuNoise
@@ -74,6 +87,19 @@ from viper_sim.sim.rangefinder import RangeNoise
     (lambda: RcPositionGains(max_tilt_deg=40.0), "max_tilt_deg 40.0 must stay below angle_limit_deg 30.0."),
     (lambda: TeamSpec(size=0), "TeamSpec size must be in [1, 16], got 0."),
     (lambda: VehiclesSpec(model="gazebo"), "VehiclesSpec model must be one of 'kinematic', 'mujoco'; got 'gazebo'."),
+    (lambda: ImitationConfig(beta_end=1.5), "imitation beta_end must be in [0, 1], got 1.5."),
+    (lambda: CurriculumStage(tiles=(4,)), "curriculum stage tiles must be in [8, 200], got 4."),
+    (lambda: CurriculumStage(maps="png"), "curriculum stage maps must be one of 'generated', 'viper'; got 'png'."),
+    (lambda: RolloutConfig(episodes_per_round=0), "rollout episodes_per_round must be in [1, 100000], got 0."),
+    (lambda: ValidationConfig(n_agents=(4, 0)), "validation n_agents must be in [1, 64], got 0."),
+    (lambda: CheckpointConfig(every_seconds=float("inf")), "checkpoint every_seconds must be a finite number"),
+    (lambda: TrainConfig(torch_threads=0), "training config torch_threads must be in [1, 256], got 0."),
+    (lambda: TrainConfig(train_attention="fast"),
+     "training config train_attention must be one of 'gather', 'dense', 'auto'; got 'fast'."),
+    (lambda: SearchSettings(depth=0), "search depth must be in [1, 16], got 0."),
+    (lambda: SearchSettings(beam=2.5), "search beam must be an integer in [1, 16], got 2.5."),
+    (lambda: SearchSettings(pull_per_metre="far"), "search pull_per_metre must be a number in [0, 1000), got 'far'."),
+    (lambda: SearchSettings(explore=1000.0), "search explore must be in [0, 1000), got 1000.0."),
 ])
 def test_a_config_built_in_code_is_checked_on_construction(build, message):
     with pytest.raises(ConfigError) as exc:
@@ -88,10 +114,13 @@ def test_defaults_and_presets_pass_their_own_checks():
                 assert SensorSuite.preset(name, flow_mode=flow, attitude=attitude).flow_mode == flow
     assert EkfConfig().gate_prob == 0.999 and SACConfig().gamma == 1.0
     for cls in (RangeNoise, PhysicsOptions, Randomisation, FlowDeckSpec, EvalSettings, SafetyLimits, HilSensorConfig,
-                Px4BridgeConfig, ArduPilotBridgeConfig, BetaflightBridgeConfig, RcPositionGains, PolicyNetConfig):
+                Px4BridgeConfig, ArduPilotBridgeConfig, BetaflightBridgeConfig, RcPositionGains, PolicyNetConfig,
+                MapsConfig, CurriculumStage, ImitationConfig, RolloutConfig, ValidationConfig, CheckpointConfig,
+                LoggingConfig, TrainConfig, SearchSettings):
         assert dataclasses.is_dataclass(cls()) and cls.__dataclass_params__.frozen
     assert RangeNoise.off().enabled is False and FlowNoise.off().good_quality == 0.0
     assert HilSensorConfig(gps=False, noise="white").noise == "white"
+    assert SHIPPED["search-fast"].explore == 1.0 and SearchSettings(pull_per_metre=0).pull_per_metre == 0
 
 
 def test_each_mission_and_vehicle_choice_is_defined_once_and_offered_by_the_cli():
@@ -102,7 +131,7 @@ def test_each_mission_and_vehicle_choice_is_defined_once_and_offered_by_the_cli(
     assert typing.get_args(vehicles["align"]) == ALIGN_METHODS == ("starts", "vehicles", "origin")
     assert typing.get_args(vehicles["mode"]) == HANDOFF_MODES == ("offboard", "mission")
     assert HIL_AUTOPILOTS == MOTOR_MAP_AUTOPILOTS == ("px4", "ardupilot", "betaflight")
-    assert typing.get_args(typing.get_type_hints(PolicyNetConfig)["attention"]) == ATTENTION_FORMS
+    assert align.ALIGN_METHODS is ALIGN_METHODS and handoff.MODES is HANDOFF_MODES
     commands = next(a for a in build_parser()._actions if a.dest == "command").choices
     vehicle = {a.dest: a for a in commands["vehicle"]._actions}
     assert tuple(vehicle["model"].choices) == VEHICLE_MODELS
@@ -111,6 +140,15 @@ def test_each_mission_and_vehicle_choice_is_defined_once_and_offered_by_the_cli(
     hil = {a.dest: a for a in commands["hil"]._actions}
     assert tuple(hil["autopilot"].choices) == HIL_AUTOPILOTS
     assert tuple(hil["airframe"].choices) == AIRFRAMES
+
+
+def test_the_attention_forms_are_defined_once_and_offered_by_ship_policy():
+    assert ATTENTION_FORMS is planner_choices.ATTENTION_FORMS == ("gather", "dense", "auto")
+    for cls, name in ((PolicyNetConfig, "attention"), (SACConfig, "attention"), (TrainConfig, "train_attention")):
+        assert typing.get_args(typing.get_type_hints(cls)[name]) == ATTENTION_FORMS
+    commands = next(a for a in build_parser()._actions if a.dest == "command").choices
+    ship = {a.dest: a for a in commands["ship-policy"]._actions}
+    assert tuple(ship["attention"].choices) == ATTENTION_FORMS
 
 
 def test_each_set_of_sensing_values_is_defined_once_and_offered_by_the_cli():

@@ -155,3 +155,40 @@ def test_the_heading_is_the_setpoint_yaw_or_held_from_the_state():
     c.outer(state(yaw=-1.1), Setpoint.hold([[0.0, 0.0, 1.0]]))   # no yaw given: hold the drone's own
     w, x, y, z = c.q_d[0]
     assert Rotation.from_quat([x, y, z, w]).as_euler("ZYX")[0] == pytest.approx(-1.1, abs=1e-9)
+
+
+def test_max_speed_above_the_command_changes_nothing():
+    c, ref = controller(), controller()
+    sp = Setpoint.hold([[0.2, 0.0, 1.1]])
+    sp.max_speed = np.array([5.0])                               # the command (0.4, 0, 0.2) m/s is far below
+    c.outer(state(), sp)
+    ref.outer(state(), Setpoint.hold([[0.2, 0.0, 1.1]]))
+    np.testing.assert_array_equal(c.i_vel, ref.i_vel)
+    assert c.thrust[0] == ref.thrust[0]
+
+
+def inner_ticks(c, angle: float, ticks: int):
+    """Inner ticks at a constant attitude error (rotation about body x by ``angle``), hover setpoint."""
+    q = np.array([[np.cos(angle / 2), np.sin(angle / 2), 0.0, 0.0]])
+    s = DroneState(np.zeros((1, 3)), np.zeros((1, 3)), q, np.zeros((1, 3)))
+    c.outer(s, Setpoint.hold([[0.0, 0.0, 0.0]], yaw=0.0))
+    for _ in range(ticks):
+        c.inner(s)
+
+
+def test_the_rate_limit_and_the_rate_integrator_limit_in_gain_file_degrees():
+    # rate_max 30 deg/s: a 0.3 rad roll error asks 10 x 17.2 deg = 172 deg/s of roll rate, held at -30 deg/s
+    c = controller(rate__rate_max=[30.0, 30.0, 30.0])
+    inner_ticks(c, 0.3, 1)
+    assert c._w_sp[0, 0] == pytest.approx(-np.radians(30.0), rel=1e-12)
+    # the rate integrator stops at i_limit (33.3 deg/s * s on roll): the rate error stays for 1000 ticks of 2 ms
+    c = controller(rate__rate_max=[30.0, 30.0, 30.0])
+    inner_ticks(c, 0.3, 1000)
+    integral = c._zr_i[0, 0] * c.dt_inner                        # rad/s * s
+    assert integral == pytest.approx(-np.radians(33.3), rel=1e-9)
+
+
+def test_a_1_ms_physics_step_runs_the_inner_loop_every_second_step():
+    c = make_controller("crazyflie2", "pid", 1, 0.001)
+    assert (c.outer_div, c.inner_div) == (10, 2)
+    assert c.dt_outer == pytest.approx(0.01) and c.dt_inner == pytest.approx(0.002)

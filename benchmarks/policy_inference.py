@@ -33,7 +33,7 @@ sys.path.insert(0, str(REPO))
 from viper_sim.errors import CheckpointError  # noqa: E402
 from viper_sim.maps.dungeon import generate_dungeon  # noqa: E402
 from viper_sim.planners.base import BeliefView  # noqa: E402
-from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig, collate_observations  # noqa: E402
+from viper_sim.planners.policy_net import ATTENTION_FORMS, PolicyNet, PolicyNetConfig, collate_observations  # noqa: E402
 from viper_sim.planners.policy_planner import RECOMMENDED_ALIAS, PolicyPlanner  # noqa: E402
 from viper_sim.planners.registry import make_planner  # noqa: E402
 from viper_sim.pursuit import World, WorldConfig  # noqa: E402
@@ -95,7 +95,7 @@ def main() -> None:
     print(f"graph nodes: {len(obs[0].node_ids)}, agents: {len(obs)}, network d={cfg.embed_dim} "
           f"layers={cfg.n_layers} heads={cfg.n_heads} ff={cfg.ff_dim}, torch threads {args.threads}")
     # Every attention form, interleaved so machine noise hits them alike; the headline is the policy's own form.
-    forms = ["gather", "dense", "auto"]
+    forms = list(ATTENTION_FORMS)
     times: dict[str, list[float]] = {f: [] for f in forms}
     for rep in range(args.runs + 5):
         for form in forms:

@@ -42,3 +42,15 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def sitl_build():
+    """The built Betaflight SITL (``viper-sim firmware betaflight``); without it the test skips, naming that."""
+    # deferred: only the firmware tests need the build module
+    from viper_sim.mavlink.betaflight_build import find_sitl, missing_reason
+
+    build = find_sitl()
+    if build is None:
+        pytest.skip(missing_reason())
+    return build

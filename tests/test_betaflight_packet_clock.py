@@ -17,7 +17,7 @@ import pytest
 import viper_sim  # noqa: F401  (headless MuJoCo default)
 from viper_sim.errors import ConfigError
 from viper_sim.mavlink.betaflight_bridge import BetaflightBridgeConfig, SitlProcess, free_instances
-from viper_sim.mavlink.betaflight_build import SitlBuild, find_sitl, missing_reason, ports
+from viper_sim.mavlink.betaflight_build import SitlBuild, ports
 from viper_sim.mavlink.betaflight_run import betaflight_fleet
 from viper_sim.sim.multirotor import MultiDroneSim
 from viper_sim.sim.scene import build_scene
@@ -25,13 +25,6 @@ from viper_sim.sim.scene import build_scene
 # SITL instances per test process (test_hil_betaflight.py uses 300 + ..., 20 apart): never the same ports
 BASE = 4300 + (os.getpid() % 30) * 20
 
-
-@pytest.fixture(scope="module")
-def sitl_build():
-    build = find_sitl()
-    if build is None:
-        pytest.skip(missing_reason())
-    return build
 
 
 # ---------------------------------------------------------------------------- no firmware needed

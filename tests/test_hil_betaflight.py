@@ -31,7 +31,7 @@ from viper_sim.mavlink.betaflight_bridge import (
     parse_servo_packet,
     rc_packet,
 )
-from viper_sim.mavlink.betaflight_build import apply_patches, find_sitl, missing_reason, ports
+from viper_sim.mavlink.betaflight_build import apply_patches, ports
 from viper_sim.mavlink.betaflight_config import configure_sitl, msp_request, parse_cli_file
 from viper_sim.mavlink.betaflight_pilot import BetaflightPilot
 from viper_sim.mavlink.hil_motors import motor_map
@@ -110,13 +110,6 @@ def test_patches_match_the_shipped_source_once(tmp_path):
 # test was seen to fail on timing and pass on the next try, so those two get two more tries.
 WALL_CLOCK_TIMING = pytest.mark.flaky(reruns=2)
 
-
-@pytest.fixture(scope="module")
-def sitl_build():
-    build = find_sitl()
-    if build is None:
-        pytest.skip(missing_reason())
-    return build
 
 
 @pytest.fixture

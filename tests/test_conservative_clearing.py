@@ -182,7 +182,9 @@ def test_a_flown_mission_shrinks_by_its_ekf_sigma_and_counts_the_bound_failures(
     assert all(float(r["max_position_sigma_m"]) > 0 for r in rows)
 
 
-def test_the_sigma_adds_the_flow_scale_uncertainty_times_the_distance_from_take_off():
+def test_the_mover_reports_each_drones_odometry_sigma_in_the_missions_mode_in_map_metres():
+    """FlightMover._believed_sigma asks each drone's odometry for its sigma in the mode ``sensing.sigma``
+    names (DroneOdometry.horizontal_sigma, tested below) and converts arena metres to map metres."""
     from types import SimpleNamespace
 
     from viper_sim.missions.movers import FlightMover
@@ -190,19 +192,23 @@ def test_the_sigma_adds_the_flow_scale_uncertainty_times_the_distance_from_take_
     from viper_sim.sim.arena_frame import ArenaFrame
     from viper_sim.typed_config import replace_path
 
-    ekf = SimpleNamespace(kf=SimpleNamespace(P=np.diag([0.01 ** 2, 0.02 ** 2, 1.0])),
-                          position=np.array([3.5, 4.5, 0.3]), takeoff=np.array([0.5, 0.5, 0.3]))  # 5 m flown off
+    asked = []
+
+    def odometry(i):
+        return SimpleNamespace(horizontal_sigma=lambda mode: asked.append((i, mode)) or 0.02 * (i + 1))
+
     mover = object.__new__(FlightMover)
-    mover.sim = SimpleNamespace(n=1)
+    mover.sim = SimpleNamespace(n=2)
     mover.frame = ArenaFrame(0.1)  # the map <-> arena transform the mover builds in start()
-    mover.estimator = SimpleNamespace(odometry=lambda i: SimpleNamespace(ekf=ekf))
+    mover.estimator = SimpleNamespace(odometry=odometry)
     spec = replace_path(MissionSpec(), "flight.arena_scale", 0.1)
-    mover.spec = replace_path(spec, "sensing.sigma", "ekf")
-    assert mover._believed_sigma() == pytest.approx([0.02 / 0.1])  # the worst axis, in map metres
-    mover.spec = spec  # ekf+scale, the default: 3 % of 5 m combined with it
-    assert mover._believed_sigma() == pytest.approx([np.hypot(0.02, 0.03 * 5.0) / 0.1])
-    mover.spec = replace_path(spec, "sensors.drift", False)  # no scale error drawn: none assumed
-    assert mover._believed_sigma() == pytest.approx([0.02 / 0.1])
+    for mode in ("ekf", "ekf+scale"):
+        asked.clear()
+        mover.spec = replace_path(spec, "sensing.sigma", mode)
+        assert mover._believed_sigma() == pytest.approx([0.2, 0.4])  # 0.02 and 0.04 arena m at 0.1
+        assert asked == [(0, mode), (1, mode)]
+    mover.estimator = None  # flown on the truth: no sigma
+    assert mover._believed_sigma() is None
 
 
 def test_the_odometry_sigma_adds_the_drifts_the_ekf_has_no_state_for():

@@ -140,22 +140,13 @@ class FlightMover:
         return np.stack([self.estimator.state(i).position for i in range(self.sim.n)])
 
     def _believed_sigma(self) -> np.ndarray | None:
-        """Per drone, the 1-sigma horizontal position uncertainty along its worst axis, map metres: the EKF's,
-        with ``sensing.sigma: ekf+scale`` combined with the flow's scale sigma x the distance from take-off
-        (the EKF has no scale state; a scale error s moves the estimate by s x the displacement)."""
+        """Per drone, the 1-sigma horizontal position uncertainty along its worst axis, map metres
+        (``DroneOdometry.horizontal_sigma`` in the mode ``sensing.sigma`` names)."""
         if self.estimator is None:
             return None
-        sp = self.spec
-        # deferred: the estimation layer imports OpenCV and mujoco (loaded already when there is an estimator)
-        from viper_sim.estimation.odometry import sensor_suite
-
-        scale_sigma = sensor_suite(sp.sensors).flow.scale_sigma if sp.sensing.sigma == "ekf+scale" else 0.0
-        var = []
-        for i in range(self.sim.n):
-            ekf = self.estimator.odometry(i).ekf
-            moved = float(np.linalg.norm(ekf.position[:2] - ekf.takeoff[:2]))
-            var.append(float(np.linalg.eigvalsh(ekf.kf.P[:2, :2]).max()) + (scale_sigma * moved) ** 2)
-        return np.sqrt(np.maximum(var, 0.0)) / self.frame.arena_scale
+        mode = self.spec.sensing.sigma
+        sigma = [self.estimator.odometry(i).horizontal_sigma(mode) for i in range(self.sim.n)]
+        return np.asarray(sigma) / self.frame.arena_scale
 
     def _arrival(self, flight_s: float, end: str | None = None, detail: str = "") -> Arrival:
         to_map = self.frame.arena_to_map

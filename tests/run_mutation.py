@@ -192,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", action="append", default=[], metavar="GLOB",
                     help="test only mutants whose names match (repeatable), e.g. a sample: --only '*_mutmut_*[05]'")
     ap.add_argument("--all", action="store_true", help="every mutant of a module that is sampled by default")
+    ap.add_argument("--tests", nargs="+", metavar="FILE",
+                    help="run against these test files instead of the module's own (a quicker subset: say so "
+                         "in the table)")
     args = ap.parse_args(argv)
     if args.list or args.module is None:
         for key, (sources, tests, names) in MODULES.items():
@@ -201,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{key:15s} {' '.join(sources):40s} {' '.join(tests)}{note}")
         return 0
     sources, tests, names = MODULES[args.module]
+    if args.tests:
+        tests = tuple(args.tests)
     if args.only and names:
         ap.error(f"--only samples a whole module; {args.module} already runs a selection of functions")
     if not names and not args.only and not args.all and args.module in SAMPLED:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import fnmatch
+import os
 import re
 import shlex
 import shutil
@@ -177,6 +178,15 @@ def prepare(scratch: Path, sources: tuple[str, ...], tests: tuple[str, ...]) -> 
     for d in DATA_DIRS:
         if (ROOT / d).is_dir():
             shutil.copytree(ROOT / d, scratch / d, ignore=ignore)
+    # Hypothesis in the copy draws the same examples as CI but does not shrink a failure: a mutant that a
+    # property kills is killed by the first failing example, and shrinking it took a minute per mutant here.
+    conftest = scratch / "tests" / "conftest.py"
+    load = 'settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))'
+    text = conftest.read_text()
+    if load in text:
+        conftest.write_text(text.replace(load, 'from hypothesis import Phase  # noqa: E402\n'
+                                         'settings.register_profile("mutation", derandomize=True, '
+                                         'phases=[Phase.explicit, Phase.reuse, Phase.generate])\n' + load, 1))
     text = (ROOT / "pyproject.toml").read_text()
     text = re.sub(r"\n\[tool\.mutmut\][^\[]*", "\n", text)  # ours replaces any section already there
     text = re.sub(r"(?m)^(addopts\s*=.*)$", lambda m: single_process(m.group(1)), text)
@@ -216,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         prepare(scratch, sources, tests)
         cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *names]
-        run = subprocess.run(cmd, cwd=scratch)
+        run = subprocess.run(cmd, cwd=scratch, env={**os.environ, "HYPOTHESIS_PROFILE": "mutation"})
         res = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=scratch,
                              capture_output=True, text=True)
         statuses: dict[str, int] = {}

@@ -63,6 +63,13 @@ def test_one_prediction_from_rest_by_hand():
     np.testing.assert_allclose(ekf.accel_bias, [0.1, 0.0, 0.0])
 
 
+def test_the_first_prediction_may_be_any_interval():
+    ekf = FlowOdometryEkf(np.zeros(3))
+    ekf.predict(np.array([0.0, 0.0, G + 0.2]), np.eye(3), 1.0)      # one 1 s step: 0.2 m/s^2 up
+    np.testing.assert_allclose(ekf.position_local, [0.0, 0.0, 0.1], atol=1e-12)
+    np.testing.assert_allclose(ekf.velocity, [0.0, 0.0, 0.2], atol=1e-12)
+
+
 def capture(ekf):
     """Record the (HJacobian, Hx) pair each update hands to filterpy."""
     seen = []
@@ -156,6 +163,8 @@ def test_an_outlier_among_good_samples_is_rejected_and_does_not_shrink_the_covar
     x0, p0 = ekf.kf.x.copy(), ekf.covariance
     assert not ekf.update_flow(np.array([3.0, -2.0]), rot, 0.05)     # 3 rad/s at rest: far outside
     assert not ekf.update_range(2.5, rot, 0.005)                     # 1.5 m off
+    assert not ekf.update_flow(np.array([-4.0, 1.0]), rot, 0.05)
+    assert (ekf.stats.flow_rejected, ekf.stats.range_rejected) == (2, 1)   # each rejection counted
     assert np.array_equal(ekf.kf.x, x0) and np.array_equal(ekf.covariance, p0)
     # the next good sample is fused from exactly that state
     assert ekf.update_flow(np.zeros(2), rot, 0.05)

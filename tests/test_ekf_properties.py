@@ -32,6 +32,7 @@ def expected_predict(p: np.ndarray, rot: np.ndarray, dt: float, c: EkfConfig) ->
     var_a = c.accel_density ** 2 / dt + c.accel_extra ** 2              # the mean of white noise over dt
     q = g @ g.T * var_a
     q[6:, 6:] += c.accel_bias_walk ** 2 * dt * eye
+    q[6:8, 6:8] += c.tilt_leak_walk ** 2 * dt * np.eye(2)                 # body x and y only (a tilt error's leak)
     return f @ p @ f.T + q
 
 
@@ -59,7 +60,8 @@ op = st.one_of(
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(ops=st.lists(op, min_size=1, max_size=40), takeoff_z=st.floats(0.1, 2.0),
        config=st.sampled_from([EkfConfig(), EkfConfig(accel_extra=0.0, gate_prob=0.99),
-                               EkfConfig(sensor_offset=0.03, pos_sigma0=0.1, accel_bias_sigma0=0.3)]))
+                               EkfConfig(sensor_offset=0.03, pos_sigma0=0.1, accel_bias_sigma0=0.3),
+                               EkfConfig(tilt_leak_walk=0.05)]))
 def test_the_covariance_stays_symmetric_positive_definite_and_moves_the_right_way(ops, takeoff_z, config):
     ekf = FlowOdometryEkf(np.array([1.0, -2.0, takeoff_z]), floor_z=0.0, config=config)
     assert is_spd(ekf.covariance)

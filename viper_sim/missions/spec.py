@@ -21,7 +21,7 @@ import numpy as np
 
 from viper_sim.control.config import ControllerKind, load_gains
 from viper_sim.errors import ConfigError, MapError, ViperError
-from viper_sim.estimation.sensor_modes import AttitudeMode, FlowMode, NoisePreset
+from viper_sim.estimation.sensor_modes import AttitudeMode, FlowMode, NoisePreset, SigmaMode
 from viper_sim.learning import search_teacher  # noqa: F401 (fills the registry's teacher: entry)
 from viper_sim.maps.dungeon import generate_dungeon
 from viper_sim.maps.io import load_map
@@ -110,9 +110,11 @@ class SensingSpec(Checked):
     # that bound (the summary counts how often it does not: k_sigma_bound_failures)
     clearing: Literal["nominal", "conservative"] = "nominal"
     k_sigma: float = field(default=3.0, metadata=bounds(0, 100))
-    # the sigma: ekf, the filter's covariance alone; ekf+scale, combined with the flow's scale sigma x the
-    # distance from take-off (the EKF has no scale state, and the scale error dominates while moving)
-    sigma: Literal["ekf", "ekf+scale"] = "ekf+scale"
+    # the sigma (DroneOdometry.horizontal_sigma): ekf, the filter's covariance alone; ekf+scale, combined with
+    # the flow's scale sigma x the distance from take-off (the EKF has no scale state); ekf+drift, also the
+    # heading drift of an estimated attitude x that distance. The default stays ekf+scale, the mode the
+    # README's demo campaign measured; ekf+drift is not yet measured over a campaign
+    sigma: SigmaMode = "ekf+scale"
 
 
 @dataclass(frozen=True)

@@ -65,34 +65,31 @@ Error budget (small angles; :func:`tilt_error_bound`), per tilt axis:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import mujoco
 import numpy as np
 
 from viper_sim.errors import ConfigError
+from viper_sim.typed_config import Checked, bounds
 
 G = 9.81
 
 
 @dataclass(frozen=True)
-class ComplementaryGains:
-    kp: float = 0.4  # rad/s per rad of tilt error (sensfusion6.c TWO_KP_DEF / 2)
-    ki: float = 0.001  # 1/s^2 (sensfusion6.c TWO_KI_DEF / 2)
+class ComplementaryGains(Checked):
+    WHAT: ClassVar[str] = "complementary filter gain"
 
-    def validate(self) -> None:
-        for k in ("kp", "ki"):
-            v = getattr(self, k)
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError(f"complementary filter gain {k}={v} must be a finite number >= 0.")
+    kp: float = field(default=0.4, metadata=bounds(0, 1e3))  # rad/s per rad of tilt (sensfusion6.c TWO_KP_DEF / 2)
+    ki: float = field(default=0.001, metadata=bounds(0, 1e3))  # 1/s^2 (sensfusion6.c TWO_KI_DEF / 2)
 
 
 class ComplementaryAttitudeFilter:
     """World-from-body attitude from the noisy gyro and accelerometer (the ``complementary`` mode)."""
 
     def __init__(self, rot0: np.ndarray, gains: ComplementaryGains | None = None):
-        self.gains = gains or ComplementaryGains()
-        self.gains.validate()
+        self.gains = gains or ComplementaryGains()  # checked when built (typed_config bounds)
         q = np.empty(4)
         _mat_to_quat(np.asarray(rot0, float), q)
         self.q = [float(x) for x in q]  # w, x, y, z as Python floats: cheaper than arrays per sample

@@ -114,7 +114,8 @@ def test_an_approved_segment_never_crosses_or_grazes_a_wall_at_the_arena_scale(
     event("approved" if approved else "refused")
     if approved:
         assert not inside_a_wall(m, samples), "approved a segment through a wall cell or off the map"
-        assert dist.min() > 0.0 or margin_map == 0.0, "approved a segment touching a wall despite the margin"
+        # a margin below the other checks' 1e-9 m tolerance is no margin (Hypothesis drew 1e-57 cells in CI)
+        assert dist.min() > 0.0 or margin_map <= 1e-9, "approved a segment touching a wall despite the margin"
         assert end_clear.min() >= margin_map - 1e-9, "approved a waypoint inside the margin"
         assert dist.min() >= needed - 1e-9, "approved a segment closer to a wall than the margin"
     # no false alarm: clearly clear of walls by more than the sampling error -> approved

@@ -216,10 +216,10 @@ def test_seeds_and_vary_options():
     assert parse_seeds("0:5") == [0, 1, 2, 3, 4] and parse_seeds("7") == [7] and parse_seeds("0,3,9") == [0, 3, 9]
     assert parse_vary("sensors.noise=off,full") == ("sensors.noise", [False, "full"])  # YAML's off ...
     assert parse_vary("team.size=3,4") == ("team.size", [3, 4])
-    for bad in ("x", "5:2", "1,1", "-1"):
-        with pytest.raises(ConfigError, match="--seeds"):
+    for bad in ("x", "5:2", "1,1", "-1"):  # the library names the value; the command line adds its flag
+        with pytest.raises(ConfigError, match=r"^seeds '"):
             parse_seeds(bad)
-    with pytest.raises(ConfigError, match="--vary"):
+    with pytest.raises(ConfigError, match=r"^vary 'team.size'"):
         parse_vary("team.size")
 
 
@@ -236,6 +236,7 @@ def test_bad_campaigns_exit_2_with_one_sentence(mission, tmp_path, capsys):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert err.startswith("viper-sim: error:") and "\n" not in err and "Traceback" not in err, err
+    assert "--seeds '3:1'" in err  # the last case: the command line names its flag
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()  # checked before anything is written
 
 

@@ -80,9 +80,9 @@ def parse_seeds(text: str) -> list[int]:
         else:
             seeds = [int(x) for x in t.split(",") if x.strip()]
     except ValueError:
-        raise ConfigError(f"--seeds {text!r}: expected START:STOP (0:50), one seed (7) or a list (0,3,9).") from None
+        raise ConfigError(f"seeds {text!r}: expected START:STOP (0:50), one seed (7) or a list (0,3,9).") from None
     if not seeds or any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
-        raise ConfigError(f"--seeds {text!r}: expected at least one seed, none negative, none twice.")
+        raise ConfigError(f"seeds {text!r}: expected at least one seed, none negative, none twice.")
     return seeds
 
 
@@ -93,10 +93,10 @@ def parse_vary(text: str) -> tuple[str, list]:
     key, sep, raw = str(text).partition("=")
     key = key.strip()
     if not sep or not key or not raw.strip():
-        raise ConfigError(f"--vary {text!r}: expected KEY=V1,V2,..., e.g. --vary flight.fidelity=ideal,mujoco.")
-    values = [parse_option_value(v, f"--vary {key}") for v in raw.split(",")]
+        raise ConfigError(f"vary {text!r}: expected KEY=V1,V2,..., e.g. flight.fidelity=ideal,mujoco.")
+    values = [parse_option_value(v, f"vary {key}") for v in raw.split(",")]
     if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
-        raise ConfigError(f"--vary {text!r}: a value is given twice.")
+        raise ConfigError(f"vary {text!r}: a value is given twice.")
     return key, values
 
 
@@ -122,7 +122,7 @@ class CampaignPlan:
             raise ConfigError(f"campaign: seeds {seeds[:10]}: expected at least one, none negative, none twice.")
         keys = [k for k, _ in vary]
         if len(set(keys)) != len(keys):
-            raise ConfigError(f"campaign: --vary names a key twice ({', '.join(keys)}).")
+            raise ConfigError(f"campaign: the varied keys name one twice ({', '.join(keys)}).")
         listed = [dict(c) for c in listed]
         both = set(keys) & {k for c in listed for k in c}
         if both:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from viper_sim.cli_args import output_dir
+from viper_sim.cli_args import flags, output_dir
 from viper_sim.errors import ConfigError
 
 
@@ -70,8 +70,11 @@ def campaign_cmd(args: argparse.Namespace) -> int:
     kw = read_campaign_file(args.mission) if Path(args.mission).is_file() else None
     kw = kw or {"mission": args.mission, "seeds": parse_seeds("0:10"), "listed": [], "vary": [], "sets": {},
                 "seed_keys": ("seed",), "workers": 1}
-    plan = CampaignPlan.build(kw["mission"], parse_seeds(args.seeds) if args.seeds is not None else kw["seeds"],
-                              kw["vary"] + [parse_vary(v) for v in args.vary],
+    with flags({"seeds": "--seeds", "vary": "--vary"}):  # the library names the value, the command line the flag
+        seeds = parse_seeds(args.seeds) if args.seeds is not None else kw["seeds"]
+        varied = [parse_vary(v) for v in args.vary]
+    plan = CampaignPlan.build(kw["mission"], seeds,
+                              kw["vary"] + varied,
                               {**kw["sets"], **dict(parse_set_option(o) for o in args.overrides)},
                               seed_keys or kw["seed_keys"], kw["listed"])
     out = Path(args.out or "out/campaign")

@@ -1,0 +1,377 @@
+"""DroneOdometry, SensorSuite and the drift report by hand (estimation/odometry.py).
+
+The EKF itself is pinned in test_ekf_by_hand.py; here a recording stand-in takes its place where the question
+is what the odometry hands it (the firmware's rates, the averaged specific force and its interval, which samples
+are fused, with which sigma) and the real filter where the question is what comes back (horizontal_sigma's
+three modes, worked out from a covariance set by hand).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from viper_sim.errors import ConfigError
+from viper_sim.estimation.attitude_filter import ComplementaryAttitudeFilter
+from viper_sim.estimation.ekf import AttitudeIntegrator, EkfConfig
+from viper_sim.estimation.flow_sensor import FlowNoise, FlowSample
+from viper_sim.estimation.odometry import (
+    DroneOdometry,
+    OdometryLog,
+    SensorSuite,
+    drift_report,
+    run_kinematic,
+    sensor_suite,
+)
+from viper_sim.sim.imu import ImuNoise
+from viper_sim.sim.rangefinder import RangeNoise, RangeSample
+
+G = 9.81
+
+
+class RecordingEkf:
+    """Records what the odometry asks of its filter; answers accept / reject as told."""
+
+    def __init__(self, accept_flow=True, accept_range=True):
+        self.predicts, self.flows, self.ranges = [], [], []
+        self.accept_flow, self.accept_range = accept_flow, accept_range
+        self.velocity = np.zeros(3)
+
+    def predict(self, accel, rot, dt):
+        self.predicts.append((np.array(accel, float), np.array(rot, float), float(dt)))
+
+    def update_flow(self, flow, rot, sigma):
+        self.flows.append((np.array(flow, float), float(sigma)))
+        return self.accept_flow
+
+    def update_range(self, d, rot, sigma):
+        self.ranges.append((float(d), float(sigma)))
+        return self.accept_range
+
+
+def _suite(**kw):
+    """The noise-off suite with some fields replaced."""
+    return replace(SensorSuite.preset("off"), **kw)
+
+
+def _odo(suite=None, flow_sigma=0.1, **kw):
+    suite = suite or SensorSuite.preset("off")
+    odo = DroneOdometry(np.array([1.0, 2.0, 0.5]), np.eye(3), suite, flow_sigma, **kw)
+    return odo
+
+
+def _flow(valid=True, outlier=False, flow=(0.1, -0.2)):
+    return FlowSample(raw=np.array(flow), flow=np.array(flow), valid=valid, quality=1.0, dt=0.01, outlier=outlier)
+
+
+def _fly(odo, n, dt=0.002, accel=(0.0, 0.0, G), gyro=(0.0, 0.0, 0.0), rot=None, flow=None, rng=None):
+    calls = {"flow": [], "range": 0}
+
+    def read_flow(g, dt_flow):
+        calls["flow"].append(dt_flow)
+        return flow() if callable(flow) else _flow()
+
+    def read_range():
+        calls["range"] += 1
+        return rng() if callable(rng) else RangeSample(0.5, True, 0.002)
+
+    predicted = 0
+    for k in range(n):
+        r = np.eye(3) if rot is None else rot(k)
+        predicted += odo.tick(dt, np.array(gyro, float), np.array(accel, float), r, read_flow, read_range)
+    return predicted, calls
+
+
+# ---------------------------------------------------------------- SensorSuite presets and the EKF's figures
+def test_presets_full_white_off():
+    assert SensorSuite.preset("full") == SensorSuite()
+    w = SensorSuite.preset("white")
+    assert w.imu == ImuNoise.white_only() and w.flow == FlowNoise.white_only() and w.range == RangeNoise()
+    off = SensorSuite.preset("off")
+    assert off.imu == ImuNoise.off() and off.flow == FlowNoise.off() and off.range == RangeNoise.off()
+    assert SensorSuite.preset("white", attitude="gyro", flow_rate=50.0).flow_rate == 50.0
+    with pytest.raises(ConfigError, match="noise preset must be one of"):
+        SensorSuite.preset("loud")
+
+
+def test_suite_defaults_are_the_firmware_rates():
+    s = SensorSuite()
+    assert (s.predict_rate, s.flow_rate, s.range.rate_hz, s.flow_mode, s.attitude) == (
+        100.0, 100.0, 40.0, "analytic", "true")
+    with pytest.raises(ConfigError, match="predict_rate"):
+        SensorSuite(predict_rate=0.0)
+    with pytest.raises(ConfigError, match="attitude"):
+        SensorSuite(attitude="magnetometer")
+
+
+def test_ekf_config_matches_the_imu_and_floors_zero_figures():
+    imu = ImuNoise(gyro_density=1e-4, gyro_bias_walk=1e-5, gyro_bias_sigma=2e-3, accel_density=3e-3,
+                   accel_bias_walk=5e-4, accel_bias_sigma=0.05)
+    c = SensorSuite(imu=imu).ekf_config(sensor_offset=0.013)
+    assert (c.accel_density, c.accel_bias_walk, c.accel_bias_sigma0, c.sensor_offset) == (3e-3, 5e-4, 0.05, 0.013)
+    assert c.tilt_leak_walk == 0.0  # the true attitude: no tilt leak
+    assert c.accel_extra == EkfConfig().accel_extra
+    for att in ("gyro", "complementary"):
+        c = SensorSuite(imu=imu, attitude=att).ekf_config()
+        assert c.tilt_leak_walk == pytest.approx(G * 2e-3)  # g x the gyro bias sigma
+    # zero noise figures are floored so the filter's covariance stays positive definite
+    c = SensorSuite(imu=ImuNoise.off(), attitude="gyro").ekf_config()
+    assert (c.accel_density, c.accel_bias_walk, c.accel_bias_sigma0) == (1e-4, 1e-6, 1e-3)
+    assert c.tilt_leak_walk == pytest.approx(G * 1e-4)
+    assert SensorSuite().ekf_config(accel_extra=0.0, gate_prob=0.99).gate_prob == 0.99
+
+
+def test_sensor_suite_of_a_mission_sensors_block():
+    on = sensor_suite(SimpleNamespace(noise="full", flow="rendered", attitude="complementary", drift=True))
+    assert on.flow_mode == "rendered" and on.attitude == "complementary"
+    assert on.flow == FlowNoise() and on.imu == ImuNoise()
+    off = sensor_suite(SimpleNamespace(noise="full", flow="analytic", attitude="gyro", drift=False))
+    assert off.flow.scale_sigma == 0.0 and off.flow.scale_error == 0.0
+    assert off.imu.gyro_bias_walk == 0.0 and off.imu.gyro_bias_sigma == 0.0
+    assert off.imu.accel_bias_walk == 0.0 and off.imu.accel_bias_sigma == 0.0
+    # the white noise and everything else stay
+    assert off.imu.gyro_density == ImuNoise().gyro_density and off.imu.accel_density == ImuNoise().accel_density
+    assert off.flow.noise_counts == FlowNoise().noise_counts and off.flow.outlier_prob == FlowNoise().outlier_prob
+    quiet = sensor_suite(SimpleNamespace(noise="off", flow="analytic", attitude="true", drift=True))
+    assert quiet.imu == ImuNoise.off()
+
+
+# ---------------------------------------------------------------- rates: predict 100 Hz, flow 100 Hz, range 40 Hz
+def test_one_second_of_500_hz_imu_gives_100_predictions_100_flow_and_40_range_samples():
+    odo = _odo()
+    odo.ekf = RecordingEkf()
+    predicted, calls = _fly(odo, 500)
+    assert predicted == 100 and len(odo.ekf.predicts) == 100
+    assert len(calls["flow"]) == 100 and odo.flow_samples == 100
+    assert calls["range"] == 40 and len(odo.ekf.ranges) == 40
+    assert all(dt == pytest.approx(0.01) for dt in calls["flow"])  # each flow sample spans 1 / flow_rate
+    assert all(dt == pytest.approx(0.01) for _, _, dt in odo.ekf.predicts)  # five 2 ms samples each
+    assert odo.t == pytest.approx(1.0)
+
+
+def test_the_first_prediction_comes_on_the_fifth_sample():
+    odo = _odo()
+    odo.ekf = RecordingEkf()
+    got = [_fly(odo, 1)[0] for _ in range(10)]
+    assert got == [0, 0, 0, 0, 1, 0, 0, 0, 0, 1]
+
+
+def test_slower_flow_and_prediction_rates():
+    suite = SensorSuite.preset("off", flow_rate=50.0, predict_rate=50.0)
+    odo = _odo(suite)
+    odo.ekf = RecordingEkf()
+    predicted, calls = _fly(odo, 500)
+    assert predicted == 50 and len(calls["flow"]) == 50 and calls["range"] == 40
+    assert all(dt == pytest.approx(0.02) for dt in calls["flow"])
+    assert all(dt == pytest.approx(0.02) for _, _, dt in odo.ekf.predicts)
+
+
+def test_specific_force_is_averaged_over_the_interval():
+    odo = _odo()
+    odo.ekf = RecordingEkf()
+    accels = [np.array([k, -2.0 * k, G + k]) for k in range(1, 6)]
+    for a in accels:
+        odo.tick(0.002, np.zeros(3), a, np.eye(3), lambda g, dt: _flow(), lambda: RangeSample(0.5, True, 0.002))
+    (accel, rot, dt), = odo.ekf.predicts
+    np.testing.assert_allclose(accel, np.mean(accels, axis=0))  # (3, -6, G + 3)
+    assert dt == pytest.approx(0.01)
+    # the next interval starts afresh
+    for _ in range(5):
+        odo.tick(0.002, np.zeros(3), np.array([0.0, 0.0, G]), np.eye(3), lambda g, dt: _flow(),
+                 lambda: RangeSample(0.5, True, 0.002))
+    np.testing.assert_allclose(odo.ekf.predicts[1][0], [0.0, 0.0, G])
+
+
+def test_the_average_is_taken_in_the_world_frame_and_handed_back_in_the_last_body_frame():
+    odo = _odo()
+    odo.ekf = RecordingEkf()
+    # a 90 deg yaw between samples 2 and 3: body x points along world y from then on
+    yaw = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    rots = [np.eye(3), np.eye(3), yaw, yaw, yaw]
+    for r in rots:
+        odo.tick(0.002, np.zeros(3), np.array([1.0, 0.0, 0.0]), r, lambda g, dt: _flow(),
+                 lambda: RangeSample(0.5, True, 0.002))
+    (accel, rot, _), = odo.ekf.predicts
+    # world: 2 x (1, 0, 0) + 3 x (0, 1, 0), over 5 -> (0.4, 0.6, 0); in the last body frame (yawed): (0.6, -0.4, 0)
+    np.testing.assert_allclose(accel, [0.6, -0.4, 0.0], atol=1e-12)
+    np.testing.assert_allclose(rot, yaw)
+
+
+def test_valid_flow_is_fused_with_the_combined_sigma_invalid_is_counted():
+    suite = _suite(imu=ImuNoise.white_only())
+    odo = _odo(suite, flow_sigma=0.3)
+    # flow sigma and the gyro's white noise over one flow sample, in quadrature
+    gyro = ImuNoise().gyro_density * math.sqrt(100.0)
+    assert odo.flow_sigma == pytest.approx(math.hypot(0.3, gyro))
+    odo.ekf = RecordingEkf()
+    samples = iter([_flow(True), _flow(False), _flow(True, flow=(0.5, 0.25)), _flow(False)])
+    _fly(odo, 20, flow=lambda: next(samples))
+    assert odo.flow_samples == 4 and odo.flow_invalid == 2
+    assert len(odo.ekf.flows) == 2
+    np.testing.assert_allclose(odo.ekf.flows[1][0], [0.5, 0.25])
+    assert odo.ekf.flows[0][1] == pytest.approx(math.hypot(0.3, gyro))
+    assert odo.last_flow is not None and not odo.last_flow.valid
+
+
+def test_flow_sigma_has_a_floor_of_a_milliradian_per_second():
+    assert _odo(flow_sigma=0.0).flow_sigma == 1e-3
+    assert _odo(flow_sigma=0.002).flow_sigma == pytest.approx(0.002)
+
+
+def test_outliers_fused_and_rejected_are_counted():
+    odo = _odo()
+    odo.ekf = RecordingEkf(accept_flow=False)
+    samples = iter([_flow(True, outlier=True), _flow(True, outlier=False), _flow(True, outlier=True),
+                    _flow(False, outlier=True)])
+    _fly(odo, 20, flow=lambda: next(samples))
+    assert odo.flow_outliers == 2 and odo.flow_outliers_rejected == 2
+    odo = _odo()
+    odo.ekf = RecordingEkf(accept_flow=True)
+    samples = iter([_flow(True, outlier=True), _flow(True)])
+    _fly(odo, 10, flow=lambda: next(samples))
+    assert odo.flow_outliers == 1 and odo.flow_outliers_rejected == 0
+
+
+def test_range_samples_invalid_skipped_sigma_floored():
+    odo = _odo()
+    odo.ekf = RecordingEkf()
+    ranges = iter([RangeSample(0.7, True, 0.0), RangeSample(float("nan"), False, float("inf")),
+                   RangeSample(1.2, True, 0.05)])
+    # 0.08 s: range due at 25, 50 and 75 ms, read at the predictions of 30, 50 and 80 ms
+    _fly(odo, 40, rng=lambda: next(ranges))
+    assert odo.ekf.ranges == [(0.7, 1e-3), (1.2, 0.05)]
+
+
+# ---------------------------------------------------------------- attitude modes
+def test_attitude_modes_true_gyro_complementary():
+    tilt = Rotation.from_euler("x", 10, degrees=True).as_matrix()
+    true = _odo(SensorSuite.preset("off", attitude="true"))
+    assert true.attitude is None
+    true.ekf = RecordingEkf()
+    _fly(true, 5, rot=lambda k: tilt)
+    np.testing.assert_allclose(true.rot, tilt)  # the simulator's attitude, as given
+    assert isinstance(_odo(SensorSuite.preset("off", attitude="gyro")).attitude, AttitudeIntegrator)
+    assert isinstance(_odo(SensorSuite.preset("off", attitude="complementary")).attitude,
+                      ComplementaryAttitudeFilter)
+    # gyro mode integrates the gyro, whatever the true attitude says: 0.5 rad/s about z for 1 s
+    gyro = _odo(SensorSuite.preset("off", attitude="gyro"))
+    gyro.ekf = RecordingEkf()
+    _fly(gyro, 500, gyro=(0.0, 0.0, 0.5), rot=lambda k: np.eye(3))
+    np.testing.assert_allclose(gyro.rot, Rotation.from_euler("z", 0.5).as_matrix(), atol=1e-9)
+    np.testing.assert_allclose(gyro.ekf.predicts[-1][1], gyro.rot)
+
+
+def test_complementary_mode_pulls_a_wrong_start_towards_the_accelerometer_up():
+    odo = DroneOdometry(np.zeros(3), Rotation.from_euler("x", 0.1).as_matrix(),
+                        SensorSuite.preset("off", attitude="complementary"), 0.1)
+    odo.ekf = RecordingEkf()
+    _fly(odo, 1000)  # 2 s level, accelerometer reading +g up
+    tilt = math.acos(odo.rot[2, 2])
+    # Kp = 0.4 /s: 0.1 exp(-0.4 x 2) = 0.0449 rad
+    assert tilt == pytest.approx(0.1 * math.exp(-0.8), rel=0.03)
+
+
+# ---------------------------------------------------------------- horizontal_sigma: ekf / ekf+scale / ekf+drift
+def _sigma_case(attitude="complementary", moved=(3.0, 4.0), t=10.0):
+    imu = ImuNoise(gyro_bias_sigma=2e-3, gyro_bias_walk=1e-4)
+    suite = _suite(imu=imu, attitude=attitude, flow=FlowNoise(scale_sigma=0.04))
+    odo = DroneOdometry(np.array([1.0, 2.0, 0.5]), np.eye(3), suite, 0.1)
+    odo.ekf.kf.P[:2, :2] = [[0.0008, 0.0006], [0.0006, 0.0017]]  # eigenvalues 0.0005 and 0.0020
+    odo.ekf.kf.x[:2] = moved  # 5 m from take-off (the local origin)
+    odo.t = t
+    return odo
+
+
+def test_horizontal_sigma_ekf_is_the_worst_axis_of_the_covariance():
+    odo = _sigma_case()
+    assert odo.horizontal_sigma("ekf") == pytest.approx(math.sqrt(0.002))
+
+
+def test_horizontal_sigma_scale_adds_scale_sigma_times_displacement():
+    odo = _sigma_case()
+    assert odo.horizontal_sigma("ekf+scale") == pytest.approx(math.sqrt(0.002 + (0.04 * 5.0) ** 2))
+
+
+def test_horizontal_sigma_drift_adds_the_heading_error_times_displacement():
+    odo = _sigma_case()
+    # psi^2 = b^2 t^2 + w^2 t^3 / 3 = (2e-3 x 10)^2 + (1e-4)^2 x 1000 / 3
+    psi2 = (2e-3 * 10.0) ** 2 + 1e-8 * 1000.0 / 3.0
+    expect = math.sqrt(0.002 + (0.04 * 5.0) ** 2 + psi2 * 25.0)
+    assert odo.horizontal_sigma("ekf+drift") == pytest.approx(expect)
+    assert odo.horizontal_sigma() == pytest.approx(expect)  # the default mode
+
+
+def test_horizontal_sigma_drift_without_an_estimated_attitude_has_no_heading_term():
+    odo = _sigma_case(attitude="true")
+    assert odo.horizontal_sigma("ekf+drift") == pytest.approx(odo.horizontal_sigma("ekf+scale"))
+
+
+def test_horizontal_sigma_at_take_off_is_the_ekf_alone_and_bad_modes_are_refused():
+    odo = _sigma_case(moved=(0.0, 0.0))
+    for mode in ("ekf", "ekf+scale", "ekf+drift"):
+        assert odo.horizontal_sigma(mode) == pytest.approx(math.sqrt(0.002))
+    with pytest.raises(ConfigError, match="sigma mode must be one of"):
+        odo.horizontal_sigma("ekf+wind")
+
+
+def test_horizontal_sigma_uses_only_horizontal_displacement():
+    odo = _sigma_case(moved=(0.0, 0.0))
+    odo.ekf.kf.x[2] = 7.0  # climbing moves nothing sideways
+    assert odo.horizontal_sigma("ekf+scale") == pytest.approx(math.sqrt(0.002))
+
+
+# ---------------------------------------------------------------- drift_report by hand
+def test_drift_report_on_a_hand_made_log():
+    log = OdometryLog()
+    truth = [(0.0, 0.0, 1.0), (3.0, 0.0, 1.0), (3.0, 4.0, 1.0), (3.0, 4.0, 2.0)]
+    est = [(0.0, 0.0, 1.0), (3.0, 0.3, 1.0), (3.4, 4.0, 1.1), (3.0, 4.6, 1.8)]
+    for k, (p, e) in enumerate(zip(truth, est)):
+        log.t.append(0.5 + k)
+        log.true_position.append(np.array(p))
+        log.est_position.append(np.array(e))
+    r = drift_report(log)
+    assert r["duration_s"] == pytest.approx(3.0)
+    assert r["distance_flown_m"] == pytest.approx(3 + 4 + 1)
+    assert r["horizontal_distance_m"] == pytest.approx(7.0)
+    assert r["final_horizontal_error_m"] == pytest.approx(0.6)
+    assert r["final_error_m"] == pytest.approx(math.hypot(0.6, 0.2))
+    assert r["max_horizontal_error_m"] == pytest.approx(0.6)
+    assert r["rms_horizontal_error_m"] == pytest.approx(math.sqrt((0 + 0.09 + 0.16 + 0.36) / 4))
+    assert r["final_height_error_m"] == pytest.approx(-0.2)  # estimate minus truth
+    assert r["rms_height_error_m"] == pytest.approx(math.sqrt((0 + 0 + 0.01 + 0.04) / 4))
+    assert r["error_pct_of_distance"] == pytest.approx(100 * 0.6 / 7.0)
+
+
+def test_drift_report_of_a_hover_has_no_percentage():
+    log = OdometryLog()
+    for k in range(3):
+        log.t.append(k * 0.01)
+        log.true_position.append(np.array([1.0, 1.0, 1.0]))
+        log.est_position.append(np.array([1.0, 1.1, 1.0]))
+    r = drift_report(log)
+    assert r["horizontal_distance_m"] == 0.0 and math.isnan(r["error_pct_of_distance"])
+    assert r["final_horizontal_error_m"] == pytest.approx(0.1)
+
+
+def test_run_kinematic_noise_off_hover_logs_at_the_prediction_rate_and_fuses_every_sample():
+    from viper_sim.estimation.kinematic_truth import KinematicTruth
+
+    # a hand-made hover at (1, 2, 1) m for 1 s, level, the accelerometer reading +g
+    n, dt = 501, 0.002
+    t = np.arange(n) * dt
+    pos = np.tile([1.0, 2.0, 1.0], (n, 1))
+    truth = KinematicTruth(t, pos, np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)), np.zeros((n, 3)),
+                           np.tile([0.0, 0.0, G], (n, 1)), dt)
+    odo, log = run_kinematic(truth, SensorSuite.preset("off"), seed=0)
+    a = log.arrays()
+    assert len(a["t"]) == 100  # 1 s at 100 Hz
+    np.testing.assert_allclose(np.diff(a["t"]), 0.01)
+    np.testing.assert_allclose(a["true_position"], pos[5::5])
+    np.testing.assert_allclose(a["est_position"], pos[5::5], atol=1e-9)  # the take-off point is the origin
+    assert odo.flow_samples == 100 and odo.flow_invalid == 0
+    assert odo.ekf.stats.flow_accepted == 100 and odo.ekf.stats.range_accepted == 40

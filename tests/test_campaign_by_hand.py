@@ -1,0 +1,280 @@
+"""Campaign statistics by hand: the Wilson score interval against the published formula (written out here,
+with z from the normal quantile) and textbook figures, one run's record from its summary (the paper's length:
+a run that did not truly succeed counts as the budget, a believed-only success included), a combination's
+counts from hand-made records, the paired comparison, the plan's combinations, overrides and refusals."""
+
+from __future__ import annotations
+
+import json
+import math
+from statistics import NormalDist
+
+import pytest
+
+from viper_sim.errors import ConfigError
+from viper_sim.missions.campaign import (
+    RUN_DEFAULTS,
+    Z95,
+    CampaignPlan,
+    _outcome,
+    combination_stats,
+    finished_summary,
+    format_campaign,
+    paired_comparison,
+    parse_seeds,
+    read_campaign_file,
+    run_folder,
+    run_record,
+    wilson_interval,
+)
+
+
+def wilson(k, n, z):
+    """Wilson (1927): (p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)."""
+    p = k / n
+    centre = p + z * z / (2 * n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (centre - half) / (1 + z * z / n), (centre + half) / (1 + z * z / n)
+
+
+def test_z_is_the_97_5_percent_normal_quantile():
+    assert Z95 == pytest.approx(NormalDist().inv_cdf(0.975), abs=1e-12)
+
+
+@pytest.mark.parametrize("k, n", [(1, 1), (0, 1), (1, 2), (2, 7), (3, 10), (7, 10), (13, 20), (49, 50), (1, 50),
+                                  (25, 100), (99, 100)])
+def test_wilson_interval_is_the_published_formula(k, n):
+    lo, hi = wilson(k, n, NormalDist().inv_cdf(0.975))
+    got = wilson_interval(k, n)
+    assert got[0] == pytest.approx(0.0 if k == 0 else lo, abs=1e-12)
+    assert got[1] == pytest.approx(1.0 if k == n else hi, abs=1e-12)
+    assert 0.0 <= got[0] <= k / n <= got[1] <= 1.0
+
+
+def test_wilson_textbook_figures_and_ends():
+    # Newcombe (1998), Table I: 0/10 -> (0, 0.2775); 10/10 -> (0.7225, 1); 81/263 -> (0.2553, 0.3662)
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    assert wilson_interval(81, 263) == pytest.approx((0.2553, 0.3662), abs=1e-4)
+    lo, hi = wilson_interval(0, 10)
+    assert lo == 0.0 and hi < 1.0
+    lo, hi = wilson_interval(10, 10)
+    assert hi == 1.0 and lo > 0.0
+    assert all(math.isnan(x) for x in wilson_interval(0, 0))
+    # a wider z gives a wider interval
+    assert wilson_interval(3, 10, z=2.576)[0] < wilson_interval(3, 10)[0]
+    assert wilson_interval(3, 10, z=2.576)[1] > wilson_interval(3, 10)[1]
+
+
+def _summary(**over):
+    s = {"success": False, "true_success": False, "end": "steps", "believed_cleared_rate": 0.75,
+         "true_cleared_rate": 0.5, "false_clearance_steps": [3, 4, 8], "trajectory_length_m": 120.0, "steps": 16,
+         "timing_s": {"planning": 4.0, "total": 30.0},
+         "drift": {"final_error_m_mean": 0.04}, "k_sigma_bound_failures": {"agent_steps": 5, "of_agent_steps": 48}}
+    s.update(over)
+    return s
+
+
+def test_a_run_that_did_not_truly_succeed_counts_as_the_length_budget():
+    assert run_record(_summary(), 0, 0, "f", 900.0)["length_counted_m"] == 900.0
+    # believed success only (the planner's world cleared, the truth not): still the budget
+    assert run_record(_summary(success=True), 0, 0, "f", 900.0)["length_counted_m"] == 900.0
+    r = run_record(_summary(success=True, true_success=True, end="success"), 2, 7, "runs/c02/seed-0007", 900.0)
+    assert r["length_counted_m"] == 120.0 and r["trajectory_length_m"] == 120.0
+    assert (r["combo"], r["seed"], r["folder"], r["success"], r["true_success"], r["end"]) == (
+        2, 7, "runs/c02/seed-0007", True, True, "success")
+
+
+def test_a_run_record_holds_its_summary_s_figures():
+    r = run_record(_summary(), 1, 3, "f", 900.0)
+    assert r["false_clearance_steps"] == 3   # steps with false clearance, counted
+    assert r["believed_cleared_rate"] == 0.75 and r["true_cleared_rate"] == 0.5
+    assert r["final_position_error_m"] == 0.04 and r["steps"] == 16
+    assert r["decision_s"] == pytest.approx(4.0 / 16) and r["wall_s"] == 30.0
+    assert r["bound_failure_agent_steps"] == 5 and r["agent_steps"] == 48
+    none = run_record(_summary(drift=None, k_sigma_bound_failures=None, false_clearance_steps=[], steps=0,
+                               timing_s={"planning": 2.0}), 0, 0, "f", 1.0)
+    assert none["final_position_error_m"] is None and none["bound_failure_agent_steps"] is None
+    assert none["agent_steps"] is None and none["false_clearance_steps"] == 0
+    assert none["decision_s"] == 2.0 and none["wall_s"] == 0.0   # no steps: the planning time as it is
+
+
+def _r(ok, bel=None, end="steps", fc=0, length=50.0, counted=None, steps=10, err=None, bound=None, of=None,
+       tcr=0.5, bcr=0.6, wall=2.0, dec=0.1):
+    return {"true_success": ok, "success": ok if bel is None else bel, "end": end, "false_clearance_steps": fc,
+            "trajectory_length_m": length, "length_counted_m": length if counted is None else counted,
+            "steps": steps, "final_position_error_m": err, "bound_failure_agent_steps": bound, "agent_steps": of,
+            "true_cleared_rate": tcr, "believed_cleared_rate": bcr, "wall_s": wall, "decision_s": dec}
+
+
+def test_a_combination_s_table_row_counts_its_records():
+    info = {"index": 4, "label": "x=1", "values": {"x": 1}, "fidelity": "mujoco+flow", "length_budget_m": 500.0}
+    records = [_r(True, end="success", length=80.0, steps=8, err=0.02, bound=1, of=24, tcr=1.0, bcr=1.0),
+               _r(False, bel=True, end="success", fc=2, length=90.0, counted=500.0, err=0.06, bound=3, of=36,
+                  tcr=0.9, bcr=1.0),
+               _r(False, end="length", fc=1, length=510.0, counted=500.0, steps=30, tcr=0.4, bcr=0.5),
+               _r(False, end="crash", length=20.0, counted=500.0, steps=2, err=None, tcr=0.1, bcr=0.1)]
+    c = combination_stats(records, info, expected=5)
+    assert (c["index"], c["label"], c["fidelity"], c["runs"], c["runs_expected"]) == (4, "x=1", "mujoco+flow", 4, 5)
+    assert c["true_successes"] == 1 and c["true_success_rate"] == 0.25
+    assert c["true_success_ci95"] == pytest.approx(list(wilson(1, 4, Z95)))
+    assert c["believed_successes"] == 2 and c["believed_success_rate"] == 0.5 and c["believed_not_true"] == 1
+    assert c["mean_true_cleared_rate"] == pytest.approx((1.0 + 0.9 + 0.4 + 0.1) / 4)
+    assert c["mean_believed_cleared_rate"] == pytest.approx((1.0 + 1.0 + 0.5 + 0.1) / 4)
+    assert c["runs_with_false_clearance"] == 2 and c["false_clearance_share"] == 0.5
+    assert c["mean_false_clearance_steps"] == pytest.approx(3 / 4)
+    assert c["mean_final_position_error_m"] == pytest.approx(0.04)   # the runs without an estimate left out
+    assert c["mean_length_m"] == pytest.approx((80.0 + 3 * 500.0) / 4)   # the paper's way
+    assert c["mean_length_reached_m"] == pytest.approx((80.0 + 90.0 + 510.0 + 20.0) / 4)
+    assert c["length_budget_m"] == 500.0
+    assert c["mean_steps"] == pytest.approx((8 + 10 + 30 + 2) / 4)
+    # agent-steps over all runs that measured it: (1 + 3) / (24 + 36), not the mean of 1/24 and 3/36
+    assert c["k_sigma_bound_failure_share"] == pytest.approx(4 / 60)
+    assert c["ends"] == {"crash": 1, "length": 1, "success": 2}
+    assert c["mean_wall_s"] == 2.0 and c["wall_s_total"] == 8.0 and c["mean_decision_s"] == pytest.approx(0.1)
+
+
+def test_a_combination_with_no_finished_runs_has_no_rates():
+    c = combination_stats([], {"index": 0, "label": "-", "values": {}, "fidelity": "ideal", "length_budget_m": 1.0},
+                          expected=3)
+    assert c["runs"] == 0 and c["true_success_rate"] is None and c["true_success_ci95"] is None
+    assert c["believed_success_rate"] is None and c["false_clearance_share"] is None
+    assert c["mean_length_m"] is None and c["k_sigma_bound_failure_share"] is None and c["ends"] == {}
+    assert c["wall_s_total"] == 0.0
+
+
+def test_the_paired_comparison_reports_changes_against_the_baseline_twin():
+    combos = [{"index": 0, "label": "nominal", "values": {"sensing.clearing": "nominal"}},
+              {"index": 1, "label": "conservative", "values": {"sensing.clearing": "conservative"}},
+              {"index": 2, "label": "other", "values": {"team.size": 3}}]
+    rec = [dict(_r(True, length=100.0, steps=10, fc=1), combo=0, seed=0),
+           dict(_r(False, length=100.0, counted=400.0, steps=20, fc=1), combo=0, seed=1),
+           dict(_r(True, length=150.0, steps=12, fc=0), combo=1, seed=0),
+           dict(_r(True, length=250.0, steps=30, fc=0), combo=1, seed=1),
+           dict(_r(True, length=1.0), combo=1, seed=9)]   # a seed the baseline did not run: left out
+    (g,) = paired_comparison(combos, rec, "sensing.clearing", "nominal")
+    assert (g["baseline"], g["combination"], g["seeds"]) == ("nominal", "conservative", 2)
+    assert g["baseline_true_success_rate"] == 0.5 and g["true_success_rate"] == 1.0
+    assert g["true_success_drop"] == -0.5 and g["seeds_lost"] == [] and g["seeds_gained"] == [1]
+    # lengths the paper's way: baseline (100 + 400) / 2 = 250, this one (150 + 250) / 2 = 200
+    assert g["mean_length_change_m"] == pytest.approx(-50.0)
+    assert g["mean_length_change_pct"] == pytest.approx(-20.0)
+    assert g["mean_steps_change"] == pytest.approx(((12 - 10) + (30 - 20)) / 2)
+    assert g["false_clearance_share"] == 0.0 and g["baseline_false_clearance_share"] == 1.0
+    assert paired_comparison(combos, rec, "flight.fidelity", "ideal") == []
+
+
+def test_outcomes_of_runs():
+    assert _outcome({"true_success": True, "success": True, "end": "success"}) == "true success"
+    assert _outcome({"true_success": False, "success": True, "end": "success"}) == "believed only"
+    for end in ("length", "steps", "crash"):
+        assert _outcome({"true_success": False, "success": False, "end": end}) == end
+    for end in ("timeout", "refused", "link_lost", "other"):
+        assert _outcome({"true_success": False, "success": False, "end": end}) == "other"
+
+
+# --------------------------------------------------------------------------- the plan
+
+
+@pytest.fixture
+def mission(tmp_path):
+    p = tmp_path / "m.yaml"
+    p.write_text("name: m\n")
+    return p
+
+
+def test_combinations_cross_listed_with_vary_the_first_key_slowest(mission):
+    plan = CampaignPlan.build(mission, [0, 1], [("a", [1, 2]), ("b", ["x", "y", "z"])])
+    assert plan.combinations() == [{"a": 1, "b": "x"}, {"a": 1, "b": "y"}, {"a": 1, "b": "z"},
+                                   {"a": 2, "b": "x"}, {"a": 2, "b": "y"}, {"a": 2, "b": "z"}]
+    listed = CampaignPlan.build(mission, [0], [("b", [1, 2])], listed=[{"c": 0}, {"c": 5, "d": True}])
+    assert listed.combinations() == [{"c": 0, "b": 1}, {"c": 0, "b": 2}, {"c": 5, "d": True, "b": 1},
+                                     {"c": 5, "d": True, "b": 2}]
+    assert CampaignPlan.build(mission, [3]).combinations() == [{}]
+
+
+def test_a_run_s_overrides_defaults_then_sets_then_combination_then_its_seed(mission):
+    plan = CampaignPlan.build(mission, [5], [("team.size", [2])], sets={"outputs.gif_2d": True, "team.size": 9},
+                              seed_keys=("seed", "map.seed"))
+    o = plan.overrides({"team.size": 2}, 5)
+    assert o == {"outputs.gif_2d": True, "outputs.video_3d": False, "team.size": 2, "seed": 5, "map.seed": 5}
+    assert RUN_DEFAULTS == {"outputs.gif_2d": False, "outputs.video_3d": False}
+    back = CampaignPlan.from_dict(json.loads(json.dumps(plan.to_dict())))
+    assert back == plan
+
+
+def test_plans_that_cannot_be_run_are_refused(mission, tmp_path):
+    with pytest.raises(ConfigError, match="mission file .* does not exist"):
+        CampaignPlan.build(tmp_path / "none.yaml", [0])
+    for seeds in ([], [-1], [1, 1]):
+        with pytest.raises(ConfigError, match="expected at least one, none negative, none twice"):
+            CampaignPlan.build(mission, seeds)
+    with pytest.raises(ConfigError, match=r"the varied keys name one twice \(a, a\)"):
+        CampaignPlan.build(mission, [0], [("a", [1]), ("a", [2])])
+    with pytest.raises(ConfigError, match="a is both in the listed combinations and varied"):
+        CampaignPlan.build(mission, [0], [("a", [1])], listed=[{"a": 2}])
+    for kw in ({"vary": [("seed", [1])]}, {"sets": {"seed": 3}}, {"listed": [{"seed": 1}]}):
+        with pytest.raises(ConfigError, match="seed takes the run's seed; it cannot be varied or set"):
+            CampaignPlan.build(mission, [0], **kw)
+
+
+@pytest.mark.parametrize("text, seeds", [("0:3", [0, 1, 2]), ("4:6", [4, 5]), ("7", [7]), (" 2, 4 ,9", [2, 4, 9]),
+                                         ("0:1", [0])])
+def test_seeds(text, seeds):
+    assert parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize("bad", ["3:3", "", "a:b", "1,-2", "2,2"])
+def test_bad_seeds(bad):
+    with pytest.raises(ConfigError, match="seeds '"):
+        parse_seeds(bad)
+
+
+def test_run_folders_and_finished_summaries(tmp_path):
+    assert run_folder(tmp_path, 3, 7) == tmp_path / "runs" / "c03" / "seed-0007"
+    assert run_folder(tmp_path, 12, 12345) == tmp_path / "runs" / "c12" / "seed-12345"
+    f = tmp_path / "r"
+    f.mkdir()
+    assert finished_summary(f) is None
+    for text in ("{bad", "[1]", json.dumps({"complete": False, "true_success": True}),
+                 json.dumps({"complete": True})):
+        (f / "summary.json").write_text(text)
+        assert finished_summary(f) is None
+    (f / "summary.json").write_text(json.dumps({"complete": True, "true_success": False}))
+    assert finished_summary(f) == {"complete": True, "true_success": False}
+
+
+def test_campaign_files(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("campaign:\n  mission: sub/m.yaml\n  seeds: [3, 5]\n  vary: {team.size: [2, 3]}\n"
+                 "  set: {limits.max_steps: 5}\n  workers: 2\n")
+    c = read_campaign_file(p)
+    assert c["mission"] == tmp_path / "sub" / "m.yaml" and c["seeds"] == [3, 5]
+    assert c["vary"] == [("team.size", [2, 3])] and c["sets"] == {"limits.max_steps": 5} and c["workers"] == 2
+    assert c["listed"] == [] and c["seed_keys"] == ("seed",)
+    p.write_text("campaign:\n  mission: m.yaml\n")
+    assert read_campaign_file(p)["seeds"] == list(range(10)) and read_campaign_file(p)["workers"] == 1
+    p.write_text("name: just a mission\n")
+    assert read_campaign_file(p) is None
+    for body, words in (("campaign:\n  mission: m.yaml\n  color: red\n", "unknown: color"),
+                        ("campaign:\n  seeds: 0:3\n", "campaign must be a mapping with mission"),
+                        ("campaign:\n  mission: m.yaml\n  workers: 0\n", "campaign.workers = 0; expected an integer"),
+                        ("campaign:\n  mission: m.yaml\n  vary: {a: []}\n", "campaign.vary must map each key"),
+                        ("campaign:\n  mission: m.yaml\n  combinations: [1]\n", "campaign.combinations must be")):
+        p.write_text(body)
+        with pytest.raises(ConfigError, match=words):
+            read_campaign_file(p)
+
+
+def test_the_table_line_of_a_combination():
+    info = {"index": 0, "label": "flight.fidelity=ideal", "values": {"flight.fidelity": "ideal"},
+            "fidelity": "ideal", "length_budget_m": 500.0}
+    c = combination_stats([_r(True, end="success", length=80.0), _r(False, counted=500.0)], info, 2)
+    result = {"plan": {"mission": "/x/m.yaml", "seeds": [0, 1]}, "combinations": [c], "runs_done": 2,
+              "runs_total": 2, "complete": True, "sim_to_real_gap": [], "clearing_comparison": []}
+    lines = format_campaign(result).splitlines()
+    assert lines[0] == "campaign of m.yaml: 1 combination(s) x 2 seed(s) (2/2 runs done)"
+    lo, hi = wilson(1, 2, Z95)
+    row = next(line for line in lines if line.endswith("(2/2 runs)"))
+    assert f"50.0 [{100 * lo:.1f}, {100 * hi:.1f}]" in row
+    assert f"{(80.0 + 500.0) / 2:.1f}" in row

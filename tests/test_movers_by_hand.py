@@ -1,0 +1,250 @@
+"""The flying mover by hand, on a stand-in simulation and flight loop (no MuJoCo): what an arrival reports
+(true and believed positions divided back into map metres, the believed sigma in map metres in the mode
+``sensing.sigma`` names), where a move sends each drone (map x arena scale at its own altitude; a lost drone
+hovers where it believes it is), and how a flight ends (arrived, the first crash since the move began with its
+sentence, a timeout strictly past ``flight.step_timeout_s`` naming the late drones), trajectory samples at
+10 Hz, the controller reset once, and the mover chosen per fidelity."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from viper_sim.episode.runner import IdealMover
+from viper_sim.errors import ConfigError
+from viper_sim.missions import movers as mv
+from viper_sim.missions.spec import MissionSpec
+from viper_sim.sim.arena_frame import ArenaFrame
+from viper_sim.typed_config import from_dict
+
+SCALE = 0.25
+
+
+def _spec(**flight):
+    return from_dict(MissionSpec, {"team": {"size": 2}, "flight": {"fidelity": "mujoco", "arena_scale": SCALE,
+                                                                  "altitude_m": 0.4, "altitude_step_m": 0.2,
+                                                                  **flight},
+                                   "sensing": {"sigma": "ekf"}}, "m")
+
+
+class FakeSim:
+    def __init__(self, true_arena):
+        self.pos = np.asarray(true_arena, float)
+        self.n = len(self.pos)
+        self.time = 0.0
+        self.crash_events = []
+        self.data = SimpleNamespace(qpos=np.zeros(3))
+
+    def truth(self):
+        return SimpleNamespace(position=self.pos.copy())
+
+
+class FakeOdometry:
+    def __init__(self, sigma):
+        self.sigma, self.modes = sigma, []
+
+    def horizontal_sigma(self, mode):
+        self.modes.append(mode)
+        return self.sigma
+
+
+class FakeEstimator:
+    def __init__(self, believed_arena, sigmas):
+        self.pos = np.asarray(believed_arena, float)
+        self.odo = [FakeOdometry(s) for s in sigmas]
+        self.closed = 0
+
+    def state(self, i):
+        return SimpleNamespace(position=self.pos[i].copy())
+
+    def odometry(self, i):
+        return self.odo[i]
+
+    def close(self):
+        self.closed += 1
+
+
+class FakeFollower:
+    made = []
+
+    def __init__(self, waypoints, *, speed, accel, acceptance_radius, yaw_mode):
+        self.waypoints = [np.asarray(w) for w in waypoints]
+        self.kw = dict(speed=speed, accel=accel, acceptance_radius=acceptance_radius, yaw_mode=yaw_mode)
+        self.done = np.zeros(len(waypoints), bool)
+        FakeFollower.made.append(self)
+
+
+class FakeFlight:
+    """Each run of ``chunk`` seconds advances the clock; ``script(k, sim, follower)`` changes the world."""
+
+    def __init__(self, sim, script):
+        self.sim, self.script, self.runs = sim, script, []
+
+    def run(self, chunk, follower, reset_controller):
+        self.runs.append((chunk, reset_controller))
+        k = len(self.runs)
+        n_samples = int(round(chunk * 100))
+        t = self.sim.time + 0.01 * np.arange(1, n_samples + 1)
+        self.sim.time += chunk
+        self.script(k, self.sim, follower)
+        pos = np.repeat(self.sim.pos[None], n_samples, 0)
+        return SimpleNamespace(t=t, position=pos, flown_position=pos + 0.001)
+
+
+def _mover(monkeypatch, true_arena, believed_arena=None, sigmas=None, script=None, **flight):
+    monkeypatch.setattr(mv, "WaypointFollower", FakeFollower)
+    FakeFollower.made = []
+    spec = _spec(**flight)
+    m = mv.FlightMover(SimpleNamespace(spec=spec, occ=None, gains=None), seed=3,
+                       on_estimate=believed_arena is not None)
+    m.frame = ArenaFrame(SCALE)
+    m.sim = FakeSim(true_arena)
+    m.estimator = None if believed_arena is None else FakeEstimator(believed_arena, sigmas)
+    m.altitudes = spec.flight.altitude_m + spec.flight.altitude_step_m * np.arange(2)
+    m._first = True
+
+    def arrive_at_chunk_2(k, sim, follower):
+        if k == 2:
+            follower.done[:] = True
+
+    m.flight = FakeFlight(m.sim, script or arrive_at_chunk_2)
+    return m
+
+
+TRUE = [[1.0, 2.0, 0.4], [3.0, 0.5, 0.6]]
+BELIEVED = [[1.1, 1.9, 0.45], [3.0, 0.75, 0.6]]
+
+
+def test_an_arrival_is_in_map_metres_with_the_sigma_in_map_metres(monkeypatch):
+    m = _mover(monkeypatch, TRUE, BELIEVED, sigmas=[0.05, 0.02])
+    a = m._arrival(1.5)
+    assert a.true_xy == pytest.approx(np.array([[4.0, 8.0], [12.0, 2.0]]))
+    assert a.believed_xy == pytest.approx(np.array([[4.4, 7.6], [12.0, 3.0]]))
+    assert a.believed_sigma == pytest.approx([0.2, 0.08])
+    assert a.flight_s == 1.5 and a.end is None and a.detail == ""
+    assert m.estimator.odo[0].modes == ["ekf"] and m.estimator.odo[1].modes == ["ekf"]   # sensing.sigma's mode
+
+
+def test_on_the_truth_believed_is_true_and_there_is_no_sigma(monkeypatch):
+    m = _mover(monkeypatch, TRUE)
+    a = m._arrival(0.0)
+    assert a.believed_xy.tolist() == a.true_xy.tolist() and a.believed_sigma is None
+    assert m.name == "mujoco" and m.teleports is False
+
+
+def test_a_move_flies_to_the_targets_scaled_at_each_drone_s_altitude(monkeypatch):
+    m = _mover(monkeypatch, TRUE, speed_mps=0.7, accel_mps2=1.5, acceptance_radius_m=0.03)
+    a = m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    (f,) = FakeFollower.made
+    assert np.stack(f.waypoints) == pytest.approx(np.array([[[1.0, 2.0, 0.4]], [[2.5, -0.5, 0.6]]]))
+    assert f.kw == {"speed": 0.7, "accel": 1.5, "acceptance_radius": 0.03, "yaw_mode": "fixed"}
+    assert a.end is None and a.flight_s == pytest.approx(2 * mv.FLIGHT_CHUNK_S)
+    assert m.flight.runs == [(mv.FLIGHT_CHUNK_S, True), (mv.FLIGHT_CHUNK_S, False)]   # the controller reset once
+    m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    assert all(reset is False for _, reset in m.flight.runs[2:])
+
+
+def test_a_lost_drone_hovers_where_it_believes_it_is(monkeypatch):
+    m = _mover(monkeypatch, TRUE, BELIEVED, sigmas=[0.1, 0.1])
+    m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.array([False, True]))
+    (f,) = FakeFollower.made
+    assert f.waypoints[0] == pytest.approx(np.array([[1.0, 2.0, 0.4]]))
+    assert f.waypoints[1].tolist() == [BELIEVED[1]]
+
+
+def test_trajectories_are_sampled_at_10_hz_in_arena_metres(monkeypatch):
+    m = _mover(monkeypatch, TRUE, BELIEVED, sigmas=[0.1, 0.1])
+    m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    # two chunks of 0.2 s logged at 100 Hz: samples 0 and 10 of each, at 0.01, 0.11, 0.21, 0.31 s
+    assert m.traj_t == pytest.approx([0.01, 0.11, 0.21, 0.31])
+    assert m.traj_true[0].tolist() == TRUE and m.traj_believed[0] == pytest.approx(np.asarray(TRUE) + 0.001)
+
+
+def test_the_first_crash_since_the_move_began_ends_it_with_its_sentence(monkeypatch):
+    old = SimpleNamespace(drone=1, other="wall", time=0.05, position=[0.0, 0.0, 0.3])
+
+    def crash(k, sim, follower):
+        if k == 2:
+            sim.crash_events.append(SimpleNamespace(drone=0, other="drone1", time=0.37,
+                                                    position=[1.25, -0.5, 0.4]))
+            sim.crash_events.append(SimpleNamespace(drone=1, other="drone0", time=0.37, position=[0, 0, 0]))
+
+    m = _mover(monkeypatch, TRUE, script=crash)
+    m.sim.crash_events.append(old)   # before this move: not its crash
+    a = m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    assert a.end == "crash"
+    assert a.detail == "drone 0 hit drone1 at t = 0.37 s during the decision step, map (5.0, -2.0) m"
+    assert a.flight_s == pytest.approx(0.4)
+    assert [e.drone for e in m.crash_events] == [0, 1]   # the move's crashes, not the old one
+
+
+def test_a_timeout_is_strictly_past_the_step_timeout_and_names_the_late_drones(monkeypatch):
+    def one_arrives(k, sim, follower):
+        follower.done[0] = True
+
+    m = _mover(monkeypatch, TRUE, script=one_arrives, step_timeout_s=1.0)
+    a = m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    assert a.end == "timeout"
+    assert a.detail == ("drones [1] did not reach their viewpoints within flight.step_timeout_s = 1 s during the "
+                        "decision step")
+    # 0.2 s chunks: at 1.0 s (not past the limit) it flies one chunk more and gives up at 1.2 s
+    assert len(m.flight.runs) == 6 and a.flight_s == pytest.approx(1.2)
+
+
+def test_arriving_on_the_last_chunk_before_the_timeout_is_no_timeout(monkeypatch):
+    def late(k, sim, follower):
+        if k == 6:
+            follower.done[:] = True
+
+    m = _mover(monkeypatch, TRUE, script=late, step_timeout_s=1.0)
+    a = m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    assert a.end is None and a.flight_s == pytest.approx(1.2)
+
+
+def test_close_closes_the_estimator_once(monkeypatch):
+    m = _mover(monkeypatch, TRUE, BELIEVED, sigmas=[0.1, 0.1])
+    est = m.estimator
+    m.close()
+    m.close()
+    assert est.closed == 1 and m.estimator is None
+    assert m.name == "mujoco+flow" and m.sim_time == pytest.approx(0.0)
+    fresh = mv.FlightMover(SimpleNamespace(spec=_spec(), occ=None, gains=None), seed=0, on_estimate=False)
+    assert fresh.sim_time == 0.0 and fresh.traj_t == [] and fresh.crash_events == []
+    assert fresh.timings == {"physics": 0.0, "estimation": 0.0, "rendering": 0.0}
+
+
+def test_the_estimator_s_time_is_counted_as_estimation():
+    calls = []
+
+    class Source:
+        def state(self, i):
+            return f"state {i}"
+
+        def reset(self, sim):
+            calls.append(("reset", sim))
+
+        def step(self, sim):
+            calls.append(("step", sim))
+
+    timings = {"estimation": 1.0}
+    s = mv._TimedSource(Source(), timings)
+    assert s.state(2) == "state 2"
+    s.reset("sim")
+    s.step("sim")
+    assert calls == [("reset", "sim"), ("step", "sim")] and timings["estimation"] >= 1.0
+
+
+def test_the_mover_of_each_fidelity():
+    ideal = mv.make_mover(SimpleNamespace(spec=from_dict(MissionSpec, {}, "m")), 0)
+    assert isinstance(ideal, IdealMover)
+    for fid, name, est in (("mujoco", "mujoco", False), ("mujoco+flow", "mujoco+flow", True)):
+        spec = from_dict(MissionSpec, {"flight": {"fidelity": fid}}, "m")
+        m = mv.make_mover(SimpleNamespace(spec=spec, occ=None, gains=None), 4)
+        assert isinstance(m, mv.FlightMover) and m.name == name and m.on_estimate is est and m.seed == 4
+        assert m.sim is None   # nothing flies before start()
+    bad = SimpleNamespace(spec=SimpleNamespace(flight=SimpleNamespace(fidelity="warp")))
+    with pytest.raises(ConfigError, match=r"^flight\.fidelity 'warp': expected ideal, mujoco, mujoco\+flow, "
+                                          r"mavlink, betaflight or betaflight\+flow\.$"):
+        mv.make_mover(bad, 0)

@@ -176,6 +176,10 @@ def test_the_tilt_limit_caps_the_angle_at_the_gain_files_30_deg():
     e_R = vee_error(Rotation.identity(), desired_rotation([G * np.tan(np.radians(30)), 0.0, G]))
     assert e_R == pytest.approx([0, -0.5, 0], abs=1e-12)
     assert wrench(f) == pytest.approx([M_CF * G, *expected_moment(e_R)], rel=1e-6, abs=1e-12)
+    c.reset()                                         # and 10 cm low as well: the cap is an angle, 30 deg still
+    f = c.update(state(), hold((10.0, 0.0, 1.1)))
+    az = G + 1.6 + 2 * 0.1 * 0.002
+    assert wrench(f) == pytest.approx([M_CF * az, *expected_moment(e_R)], rel=1e-6, abs=1e-12)
 
 
 def test_the_tilt_limit_keeps_the_direction_of_the_horizontal_demand():
@@ -315,3 +319,14 @@ def test_each_drone_of_a_team_gets_its_own_law():
     assert c.thrust == pytest.approx([T0, M_CF * G], rel=1e-12)
     assert B_CF @ f[0] == pytest.approx([T0, 0, 0, 0], abs=1e-12)
     assert B_CF @ f[1] == pytest.approx([M_CF * G, 0, 0, -200 * J_CF[2] * np.sin(0.3)], rel=1e-6, abs=1e-12)
+
+
+def test_the_tilt_limit_of_one_drone_leaves_its_teammates_alone():
+    """Drone 0 10 m from its setpoint (cut to 30 deg), drone 1 5 cm (0.8 m/s^2, flown as it is)."""
+    c = lee(n=2)
+    s = DroneState(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]), np.zeros((2, 3)), np.array([[1.0, 0, 0, 0]] * 2),
+                   np.zeros((2, 3)))
+    f = c.update(s, Setpoint.hold([[10.0, 0.0, 1.0], [0.05, 0.0, 1.0]], np.zeros(2)))
+    for k, ax in enumerate([G * np.tan(np.radians(30)), 0.8]):
+        e_R = vee_error(Rotation.identity(), desired_rotation([ax, 0.0, G]))
+        assert B_CF @ f[k] == pytest.approx([M_CF * G, *expected_moment(e_R)], rel=1e-6, abs=1e-12)

@@ -227,3 +227,21 @@ def test_any_request_keeps_motors_in_range_and_the_priority_order():
     lo, hi = -4 * f_att.min(1), 4 * (1 - f_att.max(1))
     assert got[:, 0] == pytest.approx(np.clip(u[:, 0], lo, hi), abs=1e-9)
     assert (frac < 1 - 1e-9).sum() > 20 and (k < 1).sum() > 20      # the cases were exercised
+
+
+def test_yaw_that_leaves_the_spread_at_the_full_range_is_kept_whole_on_the_crazyflie():
+    """Roll and pitch beyond the range (tau_x > tau_y > 0: M1 lowest, M3 highest, both +c): scaled
+    to a spread of exactly f_max, then yaw y per motor with y < (f_max / 2) r / (1 + r), r = tau_y / tau_x,
+    moves M1 and M3 alike and they stay the extremes, so the spread stays f_max: every bit of yaw fits,
+    whatever the last bit of the float arithmetic says."""
+    rng = np.random.default_rng(5)
+    m = Mixer(load_airframe("crazyflie2"))
+    n = 300
+    r = rng.uniform(0.1, 0.9, n)
+    tx = rng.uniform(1.2, 3.0, n) * 2 * A_CF * FMAX_CF / (1 + r)      # M3 - M1 = (tau_x + tau_y) / 2a: 1.2-3 f_max
+    y = rng.uniform(0.0, 0.5, n) * FMAX_CF / 2 * r / (1 + r)
+    u = np.column_stack([np.full(n, 0.3), tx, r * tx, 4 * C_CF * y])
+    f = m.mix(u)
+    got = f @ hand_B(A_CF, C_CF).T
+    assert got[:, 3] == pytest.approx(u[:, 3], rel=1e-9, abs=1e-15)
+    assert f.max(1) - f.min(1) == pytest.approx(np.full(n, FMAX_CF), rel=1e-12)

@@ -44,6 +44,9 @@ class RecordingEkf:
 
     def predict(self, accel, rot, dt):
         self.predicts.append((np.array(accel, float), np.array(rot, float), float(dt)))
+        self.velocity = self.velocity + self.accel_world * dt  # the filter's velocity, as told
+
+    accel_world = np.zeros(3)
 
     def update_flow(self, flow, rot, sigma):
         self.flows.append((np.array(flow, float), float(sigma)))
@@ -169,6 +172,8 @@ def test_slower_flow_and_prediction_rates():
     assert predicted == 50 and len(calls["flow"]) == 50 and calls["range"] == 40
     assert all(dt == pytest.approx(0.02) for dt in calls["flow"])
     assert all(dt == pytest.approx(0.02) for _, _, dt in odo.ekf.predicts)
+    for accel, _, _ in odo.ekf.predicts:  # ten 2 ms samples of +g averaged: +g, whatever the interval
+        np.testing.assert_allclose(accel, [0.0, 0.0, G])
 
 
 def test_specific_force_is_averaged_over_the_interval():
@@ -274,6 +279,32 @@ def test_complementary_mode_pulls_a_wrong_start_towards_the_accelerometer_up():
     tilt = math.acos(odo.rot[2, 2])
     # Kp = 0.4 /s: 0.1 exp(-0.4 x 2) = 0.0449 rad
     assert tilt == pytest.approx(0.1 * math.exp(-0.8), rel=0.03)
+
+
+def test_the_filter_gets_the_accelerometer_less_the_ekf_acceleration_so_it_does_not_lean():
+    # level, accelerating at 1 m/s^2 along x for 2 s: the accelerometer reads (1, 0, g) in the body frame. Alone,
+    # the filter would lean towards that "up" by Kp t: 0.102 rad x (1 - exp(-0.8)) = 0.056 rad. The odometry hands
+    # it the accelerometer less the EKF velocity's low-passed acceleration (tau 0.1 s), which leaves a lag only.
+    def lean(subtract):
+        odo = _odo(_suite(attitude="complementary"))
+        odo.ekf = RecordingEkf()
+        odo.ekf.accel_world = np.array([1.0, 0.0, 0.0]) if subtract else np.zeros(3)
+        _fly(odo, 1000, accel=(1.0, 0.0, G))
+        return math.acos(min(1.0, odo.rot[2, 2]))
+
+    assert lean(False) == pytest.approx(math.atan(1.0 / G) * (1 - math.exp(-0.8)), rel=0.05)
+    assert lean(True) < 0.01
+
+
+def test_the_ekf_acceleration_estimate_is_a_first_order_low_pass_of_its_velocity():
+    odo = _odo(_suite(attitude="complementary"))
+    odo.ekf = RecordingEkf()
+    odo.ekf.accel_world = np.array([0.0, 2.0, 0.0])
+    _fly(odo, 5)
+    # one prediction of 10 ms: the velocity moved 0.02 m/s (2 m/s^2); the low pass takes dt / (tau + dt) of it
+    np.testing.assert_allclose(odo._accel_world, [0.0, 2.0 * 0.01 / 0.11, 0.0], atol=1e-12)
+    _fly(odo, 5)
+    np.testing.assert_allclose(odo._accel_world[1], 2.0 * (1 - (0.1 / 0.11) ** 2), atol=1e-12)
 
 
 # ---------------------------------------------------------------- horizontal_sigma: ekf / ekf+scale / ekf+drift

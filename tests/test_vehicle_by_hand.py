@@ -1,0 +1,642 @@
+"""The simulated MAVLink vehicle (mavlink/vehicle/) by hand, without sockets: one SimVehicle on a recording stand-in
+model, messages handed to it as a ground station's packed and parsed frames, its answers parsed back from the bytes it
+writes. Pinned: arming and its refusals (crashed, in air, the force magic), take-off heights (PX4: param 7 AMSL;
+ArduPilot: above home), take-off / landing / RTL completion, every mode change and its refusals, repositions in
+local and global frames, message intervals, speed changes, addressing, offboard setpoints (masks, frames, yaw, the
+fence) and the loss failsafe, the geofence box and its boundaries, parameters (range, bytewise integers), telemetry
+fields (ENU -> NED, heading, relative altitude, armed flag, states), the battery.
+
+Numbers (command ids, results, mode numbers, flags) are MAVLink's and the autopilots' published ones, written as
+literals here; positions are worked out by hand from the frames (arena ENU, each vehicle's local NED).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from viper_sim.maps import OccupancyMap
+from viper_sim.mavlink import px4
+from viper_sim.mavlink.frames import GeodeticHome
+from viper_sim.mavlink.link import mavutil
+from viper_sim.mavlink.vehicle import SimVehicle, fence_params
+from viper_sim.mavlink.vehicle.geofence import fence_violation
+from viper_sim.mavlink.vehicle.offboard import setpoints_streaming
+from viper_sim.mavlink.vehicle.parameters import starting_params
+from viper_sim.sim.arena_frame import ArenaFrame
+
+mavlink = mavutil.mavlink
+
+# MAV_RESULT
+ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_CMD
+ARM, TAKEOFF, LAND, RTL, SET_MODE, MISSION_START, REPOSITION, INTERVAL, SPEED = 400, 22, 21, 20, 176, 300, 192, 511, \
+    178
+FORCE = 21196
+# PX4 custom modes (main << 16 | sub << 24)
+PX4_OFFBOARD, PX4_HOLD, PX4_TAKEOFF, PX4_LAND, PX4_RTL, PX4_MISSION = (6 << 16, (4 << 16) | (3 << 24),
+                                                                      (4 << 16) | (2 << 24), (4 << 16) | (6 << 24),
+                                                                      (4 << 16) | (5 << 24), (4 << 16) | (4 << 24))
+
+
+class Model:
+    """The model the vehicle orders about: records every order; positions are set by the test."""
+
+    def __init__(self):
+        self.time, self.dt = 0.0, 0.01
+        self.ground_z = np.zeros(1)
+        self.crashed = np.zeros(1, dtype=bool)
+        self.sim = None
+        self.orders = []
+
+    def set_position_target(self, i, p, max_speed, climb_speed, yaw=None, accel=None):
+        self.orders.append(("position", i, [float(c) for c in p], max_speed, climb_speed, yaw, accel))
+
+    def set_velocity_target(self, i, v, yaw=None):
+        self.orders.append(("velocity", i, [float(c) for c in v], yaw))
+
+    def set_motors(self, i, on):
+        self.orders.append(("motors", i, on))
+
+
+class Fleet:
+    def __init__(self, autopilot="px4"):
+        self.model = Model()
+        self.autopilot = autopilot
+        self.home = GeodeticHome()          # the arena's geodetic tie (ENU origin = home)
+        self.cells = 4
+        self._positions = np.zeros((1, 3))
+        self._velocities = np.zeros((1, 3))
+        self._rows = [([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0])]
+
+
+class Link:
+    """A link whose encoder writes into a buffer; ``answers()`` parses what the vehicle sent."""
+
+    def __init__(self):
+        self.buf = bytearray()
+        self.mav = mavlink.MAVLink(self, srcSystem=1, srcComponent=1)
+
+    def write(self, data):
+        self.buf += data
+
+    def answers(self, kind=None):
+        msgs = mavlink.MAVLink(None).parse_buffer(bytes(self.buf)) or []
+        self.buf.clear()
+        return [m for m in msgs if kind is None or m.get_type() == kind]
+
+
+GROUND = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+
+
+def frame(msg):
+    """A message as the vehicle receives it: packed by the ground station and parsed (with its header)."""
+    return mavlink.MAVLink(None).decode(bytearray(msg.pack(GROUND)))
+
+
+ORIGIN = (1.0, 2.0, 0.0)   # the vehicle's local NED origin and home, arena ENU
+
+
+def vehicle(autopilot="px4", origin=ORIGIN, **params):
+    fleet = Fleet(autopilot)
+    p = {name: spec[0] for name, spec in px4.PARAMS.items()}
+    p.update(params)
+    link = Link()
+    v = SimVehicle(0, fleet, [link], np.array(origin), p)
+    fleet._positions[0] = origin
+    return v, fleet, link
+
+
+def put(fleet, pos, vel=(0.0, 0.0, 0.0)):
+    fleet._positions[0] = pos
+    fleet._velocities[0] = vel
+
+
+def command(v, link, cmd, *params, target=(1, 1)):
+    p = list(params) + [0.0] * (7 - len(params))
+    v.handle(link, frame(GROUND.command_long_encode(target[0], target[1], cmd, 0, *p)))
+    acks = link.answers("COMMAND_ACK")
+    assert len(acks) <= 1
+    return None if not acks else acks[0]
+
+
+def result(v, link, cmd, *params):
+    ack = command(v, link, cmd, *params)
+    assert ack is not None and ack.command == cmd
+    assert (ack.target_system, ack.target_component) == (255, 190)   # the ack goes back to whoever asked
+    return ack.result
+
+
+def command_int(v, link, cmd, frame_id, x, y, z, *params):
+    p = list(params) + [0.0] * (4 - len(params))
+    v.handle(link, frame(GROUND.command_int_encode(1, 1, frame_id, cmd, 0, 0, *p, x, y, z)))
+    return link.answers("COMMAND_ACK")[0].result
+
+
+def setpoint(v, link, x=0.0, y=0.0, z=0.0, vx=0.0, vy=0.0, vz=0.0, yaw=0.0, mask=0, frame_id=1):
+    v.handle(link, frame(GROUND.set_position_target_local_ned_encode(0, 1, 1, frame_id, mask, x, y, z, vx, vy, vz,
+                                                                     0, 0, 0, yaw, 0)))
+
+
+# --- arming ---------------------------------------------------------------------------------------------------------
+def test_arm_and_disarm():
+    v, fleet, link = vehicle()
+    assert v.state.sysid == 1 and not v.armed and v.mode == PX4_HOLD
+    put(fleet, (1.5, 2.5, 0.0))
+    assert result(v, link, ARM, 1.0) == ACCEPTED
+    assert v.armed and v.target.tolist() == [1.5, 2.5, 0.0]          # holds where it stands
+    assert ("motors", 0, True) in fleet.model.orders
+    assert result(v, link, ARM, 0.0) == ACCEPTED and not v.armed       # on the ground: disarms
+    assert fleet.model.orders[-1] == ("motors", 0, False)
+
+
+def test_disarm_in_air_needs_the_force_magic():
+    v, fleet, link = vehicle()
+    result(v, link, ARM, 1.0)
+    put(fleet, (1.0, 2.0, 0.06))                                        # 6 cm up: in the air
+    assert v.in_air()
+    assert result(v, link, ARM, 0.0) == DENIED and v.armed
+    assert v.statustexts[-1] == "disarm refused: in air"
+    assert result(v, link, ARM, 0.0, 21195.0) == DENIED                # not the magic number
+    assert result(v, link, ARM, 0.0, float(FORCE)) == ACCEPTED and not v.armed
+    v2, fleet2, link2 = vehicle()
+    result(v2, link2, ARM, 1.0)
+    put(fleet2, (1.0, 2.0, 0.05))                                       # 5 cm: not yet in the air
+    assert not v2.in_air() and result(v2, link2, ARM, 0.0) == ACCEPTED
+    fleet2.model.ground_z[0] = 1.0
+    put(fleet2, (1.0, 2.0, 1.04))
+    result(v2, link2, ARM, 1.0)
+    assert not v2.in_air() and v2.state.height() == pytest.approx(0.04)   # height above its own ground
+
+
+def test_a_crashed_drone_will_not_arm_and_disarming_leaves_flight_modes():
+    v, fleet, link = vehicle()
+    fleet.model.crashed[0] = True
+    assert result(v, link, ARM, 1.0) == DENIED and not v.armed
+    assert v.statustexts[-1] == "Arming denied: crashed, touching an obstacle"
+    for mode in (PX4_LAND, PX4_TAKEOFF, PX4_RTL, PX4_OFFBOARD):
+        v, fleet, link = vehicle()
+        result(v, link, ARM, 1.0)
+        v.state.mode = mode
+        result(v, link, ARM, 0.0)
+        assert v.mode == PX4_HOLD
+    v, fleet, link = vehicle()
+    result(v, link, ARM, 1.0)
+    v.state.mode = PX4_MISSION
+    result(v, link, ARM, 0.0)
+    assert v.mode == PX4_MISSION                                        # a paused mission stays in MISSION
+
+
+# --- take-off, landing, RTL -----------------------------------------------------------------------------------------
+def test_takeoff_heights_px4():
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=1.0)
+    assert result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, math.nan) == TEMP_REJECTED    # not armed
+    result(v, link, ARM, 1.0)
+    put(fleet, (1.2, 2.3, 0.0))
+    assert result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, math.nan) == ACCEPTED
+    assert v.mode == PX4_TAKEOFF and v.target.tolist() == pytest.approx([1.2, 2.3, 1.0])   # default height, here
+    assert result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, 488.0 + 0.7) == ACCEPTED     # param 7: metres AMSL
+    assert v.target[2] == pytest.approx(0.7, abs=1e-4)
+    assert result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, 480.0) == ACCEPTED           # below home: the 5 cm floor
+    assert v.target[2] == pytest.approx(0.05)
+    v, fleet, link = vehicle(origin=(0.0, 0.0, 0.5))                               # home 0.5 m up (a platform)
+    result(v, link, ARM, 1.0)
+    result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, 488.0 + 0.5 + 1.25)
+    assert v.target[2] == pytest.approx(0.5 + 1.25, abs=1e-4)
+
+
+def test_takeoff_outside_the_fence_is_denied_and_said():
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=1.0, GF_ALT_MAX=0.5)
+    result(v, link, ARM, 1.0)
+    assert result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, math.nan) == DENIED and v.mode == PX4_HOLD
+    assert v.statustexts[-1] == "geofence: altitude 1.00 m outside [-1, 0.5]"
+
+
+def test_takeoff_ends_within_five_percent_of_the_height_or_2_cm():
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=1.0)
+    result(v, link, ARM, 1.0)
+    result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, math.nan)
+    put(fleet, (1.0, 2.0, 0.9))
+    v.tick()
+    assert v.mode == PX4_TAKEOFF                                       # 10 cm short of 1 m: > 5 % of 0.9 m
+    put(fleet, (1.0, 2.0, 0.96))
+    v.tick()
+    assert v.mode == PX4_HOLD                                          # 4 cm short: < 5 % of 0.96 m
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=0.2)
+    result(v, link, ARM, 1.0)
+    result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, math.nan)
+    put(fleet, (1.0, 2.0, 0.175))
+    v.tick()
+    assert v.mode == PX4_TAKEOFF                                       # 2.5 cm short: the 2 cm floor applies
+    put(fleet, (1.0, 2.0, 0.185))
+    v.tick()
+    assert v.mode == PX4_HOLD
+
+
+def test_ardupilot_takeoff_needs_guided_and_reads_height_above_home():
+    v, fleet, link = vehicle("ardupilot", MIS_TAKEOFF_ALT=1.0)
+    result(v, link, ARM, 1.0)
+    assert result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, 0.8) == FAILED
+    assert v.statustexts[-1] == "Takeoff: vehicle not in GUIDED mode"
+    assert result(v, link, SET_MODE, 1, 4) == ACCEPTED                # GUIDED is ArduCopter mode 4
+    assert result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, 0.8) == ACCEPTED
+    assert v.target[2] == pytest.approx(0.8)
+    result(v, link, SET_MODE, 1, 4)
+    assert result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, 0.0) == ACCEPTED
+    assert v.target[2] == pytest.approx(1.0)                           # 0: the default height
+    put(fleet, (1.0, 2.0, 1.0))
+    v.tick()
+    assert v.mode == PX4_OFFBOARD and v.state.setpoint is None         # ArduCopter stays in GUIDED
+
+
+def test_landing_ends_on_the_ground_still_and_disarms():
+    v, fleet, link = vehicle()
+    result(v, link, ARM, 1.0)
+    put(fleet, (1.5, 2.5, 1.0))
+    assert result(v, link, LAND) == ACCEPTED
+    assert v.mode == PX4_LAND and v.target.tolist() == [1.5, 2.5, 0.0]   # straight down to its ground
+    put(fleet, (1.5, 2.5, 0.04), vel=(0, 0, -0.05))
+    v.tick()
+    assert v.armed and v.mode == PX4_LAND                              # 4 cm up: not down yet
+    put(fleet, (1.5, 2.5, 0.02), vel=(0, 0, -0.15))
+    v.tick()
+    assert v.armed                                                     # down but still sinking fast
+    put(fleet, (1.5, 2.5, 0.02), vel=(0, 0, -0.05))
+    v.tick()
+    assert not v.armed and v.mode == PX4_HOLD and v.statustexts[-1] == "landed: disarmed"
+
+
+def test_rtl_flies_home_at_its_height_then_lands():
+    v, fleet, link = vehicle(NAV_ACC_RAD=0.25)
+    result(v, link, ARM, 1.0)
+    put(fleet, (4.0, 6.0, 1.2))
+    assert result(v, link, RTL) == ACCEPTED
+    assert v.mode == PX4_RTL and v.target.tolist() == [1.0, 2.0, 1.2]
+    put(fleet, (1.0, 2.0 + 0.26, 1.2))
+    v.tick()
+    assert v.mode == PX4_RTL
+    put(fleet, (1.0, 2.0 + 0.25, 1.2))                                  # on the acceptance radius: arrived
+    v.tick()
+    assert v.mode == PX4_LAND and v.target.tolist() == pytest.approx([1.0, 2.25, 0.0])
+
+
+# --- modes ----------------------------------------------------------------------------------------------------------
+def test_offboard_needs_a_setpoint_stream():
+    v, fleet, link = vehicle()
+    result(v, link, ARM, 1.0)
+    assert result(v, link, SET_MODE, 1, 6) == DENIED
+    assert v.statustexts[-1] == "offboard refused: no setpoint stream"
+    s = v.state
+    far = -1e9   # wall clock long past: only the simulation clock can count
+    s.setpoint_times.extend([0.0, 0.5])
+    s.setpoint_wall_times.extend([far, far])
+    fleet.model.time = 1.0
+    assert setpoints_streaming(s)                                       # gaps of exactly 0.5 s: still streaming
+    fleet.model.time = 1.01
+    assert not setpoints_streaming(s)                                   # the last one too old
+    s.setpoint_times.extend([0.0, 0.51])
+    fleet.model.time = 0.6
+    assert not setpoints_streaming(s)                                   # the two too far apart
+    s.setpoint_times.clear()
+    s.setpoint_times.append(0.5)
+    assert not setpoints_streaming(s)                                   # one is not a stream
+    now = time.monotonic()
+    s.setpoint_wall_times.extend([now - 0.2, now - 0.1])                # the wall clock streams
+    assert setpoints_streaming(s)
+    assert result(v, link, SET_MODE, 1, 6, 7) == ACCEPTED and v.mode == PX4_OFFBOARD   # sub mode ignored
+
+
+def test_mode_changes():
+    v, fleet, link = vehicle()
+    result(v, link, ARM, 1.0)
+    assert result(v, link, SET_MODE, 1, 4, 4) == DENIED                # MISSION without a mission
+    assert result(v, link, MISSION_START) == DENIED
+    put(fleet, (2.0, 3.0, 1.0))
+    for main, sub in ((3, 0), (2, 0), (4, 3)):                         # POSCTL, ALTCTL, AUTO.LOITER: HOLD here
+        v.state.mode, v.state.target = PX4_LAND, np.zeros(3)
+        assert result(v, link, SET_MODE, 1, main, sub) == ACCEPTED
+        assert v.mode == PX4_HOLD and v.target.tolist() == [2.0, 3.0, 1.0]
+    assert result(v, link, SET_MODE, 1, 5) == UNSUPPORTED              # ACRO
+    assert result(v, link, SET_MODE, 1, 1) == UNSUPPORTED              # MANUAL
+    assert result(v, link, SET_MODE, 1, 4, 6) == ACCEPTED and v.mode == PX4_LAND
+    assert result(v, link, SET_MODE, 1, 4, 5) == ACCEPTED and v.mode == PX4_RTL
+    assert v.target.tolist() == [1.0, 2.0, 1.0]
+    # the deprecated SET_MODE message: only with the custom-mode flag (1)
+    v.handle(link, frame(GROUND.set_mode_encode(1, 0, PX4_HOLD)))
+    assert v.mode == PX4_RTL
+    v.handle(link, frame(GROUND.set_mode_encode(1, 1, PX4_HOLD)))
+    assert v.mode == PX4_HOLD
+    assert link.answers("COMMAND_ACK") == []                           # SET_MODE has no acknowledgement
+
+
+def test_ardupilot_mode_numbers():
+    v, fleet, link = vehicle("ardupilot")
+    result(v, link, ARM, 1.0)
+    put(fleet, (2.0, 3.0, 1.0))
+    assert result(v, link, SET_MODE, 1, 4) == ACCEPTED and v.mode == PX4_OFFBOARD    # GUIDED
+    assert v.target.tolist() == [2.0, 3.0, 1.0]
+    assert result(v, link, SET_MODE, 1, 9) == ACCEPTED and v.mode == PX4_LAND        # LAND
+    assert result(v, link, SET_MODE, 1, 5) == ACCEPTED and v.mode == PX4_HOLD        # LOITER
+    assert result(v, link, SET_MODE, 1, 6) == ACCEPTED and v.mode == PX4_RTL         # RTL
+    assert result(v, link, SET_MODE, 1, 17) == ACCEPTED and v.mode == PX4_HOLD       # BRAKE
+    assert result(v, link, SET_MODE, 1, 3) == DENIED                                 # AUTO, no mission
+    assert result(v, link, SET_MODE, 1, 0) == UNSUPPORTED                            # STABILIZE
+    assert result(v, link, SET_MODE, 1, math.nan) == UNSUPPORTED
+    assert v.mode_name() == "LOITER"
+
+
+# --- reposition, intervals, speed, addressing -----------------------------------------------------------------------
+def test_reposition_in_the_local_frame_keeps_what_is_not_given():
+    v, fleet, link = vehicle()
+    assert command_int(v, link, REPOSITION, 1, 15000, -5000, -1.0) == TEMP_REJECTED    # not armed
+    result(v, link, ARM, 1.0)
+    # COMMAND_INT, MAV_FRAME_LOCAL_NED (1): x, y in 1e-4 m: 1.5 m north, 0.5 m west, 1 m up
+    assert command_int(v, link, REPOSITION, 1, 15000, -5000, -1.0) == ACCEPTED
+    assert v.mode == PX4_HOLD and v.target.tolist() == pytest.approx([0.5, 3.5, 1.0])
+    assert command_int(v, link, REPOSITION, 1, 0, 0, math.nan) == ACCEPTED            # z not given: kept
+    assert v.target.tolist() == pytest.approx([1.0, 2.0, 1.0])
+
+
+def test_reposition_in_global_frames():
+    v, fleet, link = vehicle()
+    result(v, link, ARM, 1.0)
+    home = fleet.home
+    lat, lon, _ = home.enu_to_geodetic([3.0, 4.0, 0.0])                # 3 m east, 4 m north of the arena's tie
+    # COMMAND_LONG: a global frame, altitude AMSL
+    assert result(v, link, REPOSITION, -1, 0, 0, math.nan, lat, lon, 488.0 + 1.5) == ACCEPTED
+    # COMMAND_LONG's params are float32: degrees near 47 N step by 2^-18 deg, 0.4 m (COMMAND_INT exists for this)
+    assert v.target.tolist() == pytest.approx([3.0, 4.0, 1.5], abs=0.5)
+    assert v.target[2] == pytest.approx(1.5, abs=1e-4)
+    # COMMAND_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT (6): degE7, altitude above home
+    lat, lon, _ = home.enu_to_geodetic([-2.0, 1.0, 0.0])
+    assert command_int(v, link, REPOSITION, 6, round(lat * 1e7), round(lon * 1e7), 0.75) == ACCEPTED
+    assert v.target.tolist() == pytest.approx([-2.0, 1.0, 0.75], abs=0.02)   # degE7: about a centimetre
+    # latitude not given: the horizontal target is kept, only the height changes
+    assert result(v, link, REPOSITION, -1, 0, 0, math.nan, math.nan, lon, 488.0 + 0.3) == ACCEPTED
+    assert v.target.tolist() == pytest.approx([-2.0, 1.0, 0.3], abs=0.02)
+
+
+def test_reposition_outside_the_fence_is_denied():
+    v, fleet, link = vehicle(GF_N_MAX=2.0)
+    result(v, link, ARM, 1.0)
+    before = v.target.copy()
+    assert command_int(v, link, REPOSITION, 1, 25000, 0, -1.0) == DENIED
+    assert v.target.tolist() == before.tolist() and v.statustexts[-1] == "geofence: north 2.50 m outside [-1000, 2]"
+
+
+def test_message_intervals_and_speed():
+    v, fleet, link = vehicle()
+    s = v.state
+    assert result(v, link, INTERVAL, 30, 100000) == ACCEPTED and s.intervals[30] == pytest.approx(0.1)  # ATTITUDE
+    assert result(v, link, INTERVAL, 30, 0) == ACCEPTED and s.intervals[30] == pytest.approx(1 / 30)   # default
+    assert result(v, link, INTERVAL, 30, -1) == ACCEPTED and s.intervals[30] == -1.0                  # off
+    assert result(v, link, INTERVAL, 12345, 1000) == UNSUPPORTED
+    assert result(v, link, INTERVAL, 0, 2e6) == ACCEPTED and s.intervals[0] == pytest.approx(2.0)     # HEARTBEAT
+    assert result(v, link, SPEED, 1, 2.5) == ACCEPTED and s.params["MPC_XY_CRUISE"] == 2.5
+    assert result(v, link, SPEED, 1, 0.0) == ACCEPTED and s.params["MPC_XY_CRUISE"] == 2.5            # 0: unchanged
+    assert result(v, link, SPEED, 1, -1.0) == ACCEPTED and s.params["MPC_XY_CRUISE"] == 2.5
+    assert result(v, link, 183, 1, 1500) == UNSUPPORTED                                               # DO_SET_SERVO
+
+
+def test_only_commands_for_this_vehicle_are_answered():
+    v, fleet, link = vehicle()
+    assert command(v, link, ARM, 1.0, target=(2, 1)) is None and not v.armed     # system 2's
+    assert command(v, link, ARM, 1.0, target=(1, 5)) is None and not v.armed     # another component
+    assert command(v, link, ARM, 1.0, target=(0, 0)).result == ACCEPTED and v.armed   # broadcast
+
+
+# --- offboard -------------------------------------------------------------------------------------------------------
+def test_offboard_setpoints_masks_frames_and_yaw():
+    v, fleet, link = vehicle()
+    s = v.state
+    fleet.model.time = 3.0
+    setpoint(v, link, 1.0, 2.0, -1.5, yaw=0.3, mask=0b111000)                  # position only (velocity ignored)
+    pos, vel, yaw = s.setpoint
+    assert pos.tolist() == [1.0, 2.0, -1.5] and vel is None and yaw == pytest.approx(0.3)
+    assert list(s.setpoint_times) == [3.0]
+    setpoint(v, link, vx=0.5, vy=-0.2, vz=0.1, mask=0b111 | (1 << 10))           # velocity only, yaw ignored
+    pos, vel, yaw = s.setpoint
+    assert pos is None and vel.tolist() == pytest.approx([0.5, -0.2, 0.1]) and yaw is None
+    setpoint(v, link, 9.0, 9.0, 9.0, mask=0b111111)                              # nothing given: ignored
+    assert s.setpoint[0] is None and len(s.setpoint_times) == 2
+    setpoint(v, link, math.nan, 0.0, 0.0, mask=0b111000)                         # a NaN position: ignored
+    assert s.setpoint[0] is None
+    setpoint(v, link, 1.0, 1.0, -1.0, vx=math.nan, yaw=math.nan)                 # NaN velocity dropped, yaw too
+    pos, vel, yaw = s.setpoint
+    assert pos.tolist() == [1.0, 1.0, -1.0] and vel is None and yaw is None
+    put(fleet, (2.0, 2.5, 1.0))                                                  # local NED (0.5, 1.0, -1.0)
+    setpoint(v, link, 0.5, 0.0, -0.5, mask=0b111000, frame_id=7)                 # LOCAL_OFFSET_NED: from here
+    assert s.setpoint[0].tolist() == pytest.approx([1.0, 1.0, -1.5])
+    before = s.setpoint
+    setpoint(v, link, 1.0, 1.0, -1.0, mask=0b111000, frame_id=0)                 # MAV_FRAME_GLOBAL: not taken
+    assert s.setpoint is before
+
+
+def test_offboard_setpoints_outside_the_fence_are_refused():
+    v, fleet, link = vehicle(GF_E_MIN=-1.0)
+    setpoint(v, link, 0.0, -1.0, -1.0, mask=0b111000)                             # on the boundary: taken
+    assert s_pos(v) == [0.0, -1.0, -1.0]
+    setpoint(v, link, 0.0, -1.01, -1.0, mask=0b111000)
+    assert s_pos(v) == [0.0, -1.0, -1.0] and v.statustexts[-1] == "geofence: east -1.01 m outside [-1, 1000]"
+
+
+def s_pos(v):
+    return v.state.setpoint[0].tolist()
+
+
+def test_offboard_flies_the_setpoint_in_enu_with_enu_yaw():
+    v, fleet, link = vehicle(MPC_XY_CRUISE=1.5, MPC_Z_VEL_MAX_UP=0.8)
+    result(v, link, ARM, 1.0)
+    setpoint(v, link, 1.0, 2.0, -1.5, yaw=0.0, mask=0b111000)                   # 1 m north, 2 m east, 1.5 m up
+    v.state.mode = PX4_OFFBOARD
+    v.tick()
+    kind, i, p, speed, climb, yaw, _ = fleet.model.orders[-1]
+    assert (kind, i) == ("position", 0) and p == pytest.approx([3.0, 3.0, 1.5])
+    assert speed == pytest.approx(3.0) and climb == pytest.approx(0.8)
+    assert yaw == pytest.approx(math.pi / 2)                                     # NED heading 0 = ENU yaw pi/2
+    setpoint(v, link, vx=0.5, vy=-0.2, vz=0.1, yaw=math.pi / 2, mask=0b111)
+    v.tick()
+    assert fleet.model.orders[-1][:3] == ("velocity", 0, pytest.approx([-0.2, 0.5, -0.1]))
+    assert fleet.model.orders[-1][3] == pytest.approx(0.0, abs=1e-6)              # heading east: ENU yaw 0
+
+
+def test_offboard_loss_holds_after_the_timeout_on_both_clocks():
+    v, fleet, link = vehicle(COM_OF_LOSS_T=1.0)
+    result(v, link, ARM, 1.0)
+    put(fleet, (1.0, 2.0, 1.0))
+    setpoint(v, link, 0.0, 0.0, -1.0, mask=0b111000)
+    v.state.mode = PX4_OFFBOARD
+    v.state.setpoint_wall_times[-1] = -1e9                                        # the wall clock silent too
+    fleet.model.time = 1.0
+    v.tick()
+    assert v.mode == PX4_OFFBOARD                                                 # exactly the timeout: not lost
+    fleet.model.time = 1.02
+    put(fleet, (1.1, 2.1, 0.9))
+    v.tick()
+    assert v.mode == PX4_HOLD and v.target.tolist() == [1.1, 2.1, 0.9]           # holds where it is
+    assert v.statustexts[-1] == "offboard setpoints lost: HOLD (failsafe)"
+    # silent on the simulation clock only (the ground station keeps wall time): no failsafe
+    v, fleet, link = vehicle(COM_OF_LOSS_T=1.0)
+    result(v, link, ARM, 1.0)
+    setpoint(v, link, 0.0, 0.0, -1.0, mask=0b111000)
+    v.state.mode = PX4_OFFBOARD
+    fleet.model.time = 50.0
+    v.tick()
+    assert v.mode == PX4_OFFBOARD
+    # ArduPilot's GUIDED keeps its last setpoint
+    v, fleet, link = vehicle("ardupilot", COM_OF_LOSS_T=1.0)
+    result(v, link, ARM, 1.0)
+    result(v, link, SET_MODE, 1, 4)
+    setpoint(v, link, 0.0, 0.0, -1.0, mask=0b111000)
+    v.state.setpoint_wall_times[-1] = -1e9
+    fleet.model.time = 50.0
+    v.tick()
+    assert v.mode == PX4_OFFBOARD
+
+
+def test_ardupilot_takes_setpoints_in_guided_only():
+    v, fleet, link = vehicle("ardupilot")
+    setpoint(v, link, 1.0, 1.0, -1.0, mask=0b111000)
+    assert v.state.setpoint is None
+    result(v, link, ARM, 1.0)
+    result(v, link, SET_MODE, 1, 4)
+    setpoint(v, link, 1.0, 1.0, -1.0, mask=0b111000)
+    assert s_pos(v) == [1.0, 1.0, -1.0]
+
+
+# --- the geofence ---------------------------------------------------------------------------------------------------
+def test_fence_box_around_the_map_in_each_local_frame():
+    occ = OccupancyMap(np.zeros((10, 8), np.uint8), cell_size=0.4, origin=(0.2, 0.2))   # 3.2 m x 4 m from (0, 0)
+    box = fence_params(occ, ArenaFrame(0.5), np.array([0.5, 1.0, 0.0]), 1.8)             # arena: 1.6 m x 2 m
+    assert box == pytest.approx({"GF_N_MIN": -1.0, "GF_N_MAX": 1.0, "GF_E_MIN": -0.5, "GF_E_MAX": 1.1,
+                                 "GF_ALT_MIN": -0.5, "GF_ALT_MAX": 1.8})
+    v, fleet, link = vehicle(origin=(0.5, 1.0, 0.0))
+    params = starting_params("crazyflie2", [np.array([0.5, 1.0, 0.0])], occ, ArenaFrame(0.5), 1.8,
+                             {"NAV_ACC_RAD": 0.2})[0]
+    assert params["GF_E_MAX"] == pytest.approx(1.1) and params["NAV_ACC_RAD"] == 0.2
+    assert params["MIS_TAKEOFF_ALT"] == 0.3                                       # the crazyflie2's default
+    v.state.params.update(params)
+    s = v.state
+    for p, why in (((0.5, 2.0, 1.0), None), ((0.5, 2.01, 1.0), "north 1.01 m outside [-1, 1]"),
+                   ((0.5, -0.01, 1.0), "north -1.01 m outside [-1, 1]"), ((1.6, 1.0, 1.0), None),
+                   ((1.61, 1.0, 1.0), "east 1.11 m outside [-0.5, 1.1]"), ((-0.01, 1.0, 1.0), "east -0.51 m outside "
+                                                                                             "[-0.5, 1.1]"),
+                   ((0.5, 1.0, 1.8), None), ((0.5, 1.0, 1.81), "altitude 1.81 m outside [-0.5, 1.8]"),
+                   ((0.5, 1.0, -0.5), None), ((0.5, 1.0, -0.51), "altitude -0.51 m outside [-0.5, 1.8]"),
+                   ((9.0, 9.0, 9.0), "north 8.00 m outside [-1, 1]")):                # north is judged first
+        assert fence_violation(s, p) == why
+    s.params["GF_ENABLE"] = 0
+    assert fence_violation(s, (9.0, 9.0, 9.0)) is None
+
+
+# --- parameters -----------------------------------------------------------------------------------------------------
+def test_parameter_set_in_range_out_of_range_and_bytewise_integers():
+    v, fleet, link = vehicle()
+
+    def param_set(name, value, ptype):
+        v.handle(link, frame(GROUND.param_set_encode(1, 1, name.encode(), value, ptype)))
+        (pv,) = link.answers("PARAM_VALUE")
+        assert pv.param_id == name and pv.param_count == len(px4.PARAMS)
+        return pv
+
+    pv = param_set("MPC_XY_CRUISE", 2.0, 9)                      # MAV_PARAM_TYPE_REAL32
+    assert pv.param_value == 2.0 and v.state.params["MPC_XY_CRUISE"] == 2.0
+    assert pv.param_index == list(px4.PARAMS).index("MPC_XY_CRUISE")
+    pv = param_set("MPC_XY_CRUISE", 20.5, 9)                     # above its 20 m/s: answered with the value in force
+    assert pv.param_value == 2.0 and v.statustexts[-1] == "MPC_XY_CRUISE must be in [0.05, 20]"
+    assert param_set("MPC_XY_CRUISE", 20.0, 9).param_value == 20.0     # the bound itself is allowed
+    assert param_set("MPC_XY_CRUISE", 0.05, 9).param_value == pytest.approx(0.05)
+    # an INT32 (6) packed bytewise: the float whose bytes are the integer
+    import struct
+    zero_bits = struct.unpack("<f", struct.pack("<i", 0))[0]
+    pv = param_set("GF_ENABLE", zero_bits, 6)
+    assert v.state.params["GF_ENABLE"] == 0 and pv.param_type == 6
+    assert struct.unpack("<i", struct.pack("<f", pv.param_value))[0] == 0
+    one_bits = struct.unpack("<f", struct.pack("<i", 1))[0]
+    param_set("GF_ENABLE", one_bits, 6)
+    assert v.state.params["GF_ENABLE"] == 1
+    param_set("GF_ENABLE", 0.0, 9)                               # an integer sent as a real: rounded
+    assert v.state.params["GF_ENABLE"] == 0
+    param_set("GF_ENABLE", 2.0, 9)
+    assert v.state.params["GF_ENABLE"] == 0 and v.statustexts[-1] == "GF_ENABLE must be in [0, 1]"
+    v.handle(link, frame(GROUND.param_set_encode(1, 1, b"NO_SUCH", 1.0, 9)))
+    assert link.answers() == []
+
+
+# --- telemetry and the battery --------------------------------------------------------------------------------------
+def test_heartbeat_says_mode_armed_and_state():
+    v, fleet, link = vehicle()
+    v.send_message(0)
+    (hb,) = link.answers("HEARTBEAT")
+    assert (hb.type, hb.autopilot, hb.custom_mode, hb.system_status) == (2, 12, PX4_HOLD, 3)   # quad, PX4, STANDBY
+    assert hb.base_mode & 1 and not hb.base_mode & 128                  # custom mode on, not armed
+    result(v, link, ARM, 1.0)
+    v.send_message(0)
+    (hb,) = link.answers("HEARTBEAT")
+    assert hb.base_mode & 128 and hb.system_status == 4                 # armed, ACTIVE
+    fleet.model.crashed[0] = True
+    v.send_message(0)
+    assert link.answers("HEARTBEAT")[0].system_status == 5              # CRITICAL
+    a, fleet_a, link_a = vehicle("ardupilot")
+    a.send_message(0)
+    (hb,) = link_a.answers("HEARTBEAT")
+    assert (hb.autopilot, hb.custom_mode) == (3, 5)                      # ARDUPILOTMEGA, LOITER
+
+
+def test_positions_in_the_local_ned_frame_and_globally():
+    v, fleet, link = vehicle(origin=(1.0, 2.0, 0.25))
+    # arena ENU (4, 3, 1.25), velocity ENU (0.5, -0.3, 0.2), nose north (ENU yaw 90)
+    s = math.sqrt(0.5)
+    fleet._rows[0] = ([4.0, 3.0, 1.25], [0.5, -0.3, 0.2], [s, 0.0, 0.0, s], [0.1, 0.2, 0.3])
+    fleet._positions[0] = (4.0, 3.0, 1.25)
+    fleet.model.time = 12.3456
+    v.send_message(32)
+    (lp,) = link.answers("LOCAL_POSITION_NED")
+    assert lp.time_boot_ms == 12345
+    assert [lp.x, lp.y, lp.z] == pytest.approx([1.0, 3.0, -1.0]) and [lp.vx, lp.vy, lp.vz] == pytest.approx(
+        [-0.3, 0.5, -0.2])
+    v.send_message(33)
+    (gp,) = link.answers("GLOBAL_POSITION_INT")
+    lat, lon, alt = fleet.home.enu_to_geodetic([4.0, 3.0, 1.25])
+    assert (gp.lat, gp.lon, gp.alt) == (round(lat * 1e7), round(lon * 1e7), round(alt * 1000))
+    assert gp.relative_alt == 1000 and (gp.vx, gp.vy, gp.vz) == (-30, 50, -20) and gp.hdg == 0
+    fleet._rows[0] = ([4.0, 3.0, 1.25], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.0])   # nose west
+    v.send_message(33)
+    assert link.answers("GLOBAL_POSITION_INT")[0].hdg == 27000
+    v.send_message(30)
+    (att,) = link.answers("ATTITUDE")
+    assert att.yaw == pytest.approx(-math.pi / 2) and [att.rollspeed, att.pitchspeed, att.yawspeed] == [0, 0, 0]
+    v.send_message(242)
+    (home,) = link.answers("HOME_POSITION")
+    assert [home.x, home.y, home.z] == pytest.approx([0.0, 0.0, 0.0])
+    v.send_message(85)
+    (pt,) = link.answers("POSITION_TARGET_LOCAL_NED")
+    assert [pt.x, pt.y, pt.z] == pytest.approx([0.0, 0.0, 0.0])            # holding home
+
+
+def test_time_boot_wraps_at_32_bits():
+    v, fleet, link = vehicle()
+    fleet.model.time = 2 ** 32 / 1000 + 1.5
+    assert v.state.time_boot_ms() == 1500
+
+
+def test_battery_drains_over_ten_minutes_of_flight_only():
+    v, fleet, link = vehicle()
+    result(v, link, ARM, 1.0)
+    for _ in range(100):
+        v.tick()                                                       # on the ground: no drain
+    assert v.state.battery == 1.0 and v.state.flight_s == 0.0
+    put(fleet, (1.0, 2.0, 1.0))
+    v.state.flight_s = 299.99
+    v.tick()
+    assert v.state.flight_s == pytest.approx(300.0) and v.state.battery == pytest.approx(0.5)
+    v.send_message(1)
+    (ss,) = link.answers("SYS_STATUS")
+    assert ss.voltage_battery == int(1000 * 4 * (3.5 + 0.7 * 0.5)) and ss.battery_remaining == 50
+    assert ss.current_battery == 500                                   # armed: 5 A (cA)
+    v.state.flight_s = 700.0
+    v.tick()
+    assert v.state.battery == 0.0

@@ -125,6 +125,8 @@ class Types:
     table: dict[str, int] = field(default_factory=dict)
     opt: Optional[int] = None
     either: int | str = 0
+    maybe_either: int | str | None = None
+    word_or_int: Literal["auto"] | int = "auto"
     anything: Any = None
     where: Path = Path(".")
 
@@ -165,6 +167,9 @@ def test_numbers_convert_the_way_yaml_values_need():
     ({"opt": "x"}, "t.yaml: opt must be an integer, got 'x'."),
     ({"either": [1]}, "t.yaml: either must be an integer or a string, got [1]."),
     ({"either": None}, "t.yaml: either must be an integer or a string, got None."),
+    ({"maybe_either": [1]}, "t.yaml: maybe_either must be an integer or a string or null, got [1]."),
+    ({"word_or_int": "x"}, "t.yaml: word_or_int must be 'auto' or an integer, got 'x'."),
+    ({"word_or_int": 1.5}, "t.yaml: word_or_int must be 'auto' or an integer, got 1.5."),
 ])
 def test_every_type_refuses_a_wrong_value_in_one_sentence(data, message):
     assert refused(Types, data) == message
@@ -179,6 +184,8 @@ def test_containers_come_back_as_their_annotated_types():
     assert cfg.table == {"k": 2}
     assert cfg.opt == 5 and from_dict(Types, {"opt": None}).opt is None
     assert cfg.either == "word" and from_dict(Types, {"either": 7}).either == 7
+    assert from_dict(Types, {"maybe_either": None}).maybe_either is None
+    assert from_dict(Types, {"word_or_int": 3}).word_or_int == 3 and from_dict(Types, {}).word_or_int == "auto"
     assert cfg.anything == {"free": [1]}
     assert cfg.where == Path("/tmp")
     assert from_dict(Types, {"many": []}).many == ()
@@ -187,7 +194,7 @@ def test_containers_come_back_as_their_annotated_types():
 def test_an_annotation_the_module_has_no_rule_for_accepts_its_own_instances_only():
     assert from_dict(Types, {"where": Path("a")}).where == Path("a")
     msg = refused(Types, {"where": "a"})
-    assert msg.startswith("t.yaml: where must be ") and msg.endswith(", got 'a'.")
+    assert msg.startswith("t.yaml: where must be ") and msg.endswith(", got 'a'.") and "Path" in msg
 
 
 # --- bounds on sequences and inside unions --------------------------------------------------------------
@@ -332,9 +339,21 @@ def test_a_field_that_is_not_an_init_argument_is_not_a_setting():
     assert from_dict(WithDerived, {"kept": 2}).kept == 2
 
 
+@dataclass(frozen=True)
+class RequiredMore:
+    table: dict[str, int]
+    flag: bool
+    ratio: float
+    pick: Literal["a", "b"]
+
+
 def test_required_fields_name_their_type():
     assert refused(Required, {}) == "t.yaml: need is required (a list)."
     assert refused(Required, {"need": [1]}) == "t.yaml: also is required (a mapping)."
+    assert refused(RequiredMore, {}) == "t.yaml: table is required (a mapping)."
+    assert refused(RequiredMore, {"table": {}}) == "t.yaml: flag is required (true or false)."
+    assert refused(RequiredMore, {"table": {}, "flag": True}) == "t.yaml: ratio is required (a number)."
+    assert refused(RequiredMore, {"table": {}, "flag": True, "ratio": 1}) == "t.yaml: pick is required ('a' or 'b')."
     assert from_dict(Required, {"need": [1], "also": {}}) == Required(need=(1,), also=Inner())
 
 
@@ -421,7 +440,8 @@ def test_to_dict_gives_plain_yaml_ready_values():
                             "where": Path("/a/b")})
     d = to_dict(cfg)
     assert d == {"n": 0, "x": 0.0, "flag": False, "s": "", "pair": [1, "a"], "many": [0.5], "names": ["x"],
-                 "table": {"k": 1}, "opt": None, "either": 0, "anything": None, "where": "/a/b"}
+                 "table": {"k": 1}, "opt": None, "either": 0, "maybe_either": None, "word_or_int": "auto",
+                 "anything": None, "where": "/a/b"}
     assert to_dict(Inner) is Inner  # a class is not an instance: left alone
     assert to_dict({"k": (1, (2, 3))}) == {"k": [1, [2, 3]]}
     nested = to_dict(from_dict(Outer, {"name": "n"}))

@@ -219,3 +219,85 @@ def test_a_candidate_filter_keeps_each_agents_top_k_moves_and_the_search_picks_a
         make_planner("search-fast:topk=3")
     with pytest.raises(ConfigError, match="topk = 0"):
         make_planner("search-fast:filter=policies/cpu_small,topk=0")
+
+
+# --------------------------------------------------------------------------- unseen walls (walls=1)
+class _View:
+    """Just what UnseenWalls reads from a BeliefView, set by hand: 1 m cells, origin 0, range 3 m."""
+
+    def __init__(self, belief, cleared, xy, step):
+        self.belief, self.cleared, self.agent_xy, self.step_count = belief, cleared, np.asarray(xy, float), step
+        self.grid = OccupancyMap(np.zeros(belief.shape, np.uint8), 1.0, (0.0, 0.0), None, "t", 3.0)
+        self.sensor_range, self.sense_spacing = 3.0, 2.0
+
+
+def _disc_sight(shape, radius=3.0):
+    """Footprints as plain discs (an upper bound of any sight): every cell within radius of the origin."""
+    rr, cc = np.mgrid[: shape[0], : shape[1]]
+
+    def certain(cells):
+        return [np.flatnonzero(np.hypot(rr - r, cc - c).ravel() <= radius) for r, c in np.asarray(cells)]
+    return certain
+
+
+def _room():
+    """A 12 x 30 belief: a known room (rows 1-10, cols 1-28) in known walls, the wall cell (0, 5) unknown
+    and the wall cell (5, 29) unknown; all of the room cleared."""
+    belief = np.full((12, 30), BELIEF_OCCUPIED, np.uint8)
+    belief[1:11, 1:29] = 1
+    belief[0, 5] = UNKNOWN
+    belief[5, 29] = UNKNOWN
+    cleared = belief == 1
+    return belief, cleared
+
+
+def test_unseen_walls_are_unknown_neighbours_of_cleared_cells_that_survived_unseen():
+    from viper_sim.planners.search import UnseenWalls
+
+    belief, cleared = _room()
+    walls = UnseenWalls()
+    sight = _disc_sight(belief.shape)
+    # the agent stays near (5, 26): (5, 28) beside the unknown (5, 29) is within its sight, (1, 5) is not
+    assert not walls.update(_View(belief, cleared, [(26.0, 5.0)], 3), sight)  # first call: no evidence yet
+    assert walls.update(_View(belief, cleared, [(26.0, 5.0)], 4), sight)
+    assert walls.walls[0, 5] and not walls.walls[5, 29]  # (5, 28) was seen: it proves nothing
+    assert int(walls.walls.sum()) == 1
+    # the same step again adds nothing; a step skipped gives no evidence either
+    assert not walls.update(_View(belief, cleared, [(26.0, 5.0)], 4), sight)
+    far = _View(belief, cleared, [(10.0, 8.0)], 6)
+    assert not walls.update(far, sight) and not walls.walls[5, 29]
+    # consecutive again, the agent far away now: (5, 28) survived unseen, so (5, 29) is a wall
+    assert walls.update(_View(belief, cleared, [(10.0, 8.0)], 7), sight) and walls.walls[5, 29]
+
+
+def test_a_cell_recontaminated_or_swept_on_the_way_proves_nothing():
+    from viper_sim.planners.search import UnseenWalls
+
+    belief, cleared = _room()
+    sight = _disc_sight(belief.shape)
+    lost = cleared.copy()
+    lost[1, 5] = False  # recontaminated during the step: (0, 5) may be open space
+    walls = UnseenWalls()
+    walls.update(_View(belief, cleared, [(26.0, 5.0)], 0), sight)
+    walls.update(_View(belief, lost, [(26.0, 5.0)], 1), sight)
+    assert not walls.walls[0, 5]
+    # a move from (2, 5) to (26, 5) senses every 2 m on the way: (1, 5) was in sight at its start
+    walls = UnseenWalls()
+    walls.update(_View(belief, cleared, [(2.0, 5.0)], 0), sight)
+    walls.update(_View(belief, cleared, [(26.0, 5.0)], 1), sight)
+    assert not walls.walls[0, 5] and not walls.walls[5, 29]
+
+
+def test_every_wall_the_search_proves_is_a_wall_of_the_true_map():
+    world, obs = world_on(0, n_agents=3, tiles=20, max_steps=40)  # 31 steps; 16 walls proven on this map
+    planner = make_planner("search-fast:walls=1")
+    planner.reset(0)
+    view = BeliefView(world)
+    proven = 0
+    while not world.done:
+        obs = world.step(planner.plan(obs, view)).observations
+        w = planner._unseen_walls.walls
+        if w is not None:
+            assert not (w & world.map.free).any()  # the truth, read by the test only
+            proven = max(proven, int(w.sum()))
+    assert proven > 0

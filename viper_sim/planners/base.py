@@ -18,6 +18,35 @@ import numpy as np
 from viper_sim.errors import ConfigError
 from viper_sim.maps.occupancy import OccupancyMap
 from viper_sim.pursuit import BELIEF_FREE, BELIEF_OCCUPIED
+from viper_sim.pursuit import UNKNOWN as BELIEF_UNKNOWN
+
+
+def close_wall_gaps(belief: np.ndarray, iterations: int) -> np.ndarray:
+    """The belief with the unknown cells of short gaps in known walls marked occupied, for planning.
+
+    A wall cell that no ray has hit yet (a grazing angle along a straight wall) stays unknown, and a
+    search that takes unknown as free would see contamination leak through that one-cell hole from
+    the unknown space behind the wall into cleared rooms, and be pulled toward it. A morphological
+    closing of the known-occupied cells (3 x 3, ``iterations`` times) fills gaps of up to
+    ``2 * iterations`` cells. The corner cell where two known walls meet (occupied beside it along a row
+    and along a column) is filled too: rays rarely reach it, and through it contamination would step
+    diagonally into the room. Only unknown cells change, so no known free cell is ever blocked.
+    0 returns the belief unchanged (a copy)."""
+    belief = np.asarray(belief)
+    out = belief.copy()
+    if iterations <= 0:
+        return out
+    from scipy import ndimage  # planners only: the world never needs it
+
+    pad = int(iterations) + 1  # the map edge is not a wall: closing must not erode from it
+    occupied = np.pad(belief == BELIEF_OCCUPIED, pad, constant_values=False)
+    closed = ndimage.binary_closing(occupied, structure=np.ones((3, 3), bool), iterations=int(iterations))
+    occ = closed[pad:-pad, pad:-pad]
+    wall = np.pad(occ, 1, constant_values=False)
+    along_col = wall[:-2, 1:-1] | wall[2:, 1:-1]  # occupied above or below
+    along_row = wall[1:-1, :-2] | wall[1:-1, 2:]  # occupied left or right
+    out[(occ | (along_col & along_row)) & (belief == BELIEF_UNKNOWN)] = BELIEF_OCCUPIED
+    return out
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -46,6 +75,7 @@ class BeliefView:
         self.sensor_range = float(world.sensor_range)
         self.utility_range = float(cfg.utility_range)
         self.node_spacing = float(cfg.node_spacing)
+        self.sense_spacing = float(cfg.sense_spacing)  # metres between a move's sensing points
         self.evader_speed = cfg.evader_speed
         self.n_agents = int(cfg.n_agents)
         self.frontier_block = int(getattr(cfg, "frontier_block", 1))
@@ -91,7 +121,7 @@ class BeliefView:
         """Each agent's end-point footprint F_i(t) (flat cells; empty for a failed agent): what it sensed."""
         return [_read_only(f) for f in self._world.agent_footprints]
 
-    def belief_world(self, footprints=None):
+    def belief_world(self, footprints=None, belief: np.ndarray | None = None):
         """A copy of the world played on the team's belief, for planners that search ahead
         (``planners/search.py``); stepping it never changes the world. Built from what the team knows
         only (belief, cleared area, footprints, agents, the nodes of its graph):
@@ -104,10 +134,20 @@ class BeliefView:
           belief with unknown taken as free.
 
         ``footprints``: (k, 2) cells -> flat footprints on that sight (known free cells, diagonal gaps
-        sealed), e.g. ``belief_sight.BeliefSight.certain``, a cache kept across decisions."""
+        sealed), e.g. ``belief_sight.BeliefSight.certain``, a cache kept across decisions. ``belief``: a
+        planning copy of the team's belief to build it on instead (e.g. :func:`close_wall_gaps`'s), which
+        may only turn unknown cells into occupied ones."""
         w = self._world
         occ = w.map
-        belief = np.asarray(w.belief)
+        own = np.asarray(w.belief)
+        if belief is None:
+            belief = own
+        else:
+            belief = np.asarray(belief)
+            if belief.shape != own.shape or ((belief != own) & ~((own == BELIEF_UNKNOWN)
+                                                                 & (belief == BELIEF_OCCUPIED))).any():
+                raise ConfigError("BeliefView.belief_world(belief): expected the team's belief with at most "
+                                  "unknown cells turned occupied.")
         blocked = (belief == BELIEF_OCCUPIED).astype(np.uint8)
         return w.fork(OccupancyMap(blocked, occ.cell_size, occ.origin, None, f"belief of {occ.name}", occ.sensor_range),
                       sight_free=belief == BELIEF_FREE, footprints=footprints, observations=False)

@@ -97,9 +97,11 @@ class BeliefSight:
         return self.footprints("optimistic", cells_rc)
 
 
-def sight_for(view, sight: BeliefSight | None = None) -> BeliefSight:
-    """``sight`` (or a new BeliefSight) updated to the current belief of a BeliefView."""
+def sight_for(view, sight: BeliefSight | None = None, belief: np.ndarray | None = None) -> BeliefSight:
+    """``sight`` (or a new BeliefSight) updated to the current belief of a BeliefView (or to ``belief``, a
+    planning copy of it such as ``base.close_wall_gaps``'s)."""
     from viper_sim.pursuit import BELIEF_FREE, BELIEF_OCCUPIED
 
     sight = sight if sight is not None else BeliefSight()
-    return sight.update(view.belief, view.sensor_range / view.grid.cell_size, BELIEF_FREE, BELIEF_OCCUPIED)
+    return sight.update(view.belief if belief is None else belief, view.sensor_range / view.grid.cell_size,
+                        BELIEF_FREE, BELIEF_OCCUPIED)

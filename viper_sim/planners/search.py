@@ -37,12 +37,14 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Sequence
 
 import numpy as np
+from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from viper_sim.errors import ConfigError
-from viper_sim.planners.base import BeliefView, Planner, observation_digest
+from viper_sim.planners.base import BeliefView, Planner, close_wall_gaps, observation_digest
 from viper_sim.planners.belief_sight import BeliefSight, sight_for
+from viper_sim.pursuit import BELIEF_OCCUPIED
 from viper_sim.pursuit import UNKNOWN as BELIEF_UNKNOWN
 from viper_sim.pursuit.graph import STAY_SLOT
 from viper_sim.typed_config import Checked, bounds, bounds_text
@@ -60,6 +62,12 @@ class SearchSettings(Checked):
     pull_per_metre: float = field(default=0.3, metadata=bounds(0, 1000, hi_open=True))
     # belief planner only: value of an unknown cell inside an optimistic footprint, as a share of a cleared cell's
     explore: float = field(default=0.3, metadata=bounds(0, 1000, hi_open=True))
+    # belief planner only: unknown gaps of up to 2 x this many cells in known walls are planned as wall
+    # (base.close_wall_gaps; 0: unknown is free everywhere)
+    wall_gaps: int = field(default=0, metadata=bounds(0, 8))
+    # belief planner only: 1 plans the unknown cells proven walls by the cleared area's behaviour as wall
+    # (UnseenWalls); 0: not
+    unseen_walls: int = field(default=0, metadata=bounds(0, 1))
 
     def __post_init__(self) -> None:
         # Checked compares bounds, not types: a depth of 2.5 (a loop count) or a pull of "x" stops here
@@ -93,15 +101,17 @@ def parse_search_options(spec: str, prefix: str, base: "SearchSettings") -> "Sea
     if not rest:
         return base
     if not rest.startswith(":"):
-        raise ConfigError(f"planner {spec!r}: expected {prefix} or {prefix}:depth=D,beam=B,branch=K,pull=P,explore=E.")
-    names = {"depth": "depth", "beam": "beam", "branch": "branch", "pull": "pull_per_metre", "explore": "explore"}
+        raise ConfigError(f"planner {spec!r}: expected {prefix} or "
+                          f"{prefix}:depth=D,beam=B,branch=K,pull=P,explore=E,gaps=G,walls=0|1.")
+    names = {"depth": "depth", "beam": "beam", "branch": "branch", "pull": "pull_per_metre", "explore": "explore",
+             "gaps": "wall_gaps", "walls": "unseen_walls"}
     kw: dict = {}
     for item in rest[1:].split(","):
         key, _, value = item.partition("=")
         key = key.strip()
         if key not in names or not value.strip():
-            raise ConfigError(f"planner {spec!r}: {item!r} is not one of depth=, beam=, branch=, pull=, explore= "
-                              "with a value.")
+            raise ConfigError(f"planner {spec!r}: {item!r} is not one of depth=, beam=, branch=, pull=, explore=, "
+                              "gaps=, walls= with a value.")
         try:
             kw[names[key]] = float(value) if key in ("pull", "explore") else int(value)
         except ValueError:
@@ -152,6 +162,61 @@ class ExplorationValue:
         out = np.zeros_like(self.unknown) if explored is None else explored.copy()
         out[new] = True
         return out
+
+
+class UnseenWalls:
+    """Unknown cells the team can tell are not open, contaminated space, from how its cleared area behaved.
+
+    In a step contamination spreads (4-connected) from every free cell not cleared, through every free
+    cell not guarded, before the step's sensing clears what it sees; an unknown cell is never cleared (it
+    was never seen). So a cell that was cleared before a step, is still cleared after it, and was not seen
+    during it proved that its unknown 4-neighbours are not free: they are walls no ray has hit yet (a
+    grazing angle, a corner). Planning them as wall keeps the belief search from predicting
+    recontamination through them, and from being pulled toward them. "Seen during the step" is taken
+    wide: any cell within one cell of the footprint, on the sight through known free cells, of a sensing
+    point of a move (every ``sense_spacing`` metres along each agent's straight move, as the world senses;
+    a true footprint lies inside that sight). Only the team's own observations are read (cleared area,
+    positions, belief), between consecutive decisions (one world step apart)."""
+
+    def __init__(self) -> None:
+        self.walls: np.ndarray | None = None  # bool (rows, cols): proven walls
+        self._last: tuple[int, np.ndarray, np.ndarray] | None = None  # (step, cleared, agent xy) at the last call
+
+    def update(self, view: BeliefView, certain) -> bool:
+        """Take this decision's evidence (repeated calls at one step add nothing); True when walls were added.
+        ``certain``: (k, 2) cells -> footprints through known free cells (``BeliefSight.certain``)."""
+        step, cleared, xy = view.step_count, np.asarray(view.cleared, bool), np.asarray(view.agent_xy, float)
+        if self.walls is None or self.walls.shape != cleared.shape:
+            self.walls = np.zeros(cleared.shape, bool)
+        last, added = self._last, False
+        if last is not None and step == last[0] + 1 and last[1].shape == cleared.shape:
+            unknown = np.asarray(view.belief) == BELIEF_UNKNOWN
+            pad = np.pad(unknown, 1, constant_values=False)
+            by_unknown = pad[:-2, 1:-1] | pad[2:, 1:-1] | pad[1:-1, :-2] | pad[1:-1, 2:]
+            kept = last[1] & cleared & by_unknown
+            if kept.any():
+                grid = view.grid
+                pts = []
+                for a, b in zip(last[2], xy):
+                    k = max(1, int(np.ceil(np.linalg.norm(b - a) / view.sense_spacing - 1e-9)))
+                    f = np.arange(1, k + 1) / k
+                    pts.append(a[None, :] + f[:, None] * (b - a)[None, :])
+                cells = np.unique(np.clip(grid.world_to_cell(np.concatenate(pts)), 0,
+                                          np.array(cleared.shape) - 1), axis=0)
+                seen = np.zeros(cleared.size, bool)
+                for fp in certain(cells):
+                    seen[fp] = True
+                seen = ndimage.binary_dilation(seen.reshape(cleared.shape), structure=np.ones((3, 3), bool))
+                kept &= ~seen
+                if kept.any():
+                    kp = np.pad(kept, 1, constant_values=False)
+                    proven = unknown & (kp[:-2, 1:-1] | kp[2:, 1:-1] | kp[1:-1, :-2] | kp[1:-1, 2:]) & ~self.walls
+                    if proven.any():
+                        self.walls |= proven
+                        added = True
+        if last is None or step != last[0]:
+            self._last = (step, cleared.copy(), xy.copy())
+        return added
 
 
 class JointMoveSearch:
@@ -343,16 +408,24 @@ class SearchPlanner(Planner):
         super().reset(seed)
         self._belief_sight = BeliefSight()  # footprints on the belief, kept across this episode's decisions
         self._tried: dict[bytes, list[tuple]] = {}  # observation digest -> first moves taken there
+        self._unseen_walls = UnseenWalls()
         self.loops_broken = 0
 
     def plan(self, observations: Sequence, belief: BeliefView | None = None) -> np.ndarray:
         view = self._require_belief(belief)
-        sight = sight_for(view, self._belief_sight)
-        world = view.belief_world(footprints=sight.certain)
+        planned = close_wall_gaps(view.belief, self.search.settings.wall_gaps)
+        walls = self._unseen_walls if self.search.settings.unseen_walls else None
+        if walls is not None and walls.walls is not None and walls.walls.shape == planned.shape:
+            planned[walls.walls & (planned == BELIEF_UNKNOWN)] = BELIEF_OCCUPIED
+        sight = sight_for(view, self._belief_sight, belief=planned)
+        # the certain sight is the same on either belief (unknown cells block it anyway)
+        if walls is not None and walls.update(view, sight.certain):
+            planned[walls.walls & (planned == BELIEF_UNKNOWN)] = BELIEF_OCCUPIED
+            sight = sight_for(view, self._belief_sight, belief=planned)
+        world = view.belief_world(footprints=sight.certain, belief=planned)
         explorer = None
         if self.search.settings.explore > 0:
-            explorer = ExplorationValue(np.asarray(view.belief) == BELIEF_UNKNOWN, sight.optimistic,
-                                        self.search.settings.explore)
+            explorer = ExplorationValue(planned == BELIEF_UNKNOWN, sight.optimistic, self.search.settings.explore)
         allowed = neighbor_rows_of(observations)
         for i in view.failed_agents:
             allowed[i] = -1

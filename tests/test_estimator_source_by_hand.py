@@ -199,3 +199,17 @@ def test_each_drone_has_its_own_seeded_stream(sim):
     from viper_sim.sim.imu import ImuNoiseModel
     ImuNoiseModel(suite.imu, rng)  # the IMU draws first, then the rangefinder (no draws), then the flow
     assert pair.sensors[1].flow.model.scale_error == rng.normal(0.0, suite.flow.scale_sigma)
+
+
+def test_a_source_started_mid_flight_restarts_only_when_the_sim_goes_back(sim):
+    sim.step(50)  # 0.1 s in
+    est = EstimatorSource(sim, [0], SensorSuite.preset("off"))
+    odo = est.odometry(0)
+    sim.step()
+    est.step(sim)
+    est.reset(sim)
+    assert est.odometry(0) is odo
+    sim.reset()
+    sim.step(10)  # earlier than the source's start, though not at t = 0
+    est.reset(sim)
+    assert est.odometry(0) is not odo

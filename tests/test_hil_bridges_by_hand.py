@@ -1,0 +1,238 @@
+"""The HIL bridges' packet handling by hand (mavlink/px4_bridge.py, mavlink/ardupilot_bridge.py): PX4's
+HIL_ACTUATOR_CONTROLS frames decoded exactly (MAVLink 2 trailing-zero truncation, CRC, incompatibility flags, message
+id), the armed gate and lockstep answer matching on a PX4 vehicle's port (a stand-in port, no socket), ArduPilot's
+servo packets by size and magic, and its frame sequencing (next, repeated, missed, reset, malformed) over loopback UDP.
+
+Expected values come from the MAVLink 2 frame layout and the SITL servo packet format (magic 18458 / 29569, 16 or 32
+PWM words), written here by hand.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import time
+
+import numpy as np
+import pytest
+
+from viper_sim.errors import ConfigError
+from viper_sim.mavlink import px4_bridge as pb
+from viper_sim.mavlink.ardupilot_bridge import ArduPilotBridgeConfig, ArduPilotVehicle, parse_servo_packet
+from viper_sim.mavlink.hil_motors import motor_map
+from viper_sim.mavlink.link import mavutil
+from viper_sim.mavlink.px4_bridge import Px4BridgeConfig, Px4Vehicle, RealtimePacer, decode_actuator_frame
+
+mavlink = mavutil.mavlink
+PX4 = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+def actuator_frame(t_us, controls, mode, flags) -> bytes:
+    return PX4.hil_actuator_controls_encode(t_us, list(controls) + [0.0] * (16 - len(controls)), mode, flags).pack(PX4)
+
+
+# --- PX4: HIL_ACTUATOR_CONTROLS ---------------------------------------------------------------------------------------
+def test_actuator_frames_decode_exactly():
+    frame = actuator_frame(123456789, [0.1, 0.2, 0.3, 0.4], 128 | 1, 1)
+    t, flags, controls, mode = decode_actuator_frame(frame)
+    assert (t, flags, mode) == (123456789, 1, 129)
+    assert controls == pytest.approx((0.1, 0.2, 0.3, 0.4) + (0.0,) * 12, abs=1e-7)   # float32
+    assert len(controls) == 16
+
+
+def test_a_frame_truncated_by_mavlink2_is_zero_filled():
+    # MAVLink 2 drops trailing zero bytes of the payload: all-zero controls, mode and flags leave only the time
+    frame = actuator_frame(5, [0.0], 0, 0)
+    assert frame[1] < 81                                   # payload length: shorter than the full 81 bytes
+    assert decode_actuator_frame(frame) == (5, 0, (0.0,) * 16, 0)
+    frame = actuator_frame(7, [0.0] * 15 + [0.5], 0, 0)   # the last control set: mode/flags zero, truncated after it
+    assert decode_actuator_frame(frame)[2][15] == 0.5
+
+
+def test_frames_that_are_not_one_valid_unsigned_actuator_frame_are_refused():
+    good = actuator_frame(1, [0.5] * 4, 128, 1)
+    assert decode_actuator_frame(good) is not None
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    assert decode_actuator_frame(bytes(bad_crc)) is None
+    bad_payload = bytearray(good)
+    bad_payload[15] ^= 0x01                                # a flipped payload bit fails the CRC
+    assert decode_actuator_frame(bytes(bad_payload)) is None
+    signed = bytearray(good)
+    signed[2] = 1                                          # incompat flag: signed
+    assert decode_actuator_frame(bytes(signed)) is None
+    v1 = bytearray(good)
+    v1[0] = 0xFE                                           # MAVLink 1 start byte
+    assert decode_actuator_frame(bytes(v1)) is None
+    assert decode_actuator_frame(good + b"\x00") is None   # one byte more than the frame
+    assert decode_actuator_frame(good[:-1]) is None
+    assert decode_actuator_frame(good[:11]) is None        # shorter than any frame
+    other = PX4.heartbeat_encode(2, 12, 0, 0, 3).pack(PX4)
+    assert decode_actuator_frame(other) is None            # another message id
+
+
+class Port:
+    """A PX4 vehicle's port that hands out queued reads."""
+
+    def __init__(self, reads):
+        self.reads, self.conn, self.dropped = list(reads), object(), 0
+
+    def recv(self):
+        return self.reads.pop(0) if self.reads else pb._NO_DATA
+
+    def drop(self):
+        self.dropped += 1
+
+    def fileno(self):
+        return -1
+
+
+def px4_vehicle(reads) -> Px4Vehicle:
+    return Px4Vehicle(0, Port(reads), motor_map("x500", "px4"), None, 1, 51)
+
+
+def test_thrust_only_when_armed_and_answers_matched_by_time():
+    v = px4_vehicle([actuator_frame(1000, [0.5, 0.5, 0.5, 0.5], 0, 1)])
+    v.read(sent_us=1000)
+    assert not v.armed and v.thrusts.tolist() == [0.0] * 4              # disarmed: no thrust whatever it sends
+    assert v.peer_lockstep and v.engaged and v.answered and v.times_match
+    assert v.stats.actuator_msgs == 1
+    v = px4_vehicle([actuator_frame(2000, [1.0, 0.5, 0.25, 0.0], 128, 0), actuator_frame(1500, [1.0] * 4, 128, 0)])
+    v.read(sent_us=2000)
+    assert v.armed and not v.peer_lockstep
+    assert v.thrusts == pytest.approx([13.0, 0.0, 6.5, 3.25])            # outputs 1..4 -> M1, M3, M4, M2
+    v.answered = False
+    v.read(sent_us=3000)                                                  # stamped before the step: stale
+    assert not v.answered and v.stats.actuator_msgs == 2
+    # a peer that never stamps with the step's time: any answer counts
+    v = px4_vehicle([actuator_frame(10, [0.0] * 4, 0, 0)])
+    v.read(sent_us=5000)
+    assert v.answered and not v.times_match
+
+
+def test_reads_that_are_nothing_garbage_or_a_hang_up():
+    v = px4_vehicle([pb._NO_DATA])
+    v.read(sent_us=0)
+    assert v.stats.disconnects == 0 and v.stats.actuator_msgs == 0
+    v = px4_vehicle([b"\xfd\x05garbage-garbage"])
+    v.read(sent_us=0)
+    assert v.stats.actuator_msgs == 0 and v.stats.disconnects == 0
+    v = px4_vehicle([b""])                                                # the peer closed its end
+    v.command = (1.0,) * 16
+    v.read(sent_us=0)
+    assert v.stats.disconnects == 1 and v.port.dropped == 1 and v.command == (0.0,) * 16
+    # two frames in one read go through the parser; each counts
+    two = actuator_frame(1, [0.1] * 4, 128, 1) + actuator_frame(2, [0.2] * 4, 128, 1)
+    v = px4_vehicle([two])
+    v.read(sent_us=2)
+    assert v.stats.actuator_msgs == 2 and v.command[0] == pytest.approx(0.2)
+
+
+def test_bridge_configs():
+    c = Px4BridgeConfig()
+    assert (c.host, c.port_base, c.lockstep, c.system_id, c.component_id) == ("127.0.0.1", 4560, True, 1, 51)
+    with pytest.raises(ConfigError) as err:
+        Px4BridgeConfig(serial="udpin:127.0.0.1:14550", lockstep=False)
+    assert str(err.value) == ("px4 bridge serial must be a serial connection such as 'serial:/dev/ttyACM0:921600', "
+                              "got 'udpin:127.0.0.1:14550'.")
+    with pytest.raises(ConfigError, match=r"set lockstep to false \(--realtime\)"):
+        Px4BridgeConfig(serial="/dev/ttyACM0:921600")
+    a = ArduPilotBridgeConfig()
+    assert (a.host, a.port_base, a.late_timeout_s) == ("127.0.0.1", 9002, 0.25)
+    with pytest.raises(ConfigError):
+        ArduPilotBridgeConfig(late_timeout_s=0.0)                          # open at 0
+    with pytest.raises(ConfigError):
+        Px4BridgeConfig(port_base=65001)
+
+
+def test_realtime_pacer_sleeps_exactly_the_rest_of_the_period():
+    t = [10.0]
+    slept = []
+
+    def sleep(s):
+        slept.append(s)
+        t[0] += s
+
+    p = RealtimePacer(0.01, lambda: t[0], sleep, max_lag=0.05)
+    p.wait()                                  # the first step goes at once
+    assert slept == []
+    t[0] += 0.004
+    p.wait()
+    assert slept == [pytest.approx(0.006)] and p.slept_s == pytest.approx(0.006)
+    t[0] += 0.05                              # 0.05 behind: exactly the lag allowed, caught up, not dropped
+    p.wait()
+    assert p.overruns == 0
+    p.restart()
+    t[0] += 5.0
+    p.wait()                                  # after a restart: no backlog at all
+    assert p.overruns == 0 and len(slept) == 1
+
+
+# --- ArduPilot: servo packets ----------------------------------------------------------------------------------------
+def servo16(count, rate=400, pwm=None, magic=18458):
+    return struct.pack("<HHI16H", magic, rate, count, *(pwm or [1000 + i for i in range(16)]))
+
+
+def test_servo_packets_by_size_and_magic():
+    p = parse_servo_packet(servo16(9, rate=1200))
+    assert (p.frame_rate, p.frame_count, p.pwm) == (1200, 9, tuple(1000 + i for i in range(16)))
+    p32 = parse_servo_packet(struct.pack("<HHI32H", 29569, 400, 2 ** 32 - 1, *range(2000, 2032)))
+    assert p32.frame_count == 2 ** 32 - 1 and p32.pwm[-1] == 2031 and len(p32.pwm) == 32
+    assert parse_servo_packet(servo16(1, magic=29569)) is None            # a 32-channel magic in 16 channels
+    assert parse_servo_packet(struct.pack("<HHI32H", 18458, 400, 1, *([1500] * 32))) is None
+    assert parse_servo_packet(servo16(1, rate=0)) is None
+    assert parse_servo_packet(servo16(1, rate=1)).frame_rate == 1
+    assert parse_servo_packet(servo16(1)[:-1]) is None and parse_servo_packet(servo16(1) + b"\0") is None
+    assert parse_servo_packet(b"") is None
+
+
+def test_servo_frame_sequencing_over_loopback():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    v = ArduPilotVehicle(0, "127.0.0.1", port, None, motor_map("x500", "ardupilot"))
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        def deliver(*packets):
+            for pkt in packets:
+                out.sendto(pkt, ("127.0.0.1", port))
+            time.sleep(0.05)
+            v.receive(now=1.0)
+
+        deliver(servo16(10))
+        assert v.pending.frame_count == 10 and v.last_frame == 10 and v.frame_rate == 400
+        assert v.stats.missed_frames == 0 and v.peer is not None
+        v.pending = None                                           # the physics step took it
+        deliver(servo16(10))                                       # the same frame again: a repeat, no step
+        assert v.pending is None and v.stats.repeated_frames == 1 and v.owed_repeats == 1
+        deliver(servo16(13))                                       # 11 and 12 never came
+        assert v.stats.missed_frames == 2 and v.pending.frame_count == 13
+        deliver(servo16(14))                                       # before the step took 13: 13 is lost
+        assert v.stats.missed_frames == 3 and v.pending.frame_count == 14
+        v.pending = None
+        deliver(servo16(3))                                        # the count went back: ArduPilot restarted
+        assert v.stats.resets == 1 and v.reset_requested and v.last_frame == 3
+        deliver(b"nonsense", servo16(4, rate=0))
+        assert v.stats.malformed == 2 and v.pending.frame_count == 3
+        assert v.address == f"udp:127.0.0.1:{port}" and v.last_packet_wall == 1.0
+        # repeats are answered with the latest reply once no frame waits
+        v.pending, v.last_reply = None, b"{}"
+        sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sink.bind(("127.0.0.1", 0))
+        v.peer = sink.getsockname()
+        v.owed_repeats = 2
+        v.pay_repeats()
+        assert v.owed_repeats == 0 and v.stats.replies == 2
+        sink.close()
+        assert np.all(v.thrusts == 0)
+    finally:
+        out.close()
+        v.close()
+    with pytest.raises(ConfigError, match="ardupilot bridge cannot listen on udp 127.0.0.1:"):
+        busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        busy.bind(("127.0.0.1", 0))
+        try:
+            ArduPilotVehicle(0, "127.0.0.1", busy.getsockname()[1], None, None)
+        finally:
+            busy.close()

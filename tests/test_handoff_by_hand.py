@@ -425,14 +425,14 @@ def test_a_refused_mission_is_named():
     def refuse(m):
         if m.get_type() == "MISSION_ITEM_INT":
             ap.say(ap.me.statustext_encode(4, b"mission: item outside the fence"))
-            ap.say(ap.me.mission_ack_encode(255, 190, 13, 0))      # MAV_MISSION_INVALID_PARAM5_X
+            ap.say(ap.me.mission_ack_encode(255, 190, 10, 0))      # MAV_MISSION_INVALID_PARAM5_X
         else:
             ap.answer_items(m)
 
     ap.answer = refuse
     with pytest.raises(CommandRefused) as err:
         h.fly_to([[0.5, 1.0, 1.0]])
-    assert str(err.value) == (f"hand-off: vehicle 0 ({EP}) refused the mission (MAV_MISSION_RESULT 13): mission: "
+    assert str(err.value) == (f"hand-off: vehicle 0 ({EP}) refused the mission (MAV_MISSION_RESULT 10): mission: "
                               "item outside the fence.")
 
 

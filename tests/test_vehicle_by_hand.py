@@ -22,7 +22,7 @@ from viper_sim.maps import OccupancyMap
 from viper_sim.mavlink import px4
 from viper_sim.mavlink.frames import GeodeticHome
 from viper_sim.mavlink.link import mavutil
-from viper_sim.mavlink.vehicle import SimVehicle, fence_params
+from viper_sim.mavlink.vehicle import MissionItem, SimVehicle, fence_params
 from viper_sim.mavlink.vehicle.geofence import fence_violation
 from viper_sim.mavlink.vehicle.offboard import setpoints_streaming
 from viper_sim.mavlink.vehicle.parameters import starting_params
@@ -640,3 +640,142 @@ def test_battery_drains_over_ten_minutes_of_flight_only():
     v.state.flight_s = 700.0
     v.tick()
     assert v.state.battery == 0.0
+
+
+# --- the mission protocol and the mission's flight --------------------------------------------------------------------
+def item(seq, x, y, z, frame_id=1, cmd=16, radius=0.0, mission_type=0):
+    """MISSION_ITEM_INT from the ground station (frame 1: LOCAL_NED, x / y in 1e-4 m)."""
+    return frame(GROUND.mission_item_int_encode(1, 1, seq, frame_id, cmd, 0, 1, 0.0, radius, 0.0, math.nan, x, y, z,
+                                                mission_type))
+
+
+def upload(v, link, items):
+    """The whole upload as a ground station does it; returns the vehicle's MISSION_ACK."""
+    v.handle(link, frame(GROUND.mission_count_encode(1, 1, len(items), 0)))
+    for k, it in enumerate(items):
+        v.mission_protocol.resend_upload_request()
+        (req,) = link.answers("MISSION_REQUEST_INT")
+        assert (req.seq, req.target_system, req.target_component) == (k, 255, 190)
+        v.handle(link, it)
+    acks = link.answers("MISSION_ACK")
+    return acks[-1] if acks else None
+
+
+def test_mission_upload_stores_the_items_and_acks():
+    v, fleet, link = vehicle()
+    ack = upload(v, link, [item(0, 10000, 0, -1.0), item(1, 10000, 20000, -1.0, radius=0.3)])
+    assert (ack.type, ack.target_system, ack.target_component, ack.mission_type) == (0, 255, 190, 0)
+    assert [(i.seq, i.x, i.y, i.z) for i in v.mission] == [(0, 10000, 0, -1.0), (1, 10000, 20000, -1.0)]
+    assert v.state.last_upload_ack == (2, 0) and v.state.upload is None
+    # the last item again after the end (our ack was lost): the ack again
+    v.handle(link, item(1, 10000, 20000, -1.0))
+    assert link.answers("MISSION_ACK")[0].type == 0
+    # count 0 clears
+    v.handle(link, frame(GROUND.mission_count_encode(1, 1, 0, 0)))
+    assert link.answers("MISSION_ACK")[0].type == 0 and v.mission == []
+    # a fence upload is not ours
+    v.handle(link, frame(GROUND.mission_count_encode(1, 1, 3, 1)))
+    (ack,) = link.answers("MISSION_ACK")
+    assert (ack.type, ack.mission_type) == (3, 1) and v.state.upload is None
+
+
+def test_mission_items_out_of_order_or_outside_are_refused_by_name():
+    v, fleet, link = vehicle(GF_N_MAX=5.0, GF_E_MIN=-2.0, GF_ALT_MAX=3.0)
+    v.handle(link, frame(GROUND.mission_count_encode(1, 1, 2, 0)))
+    v.mission_protocol.resend_upload_request()
+    link.answers()
+    v.handle(link, item(1, 0, 0, -1.0))                          # seq 1 before 0: ask for 0 again, store nothing
+    assert v.state.upload.next_seq == 0 and v.state.upload.deadline == 0.0
+    v.handle(link, item(0, 60000, 0, -1.0))                      # 6 m north, the fence ends at 5
+    (ack,) = link.answers("MISSION_ACK")
+    assert ack.type == 10 and v.state.upload is None              # MAV_MISSION_INVALID_PARAM5_X
+    assert v.statustexts[-1] == "mission item 0 refused: outside geofence (north 6.00 m outside [-1000, 5])"
+    for it, result in ((item(0, 0, -30000, -1.0), 11), (item(0, 0, 0, -3.5), 12), (item(0, 0, 0, -1.0, frame_id=8), 2)):
+        assert upload(v, link, [it]).type == result               # east: PARAM6_Y; altitude: PARAM7; BODY_NED frame
+    assert "frame 8 is not supported" in v.statustexts[-1]
+    assert upload(v, link, [item(0, 0, 0, 0.0, cmd=178)]).type == 0   # a DO_ command: stored, not judged
+
+
+def test_mission_item_targets_in_each_frame():
+    v, fleet, link = vehicle(origin=(1.0, 2.0, 0.5))
+    put(fleet, (1.5, 2.5, 1.25))
+    m = v.mission_protocol
+    lat, lon, _ = fleet.home.enu_to_geodetic([3.0, 4.0, 0.0])
+
+    def target(frame_id, x, y, z, cmd=16):
+        return m.item_target(MissionItem(0, frame_id, cmd, 0, 1, 0, 0, 0, 0, x, y, z)).tolist()
+
+    assert target(1, 15000, -5000, -1.0) == pytest.approx([0.5, 3.5, 1.5])                 # LOCAL_NED, 1e-4 m
+    assert target(6, round(lat * 1e7), round(lon * 1e7), 0.75) == pytest.approx([3.0, 4.0, 1.25], abs=0.02)   # rel
+    assert target(0, round(lat * 1e7), round(lon * 1e7), 488.0 + 2.0) == pytest.approx([3.0, 4.0, 2.0], abs=0.02)
+    assert target(6, 0, 0, math.nan) == [1.5, 2.5, 1.25]                                    # nothing given: here
+    assert target(2, 0, 0, 5.0) == [1.5, 2.5, 1.25]                                         # MAV_FRAME_MISSION
+    assert target(6, 0, 0, 1.0, cmd=20) == [1.0, 2.0, 1.25]                                 # RTL: home, this height
+    assert target(6, 0, 0, 1.0, cmd=21) == [1.5, 2.5, 0.0]                                  # LAND: the ground
+
+
+def test_mission_download_and_set_current():
+    v, fleet, link = vehicle()
+    upload(v, link, [item(0, 10000, 0, -1.0), item(1, 0, 10000, -1.0)])
+    link.answers()
+    v.handle(link, frame(GROUND.mission_request_list_encode(1, 1, 0)))
+    assert link.answers("MISSION_COUNT")[0].count == 2
+    v.handle(link, frame(GROUND.mission_set_current_encode(1, 1, 1)))
+    assert v.state.mission_current == 1 and link.answers("MISSION_CURRENT")[0].seq == 1
+    v.handle(link, frame(GROUND.mission_request_int_encode(1, 1, 1, 0)))
+    (it,) = link.answers("MISSION_ITEM_INT")
+    assert (it.seq, it.current, it.x, it.y, it.z, it.target_system) == (1, 1, 0, 10000, -1.0, 255)
+    v.handle(link, frame(GROUND.mission_request_int_encode(1, 1, 0, 0)))
+    assert link.answers("MISSION_ITEM_INT")[0].current == 0
+    v.handle(link, frame(GROUND.mission_request_int_encode(1, 1, 2, 0)))   # past the end
+    assert link.answers("MISSION_ACK")[0].type == 13                        # MAV_MISSION_INVALID_SEQUENCE
+    v.handle(link, frame(GROUND.mission_set_current_encode(1, 1, 5)))     # out of range: unchanged
+    assert v.state.mission_current == 1
+    v.handle(link, frame(GROUND.mission_clear_all_encode(1, 1, 0)))
+    assert v.mission == [] and link.answers("MISSION_ACK")[0].type == 0
+
+
+def test_mission_flight_climbs_first_then_flies_each_item_to_its_radius():
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=1.0, NAV_ACC_RAD=0.25)
+    upload(v, link, [item(0, 10000, 0, -1.0, radius=0.5), item(1, 10000, 10000, -1.0)])
+    result(v, link, ARM, 1.0)
+    assert result(v, link, MISSION_START) == ACCEPTED and v.mode == PX4_MISSION
+    link.answers()
+    v.tick()                                                        # on the ground: climb over the start first
+    assert v.state.mission_phase == "climb" and v.target.tolist() == [1.0, 2.0, 1.0]
+    put(fleet, (1.0, 2.0, 0.96))
+    v.tick()
+    assert v.state.mission_phase == "items"                         # within 5 cm
+    v.tick()
+    assert v.target.tolist() == pytest.approx([1.0, 3.0, 1.0])      # item 0: 1 m north
+    put(fleet, (1.0, 2.0 + 0.5, 1.0))                               # 0.5 m short: item 0's own radius 0.5
+    v.tick()
+    assert [m.seq for m in link.answers("MISSION_ITEM_REACHED")] == [0] and v.state.mission_current == 1
+    v.tick()
+    assert v.target.tolist() == pytest.approx([2.0, 3.0, 1.0])      # item 1: 1 m north, 1 m east
+    put(fleet, (2.0, 3.0 - 0.26, 1.0))
+    v.tick()
+    assert v.state.mission_current == 1 and not v.state.mission_done   # radius 0 given: NAV_ACC_RAD 0.25
+    put(fleet, (2.0, 3.0 - 0.25, 1.0))
+    v.tick()
+    assert v.state.mission_done and link.answers("MISSION_ITEM_REACHED")[-1].seq == 1
+    cur = link.answers("MISSION_CURRENT")
+    assert cur and cur[-1].mission_state == 5 and cur[-1].total == 2   # MISSION_STATE_COMPLETE
+
+
+def test_a_land_item_ends_the_mission_landing_and_ardupilot_skips_home():
+    v, fleet, link = vehicle()
+    upload(v, link, [item(0, 0, 0, -1.0, cmd=21)])
+    result(v, link, ARM, 1.0)
+    put(fleet, (1.0, 2.0, 1.0))
+    result(v, link, MISSION_START)
+    v.tick()
+    assert v.state.mission_done and v.mode == PX4_LAND and v.target.tolist() == [1.0, 2.0, 0.0]
+    a, fleet_a, link_a = vehicle("ardupilot", NAV_ACC_RAD=0.25)
+    upload(a, link_a, [item(0, 0, 0, 0.0), item(1, 20000, 0, -1.0)])   # item 0: home
+    result(a, link_a, ARM, 1.0)
+    put(fleet_a, (1.0, 2.0, 1.0))
+    result(a, link_a, SET_MODE, 1, 3)                                  # AUTO
+    a.tick()
+    a.tick()
+    assert a.state.mission_current == 1 and a.target.tolist() == pytest.approx([1.0, 4.0, 1.0])

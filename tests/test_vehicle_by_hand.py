@@ -758,8 +758,9 @@ def test_mission_flight_climbs_first_then_flies_each_item_to_its_radius():
     assert v.state.mission_current == 1 and not v.state.mission_done   # radius 0 given: NAV_ACC_RAD 0.25
     put(fleet, (2.0, 3.0 - 0.25, 1.0))
     v.tick()
-    assert v.state.mission_done and link.answers("MISSION_ITEM_REACHED")[-1].seq == 1
-    cur = link.answers("MISSION_CURRENT")
+    msgs = link.answers()
+    assert v.state.mission_done and [m.seq for m in msgs if m.get_type() == "MISSION_ITEM_REACHED"] == [1]
+    cur = [m for m in msgs if m.get_type() == "MISSION_CURRENT"]
     assert cur and cur[-1].mission_state == 5 and cur[-1].total == 2   # MISSION_STATE_COMPLETE
 
 

@@ -2,7 +2,9 @@
 scripted (a mover that says exactly where each agent truly is and where it believes it is), so each expected
 value is worked out here from the script: position errors, the k-sigma bound failures (strict: an error equal
 to the bound is inside it), lengths (the longest move per step, believed and true), flight time, drift in arena
-metres, trajectories in map metres, false clearance recounted from the two worlds, ends and exit statuses.
+metres, trajectories in map metres, false clearance recounted from the two worlds, ends and exit statuses; the
+two plots' data (cleared against length from the start, believed and true; the map's false-clearance legend in
+cells and map square metres).
 The reading side (read_report, its range checks, format_summary) from hand-written folders and summaries."""
 
 from __future__ import annotations
@@ -556,3 +558,61 @@ def test_plan_and_rows_csv_by_hand(tmp_path):
     assert (tmp_path / "p" / rep.PLAN).read_text() == ("step,agent,x,y\n0,0,1.0,2.0\n0,1,3.0,4.0\n"
                                                         "1,0,1.1235,2.5\n1,1,3.0,4.9877\n")
     assert rep.rows_to_csv(["a", "b"], [{"b": 2}, {"a": 1, "c": 9}]) == "a,b\n,2\n1,\n"
+
+
+# --------------------------------------------------------------------------- the plots' data
+
+
+@pytest.fixture
+def saved(monkeypatch):
+    figs = []
+
+    def keep(fig, path):
+        figs.append(fig)
+        return path
+
+    monkeypatch.setattr(rep, "_save", keep)
+    return figs
+
+
+def test_cleared_against_length_starts_at_the_start_and_marks_false_clearance(saved, tmp_path):
+    rows = [{"trajectory_length_m": 4.0, "true_trajectory_length_m": 4.5, "believed_cleared_rate": 0.2,
+             "true_cleared_rate": 0.15, "false_clear_cells": 0},
+            {"trajectory_length_m": 9.0, "true_trajectory_length_m": 8.0, "believed_cleared_rate": 0.5,
+             "true_cleared_rate": 0.4, "false_clear_cells": 3}]
+    rep.plot_cleared(rows, (0.05, 0.04), tmp_path / "p.png", "t")
+    ax = saved[0].axes[0]
+    believed, true, marks = ax.lines
+    assert believed.get_xdata().tolist() == [0.0, 4.0, 9.0]
+    assert believed.get_ydata() == pytest.approx([5.0, 20.0, 50.0])
+    assert true.get_xdata().tolist() == [0.0, 4.5, 8.0]
+    assert true.get_ydata() == pytest.approx([4.0, 15.0, 40.0])
+    assert marks.get_xdata().tolist() == [9.0] and list(marks.get_ydata()) == pytest.approx([50.0])
+    assert "believed" in believed.get_label() and "true" in true.get_label()
+    rep.plot_cleared(rows[:1], (0.05, 0.04), tmp_path / "q.png", "t")
+    assert len(saved[1].axes[0].lines) == 2   # no false clearance, no marks
+
+
+def test_the_map_s_false_clearance_legend_counts_cells_and_map_square_metres(saved):
+    from viper_sim.maps.occupancy import OccupancyMap
+
+    free = np.ones((10, 20), bool)
+    free[0, :] = False
+    occ = OccupancyMap.from_free(free, cell_size=0.5)
+    anyf = np.zeros((10, 20), bool)
+    anyf[2:4, 3:8] = True   # 10 cells of 0.25 m²
+    last = np.zeros((10, 20), bool)
+    last[2, 3:5] = True
+    path = np.array([[1.0, 1.0], [3.0, 2.0]])
+    rep.plot_map(occ, [path], [path + 0.1], anyf, None, "t", false_last=last)
+    labels = [t.get_text() for t in saved[0].axes[0].get_legend().get_texts()]
+    assert "false clearance (believed cleared, truly not) at any step: 10 cells, 2 m\u00b2 (map)" in labels
+    assert "false clearance at the last step: 2 cells, 0 m\u00b2 (map)" in labels   # 0.5 m², printed :.0f
+    assert "agent 0" in labels and "wall" in labels
+    ax = saved[0].axes[0]
+    solid = [ln for ln in ax.lines if ln.get_linestyle() == "-" and len(ln.get_xdata()) == 2]
+    assert solid and solid[0].get_xdata().tolist() == [1.0, 3.0] and solid[0].get_ydata().tolist() == [1.0, 2.0]
+    dashed = [ln for ln in ax.lines if ln.get_linestyle() == "--"]
+    assert dashed[0].get_xdata() == pytest.approx([1.1, 3.1])
+    # the image covers the cells: centres at origin + index x cell, so edges half a cell out
+    assert ax.images[0].get_extent() == pytest.approx([-0.25, 9.75, -0.25, 4.75])

@@ -255,7 +255,7 @@ def test_silence_is_a_lost_link():
 
 
 def test_crash_checks_apply_in_flight_only():
-    h, (ap,) = handoff()
+    h, (ap,) = handoff(altitude_m=1.25)                             # the 40 % line: 0.5 m, exact in float32
     heartbeat(ap, armed=False, state=5)
     h._check_health()                                               # on the ground: nothing is a crash
     h._airborne = True
@@ -272,12 +272,12 @@ def test_crash_checks_apply_in_flight_only():
         h._check_health()
     assert str(err.value) == f"hand-off: vehicle 0 ({EP}) disarmed in flight: crash: touching wall_3."
     heartbeat(ap, armed=True, state=4)
-    position(ap, (0.0, 0.0, -0.4))                                  # 0.4 m up, flying at 1 m: 40 %, not below
+    position(ap, (0.0, 0.0, -0.5))                                  # 0.5 m up, flying at 1.25: 40 %, not below
     h._check_health()
-    position(ap, (0.0, 0.0, -0.39))
+    position(ap, (0.0, 0.0, -0.49))
     with pytest.raises(VehicleCrashed) as err:
         h._check_health()
-    assert str(err.value) == (f"hand-off: vehicle 0 ({EP}) lost altitude in flight: 0.39 m up, flying at 1 m: "
+    assert str(err.value) == (f"hand-off: vehicle 0 ({EP}) lost altitude in flight: 0.49 m up, flying at 1.25 m: "
                               "crash: touching wall_3.")
 
 

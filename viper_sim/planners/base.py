@@ -21,34 +21,6 @@ from viper_sim.pursuit import BELIEF_FREE, BELIEF_OCCUPIED
 from viper_sim.pursuit import UNKNOWN as BELIEF_UNKNOWN
 
 
-def close_wall_gaps(belief: np.ndarray, iterations: int) -> np.ndarray:
-    """The belief with the unknown cells of short gaps in known walls marked occupied, for planning.
-
-    A wall cell that no ray has hit yet (a grazing angle along a straight wall) stays unknown, and a
-    search that takes unknown as free would see contamination leak through that one-cell hole from
-    the unknown space behind the wall into cleared rooms, and be pulled toward it. A morphological
-    closing of the known-occupied cells (3 x 3, ``iterations`` times) fills gaps of up to
-    ``2 * iterations`` cells. The corner cell where two known walls meet (occupied beside it along a row
-    and along a column) is filled too: rays rarely reach it, and through it contamination would step
-    diagonally into the room. Only unknown cells change, so no known free cell is ever blocked.
-    0 returns the belief unchanged (a copy)."""
-    belief = np.asarray(belief)
-    out = belief.copy()
-    if iterations <= 0:
-        return out
-    from scipy import ndimage  # planners only: the world never needs it
-
-    pad = int(iterations) + 1  # the map edge is not a wall: closing must not erode from it
-    occupied = np.pad(belief == BELIEF_OCCUPIED, pad, constant_values=False)
-    closed = ndimage.binary_closing(occupied, structure=np.ones((3, 3), bool), iterations=int(iterations))
-    occ = closed[pad:-pad, pad:-pad]
-    wall = np.pad(occ, 1, constant_values=False)
-    along_col = wall[:-2, 1:-1] | wall[2:, 1:-1]  # occupied above or below
-    along_row = wall[1:-1, :-2] | wall[1:-1, 2:]  # occupied left or right
-    out[(occ | (along_col & along_row)) & (belief == BELIEF_UNKNOWN)] = BELIEF_OCCUPIED
-    return out
-
-
 def _read_only(a: np.ndarray) -> np.ndarray:
     v = np.asarray(a).view()
     v.flags.writeable = False
@@ -135,8 +107,8 @@ class BeliefView:
 
         ``footprints``: (k, 2) cells -> flat footprints on that sight (known free cells, diagonal gaps
         sealed), e.g. ``belief_sight.BeliefSight.certain``, a cache kept across decisions. ``belief``: a
-        planning copy of the team's belief to build it on instead (e.g. :func:`close_wall_gaps`'s), which
-        may only turn unknown cells into occupied ones."""
+        planning copy of the team's belief to build it on instead (e.g. with ``search.UnseenWalls``' walls),
+        which may only turn unknown cells into occupied ones."""
         w = self._world
         occ = w.map
         own = np.asarray(w.belief)

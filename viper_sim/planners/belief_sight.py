@@ -99,7 +99,7 @@ class BeliefSight:
 
 def sight_for(view, sight: BeliefSight | None = None, belief: np.ndarray | None = None) -> BeliefSight:
     """``sight`` (or a new BeliefSight) updated to the current belief of a BeliefView (or to ``belief``, a
-    planning copy of it such as ``base.close_wall_gaps``'s)."""
+    planning copy of it, such as the belief search's with its proven walls)."""
     from viper_sim.pursuit import BELIEF_FREE, BELIEF_OCCUPIED
 
     sight = sight if sight is not None else BeliefSight()

@@ -42,7 +42,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from viper_sim.errors import ConfigError
-from viper_sim.planners.base import BeliefView, Planner, close_wall_gaps, observation_digest
+from viper_sim.planners.base import BeliefView, Planner, observation_digest
 from viper_sim.planners.belief_sight import BeliefSight, sight_for
 from viper_sim.pursuit import BELIEF_OCCUPIED
 from viper_sim.pursuit import UNKNOWN as BELIEF_UNKNOWN
@@ -62,9 +62,6 @@ class SearchSettings(Checked):
     pull_per_metre: float = field(default=0.3, metadata=bounds(0, 1000, hi_open=True))
     # belief planner only: value of an unknown cell inside an optimistic footprint, as a share of a cleared cell's
     explore: float = field(default=0.3, metadata=bounds(0, 1000, hi_open=True))
-    # belief planner only: unknown gaps of up to 2 x this many cells in known walls are planned as wall
-    # (base.close_wall_gaps; 0: unknown is free everywhere)
-    wall_gaps: int = field(default=0, metadata=bounds(0, 8))
     # belief planner only: 1 plans the unknown cells proven walls by the cleared area's behaviour as wall
     # (UnseenWalls); 0: not
     unseen_walls: int = field(default=0, metadata=bounds(0, 1))
@@ -84,8 +81,8 @@ class SearchSettings(Checked):
 # 3881-3900 only: results/planner_tuning/README.md. ``search`` is the plain defaults.
 SHIPPED: dict[str, SearchSettings] = {
     "search": SearchSettings(),
-    "search-fast": SearchSettings(depth=1, beam=1, branch=3, pull_per_metre=0.3, explore=1.0),
-    "search-deep": SearchSettings(depth=2, beam=3, branch=3, pull_per_metre=0.3, explore=1.0),
+    "search-fast": SearchSettings(depth=1, beam=1, branch=3, pull_per_metre=0.3, explore=1.0, unseen_walls=1),
+    "search-deep": SearchSettings(depth=2, beam=3, branch=3, pull_per_metre=0.3, explore=1.0, unseen_walls=1),
 }
 
 
@@ -102,16 +99,16 @@ def parse_search_options(spec: str, prefix: str, base: "SearchSettings") -> "Sea
         return base
     if not rest.startswith(":"):
         raise ConfigError(f"planner {spec!r}: expected {prefix} or "
-                          f"{prefix}:depth=D,beam=B,branch=K,pull=P,explore=E,gaps=G,walls=0|1.")
+                          f"{prefix}:depth=D,beam=B,branch=K,pull=P,explore=E,walls=0|1.")
     names = {"depth": "depth", "beam": "beam", "branch": "branch", "pull": "pull_per_metre", "explore": "explore",
-             "gaps": "wall_gaps", "walls": "unseen_walls"}
+             "walls": "unseen_walls"}
     kw: dict = {}
     for item in rest[1:].split(","):
         key, _, value = item.partition("=")
         key = key.strip()
         if key not in names or not value.strip():
             raise ConfigError(f"planner {spec!r}: {item!r} is not one of depth=, beam=, branch=, pull=, explore=, "
-                              "gaps=, walls= with a value.")
+                              "walls= with a value.")
         try:
             kw[names[key]] = float(value) if key in ("pull", "explore") else int(value)
         except ValueError:
@@ -413,7 +410,7 @@ class SearchPlanner(Planner):
 
     def plan(self, observations: Sequence, belief: BeliefView | None = None) -> np.ndarray:
         view = self._require_belief(belief)
-        planned = close_wall_gaps(view.belief, self.search.settings.wall_gaps)
+        planned = np.array(view.belief)
         walls = self._unseen_walls if self.search.settings.unseen_walls else None
         if walls is not None and walls.walls is not None and walls.walls.shape == planned.shape:
             planned[walls.walls & (planned == BELIEF_UNKNOWN)] = BELIEF_OCCUPIED

@@ -13,6 +13,7 @@ import csv
 import json
 import math
 import re
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -57,6 +58,7 @@ class ScriptedMover:
             self.landing = landing
         self.measures_truth = measures_truth
         self.drift_why = "telemetry only"
+        self.crash_events = []
         self._extras = extras
 
     def report_extras(self):
@@ -112,12 +114,24 @@ OFFSETS = {2: [[0.4, 0.0], [0.0, 0.0]], 3: [[0.0, 0.0], [0.0, 1.2]], 4: [[0.31, 
 SIGMA = {1: [0.0, 0.0], 2: [0.1, 0.5], 3: [0.1, 0.5], 4: [0.1, 0.5]}
 
 
-@pytest.fixture
-def scripted(monkeypatch, tmp_path):
+@pytest.fixture(scope="module")
+def scripted(tmp_path_factory):
+    """One scripted flight shared by the tests that read it (nothing here changes it)."""
+    with pytest.MonkeyPatch.context() as mp:   # make_mover patched for this run only
+        result = _scripted(mp, tmp_path_factory.mktemp("scripted"))
+    return result
+
+
+def _scripted(monkeypatch, tmp_path):
     mover = ScriptedMover(OFFSETS, SIGMA)
-    seen = {"steps": [], "false": [], "union": None, "infos": []}
+    seen = {"steps": [], "false": [], "union": None, "infos": [], "status": [], "explored": [], "recont": [],
+            "truth_xy": []}
 
     def cb(m, info):
+        seen["status"].append(json.loads((m.out / rep.STATUS).read_text()))
+        seen["explored"].append(float(m.world.metrics["explored_rate"]))
+        seen["recont"].append(int(m.world.metrics["recontaminated"]))
+        seen["truth_xy"].append(np.asarray(m.truth_world.agent_xy, float).copy())
         # recount false clearance from the two worlds themselves: believed cleared AND NOT truly cleared
         mask = m.world.cleared & ~m.truth_world.cleared
         seen["infos"].append(info)
@@ -149,6 +163,34 @@ def test_each_steps_row_says_the_worst_error_and_sigma_and_the_flight_time(scrip
     assert s["flight_time_s"] == pytest.approx(1.5 + 6 * 2.0)   # the start hover counts too
     assert [r["end"] for r in rows] == [""] * 5 + ["steps"]
     assert [r["failed_agents"] for r in rows] == [""] * 6
+
+
+def test_rows_and_status_follow_the_planner_s_world_step_by_step(scripted):
+    m, s, out, mover, seen = scripted
+    rows = _steps_csv(out)
+    assert [float(r["explored_rate"]) for r in rows] == pytest.approx(seen["explored"], abs=1e-6)
+    assert [int(r["recontaminated_cells"]) for r in rows] == seen["recont"]
+    assert s["explored_rate"] == pytest.approx(seen["explored"][-1])
+    for k, (st, info) in enumerate(zip(seen["status"], seen["infos"]), start=1):
+        assert st == {"state": "running", "steps": k, "end": None if k < 6 else "steps",
+                      "believed_cleared_rate": pytest.approx(info.believed_cleared_rate),
+                      "true_cleared_rate": pytest.approx(info.true_cleared_rate)}
+    # the flight time a callback sees adds up, the start hover first
+    assert [i.flight_time_s for i in seen["infos"]] == pytest.approx([1.5 + 2.0 * k for k in range(1, 7)])
+    assert [i.trajectory_length_m for i in seen["infos"]] == pytest.approx(
+        [_length(mover.targets[:k + 1]) for k in range(1, 7)])
+    # the truth world stands where the agents truly are
+    assert all(np.allclose(xy, t) for xy, t in zip(seen["truth_xy"], mover.trues[1:]))
+
+
+def test_without_a_flight_log_trajectories_are_the_true_positions_after_each_step(scripted):
+    m, s, out, mover, seen = scripted
+    with open(out / rep.TRAJECTORIES, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 7 * 2
+    for r in rows:
+        k, i = int(float(r["t_s"])), int(r["agent"])
+        assert (float(r["true_x"]), float(r["true_y"])) == pytest.approx(tuple(mover.trues[k][i]), abs=1e-4)
 
 
 def test_lengths_are_the_longest_move_per_step_on_believed_and_on_true_positions(scripted):
@@ -296,6 +338,34 @@ def test_a_crash_ends_the_mission_at_its_step_with_its_sentence_and_exit_status_
     assert "outcome: FAILURE (crash): drone 1 hit wall at t = 3.00 s" in rep.format_summary(s)
 
 
+def test_crashes_are_listed_with_drone_time_and_what_it_hit(monkeypatch, tmp_path):
+    mover = ScriptedMover(end_at=1)
+    mover.crash_events = [SimpleNamespace(drone=1, time=3.0, other="wall")]
+    m, s, out = _run(monkeypatch, tmp_path, mover)
+    assert s["crashes"] == [{"drone": 1, "time_s": 3.0, "other": "wall"}]
+    assert "crashes: 1" in rep.format_summary(s)
+
+
+class StayingMover(ScriptedMover):
+    """Believes it flies to every target; truly never leaves its start."""
+
+    def move(self, targets_xy, hold):
+        a = super().move(targets_xy, hold)
+        a.true_xy = self.trues[0].copy()
+        self.trues[-1] = a.true_xy
+        return a
+
+
+def test_a_believed_success_that_is_not_true_says_so(monkeypatch, tmp_path):
+    m, s, out = _run(monkeypatch, tmp_path, StayingMover(), map={"sensor_range_m": 20.0}, limits={"max_steps": 10})
+    assert s["end"] == "success" and s["success"] is True and s["true_success"] is False
+    assert s["believed_cleared_rate"] == 1.0 and s["true_cleared_rate"] < 1.0
+    assert s["true_trajectory_length_m"] == 0.0 and s["trajectory_length_m"] > 0
+    assert s["false_clearance_steps"] == list(range(1, s["steps"] + 1)) and rep.exit_status(s) == 0
+    text = rep.format_summary(s)
+    assert "outcome: SUCCESS" in text and "truly successful: no" in text
+
+
 def test_a_failed_landing_after_a_normal_end_is_land_failed(monkeypatch, tmp_path):
     mover = ScriptedMover(landing={"ok": False, "detail": "vehicle 1 still armed"})
     m, s, out = _run(monkeypatch, tmp_path, mover)
@@ -325,6 +395,7 @@ def test_a_lost_agent_is_held_and_listed_from_the_next_step(monkeypatch, tmp_pat
     assert [r["failed_agents"] for r in rows] == ["", "", "", "1", "1", "1"]
     assert [h.tolist() for h in mover.holds] == [[False, False]] * 3 + [[False, True]] * 3
     assert s["failed_agents"] == [1]
+    assert m.truth_world.failed_agents.tolist() == [False, True]   # lost in the truth world too
     # a lost agent moves no more: its node stays from step 3 on
     assert np.allclose(m.world.agent_xy[1], mover.targets[3][1])
 

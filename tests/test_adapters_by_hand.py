@@ -449,6 +449,12 @@ def test_parallel_env_invalid_actions_truncation_and_privileged():
     _, rew, term, trunc, infos = env.step({"agent_0": 25, "agent_1": -3})
     assert infos["agent_0"]["invalid_action"] is True and infos["agent_1"]["invalid_action"] is True
     assert env.world.agent_nodes.tolist() == nodes.tolist()
+    masked = int(np.flatnonzero(obs["agent_1"]["action_mask"] == 0)[0])  # in range, but no edge there
+    env2 = ViperParallelEnv(corridor_rooms(), cfg, seed=1)
+    env2.reset(seed=5)
+    _, _, _, _, infos2 = env2.step({"agent_0": STAY_SLOT, "agent_1": masked})
+    assert infos2["agent_1"]["invalid_action"] is True and infos2["agent_0"]["invalid_action"] is False
+    assert env2.world.agent_nodes.tolist() == nodes.tolist()
     assert term == trunc == {"agent_0": False, "agent_1": False} and env.agents == ["agent_0", "agent_1"]
     _, _, term, trunc, _ = env.step({"agent_0": STAY_SLOT, "agent_1": STAY_SLOT})
     assert term == {"agent_0": False, "agent_1": False} and trunc == {"agent_0": True, "agent_1": True}

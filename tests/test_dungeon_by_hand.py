@@ -123,6 +123,14 @@ def test_rasterise_tiles_at_12_and_a_half_cells_per_tile():
     assert not free[:13, 12:].any()  # columns 12-24 touch tile (0, 1) in rows 0-12
     assert free[13:, :].all()  # rows 13-24 lie in row-tile 1, both free
     assert free[12, :12].all() and not free[12, 12:].any()  # row 12 straddles row-tiles 0 and 1
+    # 3 cells per tile at 0.3 m / 0.9 m: cell 3 spans [0.9, 1.2] m and only touches tile 0 at its edge (in floating
+    # point 3 * 0.3 / 0.9 is a hair under 1): it overlaps tile 1 alone
+    t = np.ones((3, 3), dtype=bool)
+    t[0, 0] = False
+    cells = rasterise_tiles(t, 0.9, 0.3)
+    expected = np.ones((9, 9), dtype=bool)
+    expected[:3, :3] = False
+    assert np.array_equal(cells == FREE, expected)
     one = rasterise_tiles(np.array([[True]]), 2.0, 1.0)
     assert one.tolist() == [[FREE, FREE], [FREE, FREE]]
 

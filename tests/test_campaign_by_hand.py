@@ -278,3 +278,21 @@ def test_the_table_line_of_a_combination():
     row = next(line for line in lines if line.endswith("(2/2 runs)"))
     assert f"50.0 [{100 * lo:.1f}, {100 * hi:.1f}]" in row
     assert f"{(80.0 + 500.0) / 2:.1f}" in row
+
+
+def test_check_plan_gives_each_combination_its_label_fidelity_and_length_budget(tmp_path):
+    from viper_sim.missions.campaign import check_plan
+
+    p = tmp_path / "tiny.yaml"
+    p.write_text("name: tiny\nmap: {seed: 0, tiles: 8, sensor_range_m: 8.0}\nteam: {size: 2}\nplanner: greedy\n")
+    plan = CampaignPlan.build(p, [0, 1], [("limits.max_length_m", [None, 250.0]), ("sensors.noise", [False])])
+    infos = check_plan(plan)
+    assert [i["index"] for i in infos] == [0, 1]
+    # no budget: the documented 1000 m of a map up to 100 m; YAML's off (false) labelled as the choice it set
+    assert [i["length_budget_m"] for i in infos] == [1000.0, 250.0]
+    assert [i["label"] for i in infos] == ["limits.max_length_m=null sensors.noise=off",
+                                           "limits.max_length_m=250.0 sensors.noise=off"]
+    assert all(i["fidelity"] == "ideal" for i in infos)
+    bad = CampaignPlan.build(p, [0], [("team.size", [2, 0])])
+    with pytest.raises(ConfigError, match=r"^campaign combination 1 \(team\.size=0\): tiny\.yaml: --set team\.size=0"):
+        check_plan(bad)

@@ -338,3 +338,20 @@ def test_relative_files_are_looked_up_here_first_then_beside_the_mission(tmp_pat
     assert resolve_file("only_beside.png", beside) == beside / "only_beside.png"
     assert resolve_file("neither.png", beside) == Path("neither.png")
     assert resolve_file(str(beside / "both.png"), here) == beside / "both.png"
+
+
+def test_a_map_file_is_loaded_beside_the_mission_and_a_broken_one_is_one_sentence(tmp_path, monkeypatch):
+    from viper_sim.maps.io import save_map
+
+    free = np.zeros((30, 40), bool)
+    free[1:-1, 1:-1] = True
+    from viper_sim.maps.occupancy import OccupancyMap
+
+    save_map(OccupancyMap.from_free(free, cell_size=0.4), tmp_path / "room.npy")
+    monkeypatch.chdir(REPO)   # not where the map is: it is found beside the mission
+    occ = check_mission(_spec(map__file="room.npy", team__size=1), tmp_path, "m.yaml").occ
+    assert occ.shape == (30, 40) and int(occ.free.sum()) == 28 * 38
+    (tmp_path / "bad.png").write_text("not a picture")
+    with pytest.raises(ConfigError, match=r"^m\.yaml: map\.file 'bad\.png': ") as e:
+        check_mission(_spec(map__file="bad.png"), tmp_path, "m.yaml")
+    assert "\n" not in str(e.value)

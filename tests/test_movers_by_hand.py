@@ -248,3 +248,42 @@ def test_the_mover_of_each_fidelity():
     with pytest.raises(ConfigError, match=r"^flight\.fidelity 'warp': expected ideal, mujoco, mujoco\+flow, "
                                           r"mavlink, betaflight or betaflight\+flow\.$"):
         mv.make_mover(bad, 0)
+
+
+def test_start_builds_the_flight_over_the_start_nodes_at_each_altitude(monkeypatch):
+    import viper_sim.control.flight_stack as fs
+
+    got = {}
+
+    def fake_stack(occ, n, starts, **kw):
+        got.update(occ=occ, n=n, starts=np.asarray(starts), **kw)
+        sim = FakeSim(starts)
+        return SimpleNamespace(scene="scene", sim=sim, flight=FakeFlight(sim, arrive), estimator=None)
+
+    def arrive(k, sim, follower):
+        follower.done[:] = True
+
+    monkeypatch.setattr(fs, "build_flight_stack", fake_stack)
+    monkeypatch.setattr(mv, "WaypointFollower", FakeFollower)
+    FakeFollower.made = []
+    spec = _spec(wall_height_m=0.8, floor="low", gust_std_mps=0.5, drag=True, controller="lee")
+    occ = object()
+    m = mv.FlightMover(SimpleNamespace(spec=spec, occ=occ, gains="G"), seed=9, on_estimate=False)
+    a = m.start(np.array([[4.0, 8.0], [12.0, 2.0]]))
+    assert got["occ"] is occ and got["n"] == 2
+    # map x arena_scale in x, y; drone i at altitude_m + i x altitude_step_m
+    assert got["starts"] == pytest.approx(np.array([[1.0, 2.0, 0.4], [3.0, 0.5, 0.6]]))
+    assert m.altitudes == pytest.approx([0.4, 0.6])
+    assert got["frame"].arena_scale == SCALE and got["airframe"] == "crazyflie2"
+    assert (got["wall_height"], got["floor_texture"], got["texture_seed"]) == (0.8, "low", 9)
+    assert got["hover"] is True and got["controller"] == "lee" and got["gains"] == "G"
+    assert got["estimator"] is None   # on the truth: no estimator
+    p = got["physics"]
+    assert (p.drag, p.ground_effect, p.gust_std, p.seed) == (True, False, 0.5, 9)
+    # the start hover holds the starts until all are there; the arrival is the start, in map metres
+    (f,) = FakeFollower.made
+    assert np.stack(f.waypoints)[:, 0] == pytest.approx(got["starts"])
+    assert a.end is None and a.true_xy == pytest.approx(np.array([[4.0, 8.0], [12.0, 2.0]]))
+    flow = mv.FlightMover(SimpleNamespace(spec=spec, occ=occ, gains=None), seed=9, on_estimate=True)
+    flow.start(np.array([[4.0, 8.0], [12.0, 2.0]]))
+    assert callable(got["estimator"])

@@ -105,6 +105,46 @@ def test_world_config_from_a_file_names_the_field(data, message):
     assert str(e.value).startswith(message), str(e.value)
 
 
+# The ranges a world file may give (WorldConfig's field bounds, the contract for files): (field, low, high, low
+# open, integer). Each end is accepted when closed, refused when open, and a step past it is refused.
+FILE_RANGES = [
+    ("n_agents", 1, 64, False, True), ("sensor_range", 0, 1000, True, False),
+    ("utility_range", 0, 1000, True, False), ("node_spacing", 0, 100, True, False),
+    ("evader_speed", 0, 1e6, True, False), ("max_steps", 1, 100_000, False, True),
+    ("max_length", 0, 1e7, True, False), ("reward_per_cell", -1e6, 1e6, False, False),
+    ("reward_per_metre", -1e6, 1e6, False, False), ("reward_success", -1e6, 1e6, False, False),
+    ("position_scale", 0, 1e6, True, False), ("utility_scale", 0, 1e6, True, False),
+    ("sense_spacing", 0, 100, True, False), ("frontier_block", 1, 64, False, True),
+    ("footprint_cache", 0, 1_000_000, False, True),
+]
+
+
+@pytest.mark.parametrize("name, lo, hi, lo_open, integer", FILE_RANGES)
+def test_world_file_ranges_at_both_ends(name, lo, hi, lo_open, integer):
+    step = 1 if integer else 0.5
+    assert getattr(WorldConfig.from_dict({name: hi}), name) == hi
+    with pytest.raises(ConfigError, match=rf"^world\.{name} must be "):
+        WorldConfig.from_dict({name: hi + step})
+    if lo_open:
+        with pytest.raises(ConfigError, match=rf"^world\.{name} must be in \("):
+            WorldConfig.from_dict({name: lo})
+        assert getattr(WorldConfig.from_dict({name: lo + 1e-3}), name) == pytest.approx(lo + 1e-3)
+    else:
+        assert getattr(WorldConfig.from_dict({name: lo}), name) == lo
+        with pytest.raises(ConfigError, match=rf"^world\.{name} must be in \["):
+            WorldConfig.from_dict({name: lo - step})
+
+
+def test_agent_failure_file_ranges():
+    assert AgentFailure.__dataclass_fields__["at_step"].default is None
+    assert WorldConfig.from_dict({"n_agents": 64, "failures": [{"agent": 63, "at_step": 100_000, "at_cleared": 1,
+                                                                  "at_explored": 0}]}).failures[0].at_step == 100_000
+    with pytest.raises(ConfigError, match=r"at_step must be in \[0, 100000\], got 100001"):
+        WorldConfig.from_dict({"failures": [{"agent": 0, "at_step": 100_001}]})
+    with pytest.raises(ConfigError, match=r"at_explored must be in \[0, 1\], got 1.5"):
+        WorldConfig.from_dict({"failures": [{"agent": 0, "at_explored": 1.5}]})
+
+
 def test_world_config_from_a_file_reads_failures_and_ends():
     cfg = WorldConfig.from_dict({"n_agents": 64, "sensor_range": 1000, "failures": [{"agent": 63, "at_step": 5}],
                                  "evader_speed": 2, "footprint_cache": 0}, "w.yaml")
@@ -253,6 +293,13 @@ def test_observation_space_shapes_and_bounds():
     assert an.shape == (3,) and an.low.min() == 0 and an.high.max() == 6
     assert sp["action_mask"].n == 25
     assert observation_space(4, 1)["features"].low[0, 2] == pytest.approx(-1 / 30)  # the default utility scale
+    assert BOUND == 1.0e4
+    assert (f.low[:, 4:] == 0).all() and (f.high[:, 4:] == 1).all()
+    assert (f.low == f.low[0]).all() and (f.high == f.high[0]).all()  # every row the same
+    xy = sp["node_xy"]
+    assert (xy.low == -1e6).all() and (xy.high == 1e6).all() and xy.dtype == np.float32
+    assert (sp["node_ids"].high == np.iinfo(np.int64).max).all()
+    assert sp["neighbors"].dtype == np.int64 and sp["agent_nodes"].dtype == np.int64
 
 
 def _world_obs():
@@ -348,6 +395,7 @@ def test_gym_env_defaults_reset_and_a_step_in_an_open_room():
     assert obs2["node_xy"][obs2["current"], 0] == pytest.approx(x0 + sign * 1.2, abs=1e-5)
     assert r == pytest.approx(30.0 - 1.2 / 30.0) and type(r) is float
     assert term is True and trunc is False and info["invalid_action"] is False and info["steps"] == 1
+    assert env.metadata["render_modes"] == [] and env.render() is None
     default = ViperGymEnv(open_room(10, 10))
     assert default.config == WorldConfig(n_agents=1)
     assert ViperGymEnv(open_room(10, 10), seed=0, max_nodes=50).observation_space["features"].shape == (50, 8)
@@ -413,7 +461,8 @@ def test_parallel_env_agents_spaces_and_one_step():
     cfg = WorldConfig(n_agents=2, node_spacing=1.2, sensor_range=20.0)
     env = ViperParallelEnv(open_room(12, 12), cfg, seed=0)  # nodes 1.2 m apart (see the Gymnasium test)
     assert env.possible_agents == ["agent_0", "agent_1"] and env.agents == []
-    assert env.metadata["name"] == "viper_pursuit_v0"
+    assert env.metadata == {"name": "viper_pursuit_v0", "render_modes": [], "is_parallelizable": True}
+    assert env.render() is None and env.close() is None
     assert env.observation_space("agent_0") is env.observation_space("agent_1")
     assert env.action_space("agent_1").n == 25 and env.max_nodes == 16
     obs, infos = env.reset(seed=2)

@@ -243,6 +243,22 @@ def test_the_fallback_stays_inside_the_map():
     assert not lay.valid[0] and lay.valid[1:].all()
 
 
+def test_the_fallback_reaches_row_zero_and_column_zero():
+    # 6 x 6, step 5, lattice point (0, 0) a wall: of the four cells at distance 1, (-1, 0) and (0, -1) are off the
+    # map; (0, 1) is the first inside (row 0, lower row first)
+    free = np.ones((6, 6), dtype=bool)
+    free[0, 0] = False
+    assert NodeLayout(OccupancyMap.from_free(free, cell_size=0.4), 2.0).cell_rc[0].tolist() == [0, 1]
+    free[0, 1] = False  # then (1, 0): column 0
+    assert NodeLayout(OccupancyMap.from_free(free, cell_size=0.4), 2.0).cell_rc[0].tolist() == [1, 0]
+    # the far corner point (5, 5) of the same lattice: (4, 5) first, then (5, 4)
+    free = np.ones((6, 6), dtype=bool)
+    free[5, 5] = False
+    assert NodeLayout(OccupancyMap.from_free(free, cell_size=0.4), 2.0).cell_rc[3].tolist() == [4, 5]
+    free[4, 5] = False
+    assert NodeLayout(OccupancyMap.from_free(free, cell_size=0.4), 2.0).cell_rc[3].tolist() == [5, 4]
+
+
 def test_kept_nodes_sit_where_given_and_bad_kept_cells_are_refused():
     occ = open_map()
     lay = NodeLayout(occ, 2.0, kept=(np.array([3, 12]), np.array([[1, 1], [13, 14]])))

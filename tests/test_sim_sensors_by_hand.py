@@ -114,6 +114,8 @@ def test_bias_walk_increments_have_variance_walk_squared_dt_and_continue_across_
         ab.append(m.accel_bias)
     dg, da = np.diff(gb, axis=0), np.diff(ab, axis=0)
     assert _chi2_ok(dg, 1e-3 * math.sqrt(dt)) and _chi2_ok(da, 5e-3 * math.sqrt(dt))
+    for axis in range(3):  # the gyro's and the accelerometer's walks are independent draws
+        assert abs(np.corrcoef(dg[:, axis], da[:, axis])[0, 1]) < 5 / math.sqrt(len(dg))
     # the block boundaries (samples 1024 and 2048) are ordinary increments: no jump back to the start
     step = 1e-3 * math.sqrt(dt)
     for k in (1023, 2047):

@@ -102,6 +102,7 @@ def test_flu_frd_of_known_body_vectors():
     assert flu_to_frd([1.0, 2.0, 3.0]).tolist() == [1.0, -2.0, -3.0]
     assert frd_to_flu([1.0, -2.0, -3.0]).tolist() == [1.0, 2.0, 3.0]
     assert flu_to_frd([0, 0, GRAVITY]).tolist() == [0, 0, -GRAVITY]  # specific force at rest: up is -z in FRD
+    assert flu_to_frd([1, 2, 3]).dtype == np.float64 and frd_to_flu([1, 2, 3]).tolist() == [1.0, -2.0, -3.0]
     out = frd_to_flu(np.array([[1.0, 1.0, 1.0], [0.0, -3.0, 2.0]]))
     assert out.shape == (2, 3) and out.tolist() == [[1.0, -1.0, -1.0], [0.0, 3.0, -2.0]]
     assert GRAVITY == 9.80665  # standard gravity (CGPM 1901)
@@ -180,6 +181,29 @@ def test_non_unit_quaternions_are_normalised():
     assert same_rotation(quat_enu_flu_to_ned_frd([2.0, 0, 0, 0]), [S, 0, 0, S])
     assert same_rotation(quat_ned_frd_to_enu_flu(3.0 * qx(30)), qmul(qz(90), qx(30)))
     assert np.linalg.norm(quat_enu_flu_to_ned_frd([0.0, 0.0, 0.0, 5.0])) == pytest.approx(1.0)
+    # results near the identity (the trace branch of the matrix conversion), from scaled quaternions
+    assert same_rotation(quat_enu_flu_to_ned_frd(2.0 * qz(90)), [1.0, 0, 0, 0])
+    assert same_rotation(quat_ned_frd_to_enu_flu(0.5 * qz(30)), qz(60))      # NED heading 30 = ENU yaw 60
+    assert same_rotation(quat_ned_frd_to_enu_flu(4.0 * qmul(qz(10), qx(5))), qmul(qz(80), qx(5)))
+
+
+def rodrigues(axis, deg):
+    """Rotation matrix of a turn by deg about axis (Rodrigues' formula)."""
+    n = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -n[2], n[1]], [n[2], 0, -n[0]], [-n[1], n[0], 0]])
+    t = math.radians(deg)
+    return np.eye(3) + math.sin(t) * k + (1 - math.cos(t)) * k @ k
+
+
+@pytest.mark.parametrize("deg", [0, 30, 100, 120, 125, 150, 170, 180])
+def test_matrix_to_quaternion_on_every_branch(deg):
+    """Every turn (axes with zero components and both signs, angles past 120 deg where the trace is <= 0) comes out as
+    the quaternion (cos, sin * axis) of that turn, w >= 0."""
+    vals = (-0.8, -0.6, 0.0, 0.6, 0.8)
+    for axis in [(a, b, c) for a in vals for b in vals for c in vals if (a, b, c) != (0.0, 0.0, 0.0)]:
+        q = frames._quat_from_matrix(rodrigues(axis, deg))
+        assert np.all(np.isfinite(q)) and q[0] >= 0 and np.linalg.norm(q) == pytest.approx(1.0)
+        assert same_rotation(q, axis_angle(axis, deg), tol=1e-9), (axis, deg)
 
 
 # --- Euler angles -------------------------------------------------------------------------------------------------
@@ -198,6 +222,9 @@ def test_euler_angles_of_hand_built_attitudes():
     p = euler_ned_frd(qy(90) * (1 + 1e-12))[1]
     assert p == pytest.approx(math.pi / 2) and not math.isnan(p)
     assert euler_ned_frd(qy(-90) * (1 + 1e-12))[1] == pytest.approx(-math.pi / 2)
+    # the same clamp on the ENU path: FLU pitch +90 (nose straight down) is FRD pitch -90
+    assert euler_ned_frd_of_enu_flu(qy(90) * (1 + 1e-12))[1] == pytest.approx(-math.pi / 2)
+    assert euler_ned_frd_of_enu_flu(qy(-90) * (1 + 1e-12))[1] == pytest.approx(math.pi / 2)
 
 
 def test_euler_of_an_enu_attitude_is_roll_minus_pitch_and_heading_from_north():

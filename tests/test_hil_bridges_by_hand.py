@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 import pytest
+from pymavlink.generator.mavcrc import x25crc
 
 from viper_sim.errors import ConfigError
 from viper_sim.mavlink import px4_bridge as pb
@@ -61,6 +62,17 @@ def test_frames_that_are_not_one_valid_unsigned_actuator_frame_are_refused():
     signed = bytearray(good)
     signed[2] = 1                                          # incompat flag: signed
     assert decode_actuator_frame(bytes(signed)) is None
+    # the flag set and the checksum made right for it (but no signature): still not an unsigned frame
+    crc = x25crc(bytes(signed[1:-2]))
+    crc.accumulate(bytes([mavlink.MAVLink_hil_actuator_controls_message.crc_extra]))
+    signed[-2:] = struct.pack("<H", crc.crc)
+    assert decode_actuator_frame(bytes(signed)) is None
+    resealed = bytearray(signed)
+    resealed[2] = 0                                        # the same frame unsigned, checksum made right: decoded
+    crc = x25crc(bytes(resealed[1:-2]))
+    crc.accumulate(bytes([mavlink.MAVLink_hil_actuator_controls_message.crc_extra]))
+    resealed[-2:] = struct.pack("<H", crc.crc)
+    assert decode_actuator_frame(bytes(resealed)) == decode_actuator_frame(good)
     v1 = bytearray(good)
     v1[0] = 0xFE                                           # MAVLink 1 start byte
     assert decode_actuator_frame(bytes(v1)) is None

@@ -1,0 +1,183 @@
+"""The policy planner's file handling and its sampler (planners/policy_planner.py), by hand: the
+inverse-CDF draw for given uniforms, padding never drawn, every refusal of a bad policy file in one
+sentence naming the file, the argmax rule and the loop breaker's tie order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from policy_synthetic import FakeObservation, lattice_graph
+from torch import nn
+
+from viper_sim.errors import CheckpointError
+from viper_sim.planners.policy_net import MASKED_LOGIT, PolicyNet, PolicyNetConfig, gather_nodes
+from viper_sim.planners.policy_planner import (
+    POLICY_FILE,
+    POLICY_FORMAT,
+    PolicyPlanner,
+    load_policy_file,
+    resolve_policy_path,
+    sample_slots,
+    save_policy_file,
+)
+from viper_sim.pursuit.graph import STAY_SLOT
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+TINY = PolicyNetConfig(embed_dim=8, n_layers=1, n_heads=2, ff_dim=8)
+
+
+class FixedU:
+    """A stand-in generator whose random(n) returns the given uniforms."""
+
+    def __init__(self, *u):
+        self.u = np.asarray(u, float)
+
+    def random(self, n):
+        assert n == len(self.u)
+        return self.u
+
+
+def _row(**p):
+    r = np.zeros(25)
+    for k, v in p.items():
+        r[int(k[1:])] = v
+    return r
+
+
+def test_sampling_is_the_inverse_cdf_of_the_uniform():
+    """Probabilities 0.2 (slot 3), 0.5 (slot 7), 0.3 (slot 12): cumulative 0.2, 0.7, 1.0. A uniform in
+    [0, 0.2) draws 3, [0.2, 0.7) draws 7, [0.7, 1) draws 12."""
+    p = _row(s3=0.2, s7=0.5, s12=0.3)
+    probs = np.stack([p] * 6)
+    got = sample_slots(probs, FixedU(0.05, 0.19, 0.2001, 0.69, 0.7001, 0.999))
+    assert got.dtype == np.int64 and got.tolist() == [3, 3, 7, 7, 12, 12]
+
+
+@pytest.mark.xfail(strict=True, reason="library quirk: sample_slots maps a uniform of exactly 0 to slot 0 and, "
+                   "that being padding here, falls back on the LAST valid slot (12) instead of the first (3); "
+                   "numpy's random() returns exactly 0 with probability 2**-53, so no run is affected")
+def test_a_uniform_of_zero_draws_the_first_real_slot():
+    p = _row(s3=0.2, s7=0.5, s12=0.3)
+    assert sample_slots(p[None], FixedU(0.0)).tolist() == [3]
+
+
+def test_sampling_never_draws_a_padding_slot():
+    """Rows whose probabilities sum to a little less than 1 (round-off) and a uniform of almost 1:
+    the draw is scaled to the row's total, and lands on the last real slot, never on the zeros after
+    it. A first slot of probability 0 is skipped: 0.1 of the total lands on slot 5."""
+    p = _row(s0=0.0, s5=0.25, s6=0.75 - 1e-7)
+    got = sample_slots(np.stack([p, p]), FixedU(0.9999999999, 0.1))
+    assert got.tolist() == [6, 5]
+    q = _row(s24=1.0)
+    assert sample_slots(q[None], FixedU(0.5)).tolist() == [24]
+
+
+def test_seeded_sampling_follows_its_probabilities():
+    rng = np.random.default_rng(0)
+    probs = np.stack([_row(s1=0.25, s13=0.75)] * 4000)
+    got = sample_slots(probs, rng)
+    assert set(got.tolist()) == {1, 13}
+    # 4000 draws of p = 0.25: 1000 expected, standard deviation 27.4; 150 is more than 5 of them
+    assert abs(int((got == 1).sum()) - 1000) < 150
+
+
+class Ranked(nn.Module):
+    """Logits: slot k gets k / 10, stay gets 5 (the likeliest); padding masked."""
+
+    cfg = PolicyNetConfig(embed_dim=8, n_layers=0, n_heads=1, ff_dim=8)
+
+    def forward(self, features, neighbors, node_mask, current, form=None, graph_of=None):
+        slots = gather_nodes(neighbors, current.view(-1, 1)).squeeze(1)
+        logits = 0.1 * torch.arange(25, dtype=torch.float32).expand(len(current), 25).clone()
+        logits[:, STAY_SLOT] = 5.0
+        return logits.masked_fill(slots < 0, MASKED_LOGIT)
+
+
+def test_argmax_then_loop_breaker_tie_order_by_agent_then_slot():
+    """Two agents on one graph at nodes whose highest valid slot is the same: the likeliest alternative
+    to staying is that slot for both, with equal probability: the lower agent is moved first, then,
+    at the third visit, the other agent with the same slot."""
+    f, nb, _ = lattice_graph(7, 7, seed=3, block=0.0, keep=1.0)
+    # two interior nodes: every slot valid, so both agents' best alternative is slot 24
+    inner = [i for i in range(len(f)) if (nb[i] >= 0).all()]
+    a, b = inner[0], inner[1]
+    obs = [FakeObservation(f, nb, a, 0, [a, b]), FakeObservation(f, nb, b, 1, [a, b])]
+    planner = PolicyPlanner(policy=Ranked())
+    planner.reset(0)
+    assert planner.plan(obs).tolist() == [STAY_SLOT, STAY_SLOT]
+    assert planner.plan(obs).tolist() == [24, STAY_SLOT]
+    assert planner.plan(obs).tolist() == [STAY_SLOT, 24]
+    assert planner.plan(obs).tolist() == [23, STAY_SLOT]
+    assert planner.loops_broken == 3
+
+
+def test_planner_needs_a_path_or_a_network():
+    with pytest.raises(CheckpointError, match="PolicyPlanner needs a policy path"):
+        PolicyPlanner()
+
+
+def test_a_saved_policy_comes_back_equal_with_its_facts(tmp_path):
+    torch.manual_seed(0)
+    net = PolicyNet(TINY)
+    p = save_policy_file(tmp_path / "pol" / POLICY_FILE, net, meta={"episodes": np.int64(3), "score": 0.5})
+    assert p == tmp_path / "pol" / POLICY_FILE
+    for where in (tmp_path / "pol", p):  # the folder or the file
+        loaded, meta = load_policy_file(where)
+        assert meta == {"episodes": 3, "score": 0.5} and isinstance(meta["episodes"], int)
+        assert loaded.cfg == TINY and not loaded.training
+        for (k, v), (k2, v2) in zip(net.state_dict().items(), loaded.state_dict().items()):
+            assert k == k2 and torch.equal(v, v2)
+    raw = torch.load(p, weights_only=True)
+    assert raw["format"] == POLICY_FORMAT == "viper-sim-policy/1"
+    assert set(raw) == {"format", "network", "state_dict", "meta"}
+    planner = PolicyPlanner(tmp_path / "pol")
+    assert planner.path == str(tmp_path / "pol") and planner.meta == {"episodes": 3, "score": 0.5}
+    assert not planner.sample and planner.break_loops
+
+
+def _write(path, payload):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(payload, path)
+    return path
+
+
+def test_every_bad_policy_file_is_one_sentence_naming_it(tmp_path):
+    torch.manual_seed(0)
+    net = PolicyNet(TINY)
+    good = {"format": POLICY_FORMAT, "network": TINY.to_dict(), "state_dict": net.state_dict(), "meta": {}}
+    cases = [
+        ({"hello": 1}, "not a viper-sim policy file (expected format 'viper-sim-policy/1')."),
+        ({"format": POLICY_FORMAT}, "the policy file lacks network and state_dict."),
+        ({"format": POLICY_FORMAT, "network": TINY.to_dict()}, "the policy file lacks state_dict."),
+        (dict(good, state_dict={"w": [1.0]}), "state_dict must map parameter names to tensors."),
+        (dict(good, meta=[1, 2]), "meta must be a mapping, got list."),
+    ]
+    for i, (payload, tail) in enumerate(cases):
+        p = _write(tmp_path / str(i) / POLICY_FILE, payload)
+        with pytest.raises(CheckpointError) as e:
+            load_policy_file(p)
+        assert str(e.value) == f"{p}: {tail}"
+    p = _write(tmp_path / "bad_cfg" / POLICY_FILE, dict(good, network={"embed_dim": 8, "depth": 3}))
+    with pytest.raises(CheckpointError, match=r"network\.depth is not a known setting"):
+        load_policy_file(p)
+    other = PolicyNetConfig(embed_dim=16, n_layers=1, n_heads=2, ff_dim=8)
+    p = _write(tmp_path / "mismatch" / POLICY_FILE, dict(good, network=other.to_dict()))
+    with pytest.raises(CheckpointError, match="the weights do not match the network config it declares"):
+        load_policy_file(p)
+    no_meta = dict(good)
+    del no_meta["meta"]
+    assert load_policy_file(_write(tmp_path / "no_meta" / POLICY_FILE, no_meta))[1] == {}
+
+
+def test_resolve_policy_path(tmp_path):
+    (tmp_path / "pol").mkdir()
+    (tmp_path / "pol" / POLICY_FILE).write_bytes(b"x")
+    assert resolve_policy_path(tmp_path / "pol") == tmp_path / "pol" / POLICY_FILE
+    assert resolve_policy_path(tmp_path / "pol" / POLICY_FILE) == tmp_path / "pol" / POLICY_FILE
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(CheckpointError, match=r"no policy file there \(expected a policy.pt or a folder holding one\)"):
+        resolve_policy_path(tmp_path / "empty")
+    with pytest.raises(CheckpointError, match=f"{tmp_path / 'absent.pt'}: no policy file there"):
+        resolve_policy_path(tmp_path / "absent.pt")

@@ -780,3 +780,92 @@ def test_a_land_item_ends_the_mission_landing_and_ardupilot_skips_home():
     a.tick()
     a.tick()
     assert a.state.mission_current == 1 and a.target.tolist() == pytest.approx([1.0, 4.0, 1.0])
+
+
+# --- more telemetry: landed state, battery, GPS, home, timesync, intervals, requests ---------------------------------
+def test_landed_state_battery_gps_and_home():
+    v, fleet, link = vehicle(origin=(1.0, 2.0, 0.0))
+    v.send_message(245)
+    assert link.answers("EXTENDED_SYS_STATE")[0].landed_state == 1              # ON_GROUND
+    result(v, link, ARM, 1.0)
+    put(fleet, (1.0, 2.0, 0.5))
+    for mode, want in ((PX4_HOLD, 2), (PX4_LAND, 4), (PX4_TAKEOFF, 3), (PX4_OFFBOARD, 2)):   # IN_AIR, LANDING, TAKEOFF
+        v.state.mode = mode
+        v.send_message(245)
+        assert link.answers("EXTENDED_SYS_STATE")[0].landed_state == want
+    v.state.battery = 0.5
+    v.send_message(147)
+    (bs,) = link.answers("BATTERY_STATUS")
+    assert bs.voltages[:4] == [int(1000 * (3.5 + 0.7 * 0.5))] * 4 and bs.voltages[4:] == [65535] * 6   # 4 cells
+    assert bs.battery_remaining == 50 and bs.current_battery == 500
+    put(fleet, (4.0, 6.0, 1.5), vel=(0.3, 0.4, 0.0))
+    fleet.model.time = 2.5
+    v.send_message(24)
+    (gps,) = link.answers("GPS_RAW_INT")
+    lat, lon, alt = fleet.home.enu_to_geodetic([4.0, 6.0, 1.5])
+    assert (gps.lat, gps.lon, gps.alt) == (round(lat * 1e7), round(lon * 1e7), round(alt * 1000))
+    assert (gps.fix_type, gps.vel, gps.satellites_visible, gps.time_usec) == (3, 50, 12, 2500000)
+    v.send_message(242)
+    (hp,) = link.answers("HOME_POSITION")
+    lat, lon, alt = fleet.home.enu_to_geodetic([1.0, 2.0, 0.0])
+    assert (hp.latitude, hp.longitude, hp.altitude) == (round(lat * 1e7), round(lon * 1e7), round(alt * 1000))
+    v.send_message(148)
+    (ver,) = link.answers("AUTOPILOT_VERSION")
+    assert ver.flight_sw_version == (1 << 24) | (14 << 16) | 255 and ver.uid == 0x56495045520000 + 1
+    assert ver.capabilities & 4 and ver.capabilities & 8192                     # MISSION_INT, MAVLINK2
+
+
+def test_timesync_answers_requests_only():
+    v, fleet, link = vehicle()
+    fleet.model.time = 1.25
+    v.handle(link, frame(GROUND.timesync_encode(0, 777)))
+    (ts,) = link.answers("TIMESYNC")
+    assert (ts.tc1, ts.ts1) == (1250000000, 777)                               # ns of simulation time
+    v.handle(link, frame(GROUND.timesync_encode(5, 777)))                       # an answer: not answered
+    assert link.answers() == []
+
+
+def test_telemetry_goes_out_at_its_intervals_on_simulation_time():
+    v, fleet, link = vehicle()
+    s = v.state
+    s.intervals = {0: 1.0, 30: 0.25, 24: -1.0}
+    s.next_due = {0: 0.0, 30: 0.0, 24: 0.0}
+    counts = {"HEARTBEAT": 0, "ATTITUDE": 0, "GPS_RAW_INT": 0}
+    for k in range(201):                                                        # 0 .. 2.0 s in 10 ms ticks
+        fleet.model.time = k * 0.01
+        v.send_telemetry()
+        for m in link.answers():
+            counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+    assert counts == {"HEARTBEAT": 3, "ATTITUDE": 9, "GPS_RAW_INT": 0}          # t = 0, 1, 2 and every 0.25 s
+    fleet.model.time = 10.0                                                     # a jump: once, then on from there
+    v.send_telemetry()
+    assert len(link.answers("HEARTBEAT")) == 1 and s.next_due[0] == pytest.approx(11.0)
+
+
+def test_requested_messages_are_acked_then_sent():
+    v, fleet, link = vehicle()
+    v.handle(link, frame(GROUND.command_long_encode(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0)))   # REQUEST_MESSAGE
+    msgs = link.answers()
+    assert [m.get_type() for m in msgs] == ["COMMAND_ACK", "HOME_POSITION"] and msgs[0].result == 0
+    assert result(v, link, 512, 9999) == UNSUPPORTED
+    v.handle(link, frame(GROUND.command_long_encode(1, 1, 520, 0, 1, 0, 0, 0, 0, 0, 0)))     # capabilities
+    assert [m.get_type() for m in link.answers()] == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
+    v.handle(link, frame(GROUND.command_long_encode(1, 1, 410, 0, 0, 0, 0, 0, 0, 0, 0)))     # GET_HOME_POSITION
+    assert [m.get_type() for m in link.answers()] == ["COMMAND_ACK", "HOME_POSITION"]
+
+
+def test_parameter_list_and_reads():
+    v, fleet, link = vehicle()
+    names = list(px4.PARAMS)
+    v.handle(link, frame(GROUND.param_request_list_encode(1, 1)))
+    values = link.answers("PARAM_VALUE")
+    assert [pv.param_id for pv in values] == names and [pv.param_index for pv in values] == list(range(len(names)))
+    assert all(pv.param_count == len(names) for pv in values)
+    v.handle(link, frame(GROUND.param_request_read_encode(1, 1, b"", 2)))       # by index
+    assert link.answers("PARAM_VALUE")[0].param_id == names[2]
+    v.handle(link, frame(GROUND.param_request_read_encode(1, 1, b"NAV_ACC_RAD", -1)))   # by name
+    (pv,) = link.answers("PARAM_VALUE")
+    assert pv.param_id == "NAV_ACC_RAD" and pv.param_value == pytest.approx(0.1)
+    v.handle(link, frame(GROUND.param_request_read_encode(1, 1, b"", len(names))))     # past the end: nothing
+    v.handle(link, frame(GROUND.param_request_read_encode(1, 1, b"NOPE", -1)))
+    assert link.answers() == []

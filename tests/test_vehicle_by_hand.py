@@ -869,3 +869,62 @@ def test_parameter_list_and_reads():
     v.handle(link, frame(GROUND.param_request_read_encode(1, 1, b"", len(names))))     # past the end: nothing
     v.handle(link, frame(GROUND.param_request_read_encode(1, 1, b"NOPE", -1)))
     assert link.answers() == []
+
+
+# --- start_fleet's contract -------------------------------------------------------------------------------------------
+def test_start_fleet_refusals():
+    from viper_sim.errors import ConfigError
+    from viper_sim.mavlink.vehicle import start_fleet
+    from viper_sim.mavlink.vehicle.fleet import _speed_factor
+
+    cases = [
+        (dict(count=0), "vehicle count must be an integer in 1..200, got 0."),
+        (dict(count=201), "vehicle count must be an integer in 1..200, got 201."),
+        (dict(count=True), "vehicle count must be an integer in 1..200, got True."),
+        (dict(count=1, model="gazebo"), "vehicle model must be one of ('kinematic', 'mujoco'), got 'gazebo'."),
+        (dict(count=1, port_base=1023), "port_base must be an integer in 1024..65534, got 1023."),
+        (dict(count=3, port_base=65533), "port_base must be an integer in 1024..65532, got 65533."),
+        (dict(count=1, gcs_port=80), "gcs_port must be an integer in 1024..65535, got 80."),
+        (dict(count=2, starts_enu=np.zeros((3, 3))), "starts_enu must be a finite (2, 3) array of arena metres, got "
+                                                     "shape (3, 3)."),
+        (dict(count=1, autopilot="inav"), "autopilot must be one of px4, ardupilot, got 'inav'."),
+        (dict(count=1, local_frame="world"), "local_frame must be takeoff or arena, got 'world'."),
+        (dict(count=1, params={"NO_SUCH": 1}), "vehicle parameter 'NO_SUCH' is unknown; known: "
+                                               + ", ".join(px4.PARAMS) + "."),
+    ]
+    for kw, sentence in cases:
+        with pytest.raises(ConfigError) as err:
+            start_fleet(**kw)
+        assert str(err.value) == sentence
+    occ = OccupancyMap(np.ones((4, 4), np.uint8), cell_size=0.5, origin=(0.25, 0.25), name="solid")
+    with pytest.raises(ConfigError, match=r"starts_enu \[\[1.0, 1.0\]\] \(arena metres\) are not all in free cells "
+                                          r"of solid\."):
+        start_fleet(1, occupancy_map=occ, starts_enu=[[1.0, 1.0, 0.0]])
+    assert _speed_factor("max") == math.inf and _speed_factor("realtime") == 1.0 and _speed_factor(3) == 3.0
+    for bad in (0, -1.0, math.nan, True, "fast"):
+        with pytest.raises(ConfigError) as err:
+            _speed_factor(bad)
+        assert str(err.value) == (f"speed must be 'realtime', 'max' or a positive number of times real time, got "
+                                  f"{bad!r}.")
+
+
+def test_a_fleets_frames_ports_and_fences():
+    from mavlink_peers import free_udp_ports
+
+    from viper_sim.mavlink.vehicle import start_fleet
+
+    occ = OccupancyMap(np.zeros((8, 8), np.uint8), cell_size=0.5, origin=(0.25, 0.25), name="open")   # 4 m x 4 m
+    base = free_udp_ports(2)
+    starts = np.array([[0.5, 0.5, 0.0], [1.5, 1.0, 0.0]])                           # map (1, 1) and (3, 2)
+    with start_fleet(2, occupancy_map=occ, starts_enu=starts, port_base=base, arena_scale=0.5, alt_max_m=1.5,
+                     airframe="x500") as fleet:
+        assert fleet.ports() == [base, base + 1] and [v.sysid for v in fleet.vehicles] == [1, 2]
+        assert fleet.origins_enu.tolist() == starts.tolist() and fleet.cells == 4      # each from its take-off point
+        p = fleet.vehicles[1].params                                                   # the map is 2 m x 2 m arena
+        assert (p["GF_N_MIN"], p["GF_N_MAX"], p["GF_E_MIN"], p["GF_E_MAX"], p["GF_ALT_MAX"]) == pytest.approx(
+            (-1.0, 1.0, -1.5, 0.5, 1.5))
+        assert p["MIS_TAKEOFF_ALT"] == 2.5                                             # the x500's default
+    with start_fleet(2, starts_enu=starts, port_base=base, local_frame="arena") as fleet:
+        assert fleet.origins_enu.tolist() == [[0.0] * 3] * 2                           # one shared frame
+        assert fleet.vehicles[1].state.home_point.tolist() == [1.5, 1.0, 0.0] and fleet.cells == 1
+        assert fleet.vehicles[1].params["GF_N_MAX"] == 1000.0                          # no map: the default box

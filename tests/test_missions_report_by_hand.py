@@ -362,6 +362,10 @@ def test_a_believed_success_that_is_not_true_says_so(monkeypatch, tmp_path):
     assert s["believed_cleared_rate"] == 1.0 and s["true_cleared_rate"] < 1.0
     assert s["true_trajectory_length_m"] == 0.0 and s["trajectory_length_m"] > 0
     assert s["false_clearance_steps"] == list(range(1, s["steps"] + 1)) and rep.exit_status(s) == 0
+    # the believed world ends all cleared while the truth cleared no more than at the start: the last step holds
+    # the most false clearance, and the summary's maximum is it
+    counts = [int(r["false_clear_cells"]) for r in _steps_csv(out)]
+    assert counts[-1] == max(counts) and s["max_false_clear_cells"] == counts[-1] > 0
     text = rep.format_summary(s)
     assert "outcome: SUCCESS" in text and "truly successful: no" in text
 
@@ -600,11 +604,11 @@ def test_the_writer_keeps_a_user_s_files_removes_the_old_report_summary_first(tm
         (out / name).write_text("old")
     (out / "tlogs" / "vehicle0.tlog").write_text("old")
     (out / "tlogs" / "keep.txt").write_text("mine")
-    w = rep.ReportWriter(out, {"name": "x", "seed": 3})
+    w = rep.ReportWriter(out, {"seed": 3, "name": "x"})
     assert w.removed == [rep.SUMMARY, rep.STEPS, rep.GIF_3D, "tlogs/vehicle0.tlog"]
     assert (out / "notes.txt").read_text() == "old" and (out / "tlogs" / "keep.txt").read_text() == "mine"
     assert sorted(p.name for p in out.iterdir()) == sorted([rep.MISSION, "notes.txt", "tlogs"])
-    assert (out / rep.MISSION).read_text() == "name: x\nseed: 3\n"
+    assert (out / rep.MISSION).read_text() == "seed: 3\nname: x\n"   # the mission's own order, not sorted
     w.add_step({"step": 1, "end": ""}, {"state": "running"})
     w.add_step({"step": 2, "end": "steps", "bogus": 1}, {"state": "running", "steps": 2})
     lines = (out / rep.STEPS).read_text().splitlines()

@@ -493,7 +493,11 @@ def test_parallel_env_invalid_actions_truncation_and_privileged():
     obs, infos = env.reset(seed=5)
     space = env.observation_space("agent_0")
     assert space.contains(infos["agent_1"]["privileged"])
-    assert infos["agent_0"]["privileged"]["node_mask"].sum() >= obs["agent_0"]["node_mask"].sum()
+    # the privileged view is the ground-truth graph: every node the map's layout allows, not the 2 m belief's few
+    priv = infos["agent_0"]["privileged"]
+    n_truth = int(env.world.layout.valid.sum())
+    assert priv["node_mask"].sum() == n_truth > obs["agent_0"]["node_mask"].sum()
+    assert priv["node_ids"][:n_truth].tolist() == np.flatnonzero(env.world.layout.valid).tolist()
     nodes = env.world.agent_nodes.copy()
     _, rew, term, trunc, infos = env.step({"agent_0": 25, "agent_1": -3})
     assert infos["agent_0"]["invalid_action"] is True and infos["agent_1"]["invalid_action"] is True

@@ -351,3 +351,11 @@ def test_nearest_node_is_the_closest_existing_node():
     assert g.nearest_node((2.0, 3.0)) == 0   # 2.51 m from (0.8, 0.8), 3.33 m from (4.8, 4.8)
     assert g.nearest_node(np.array([9.5, 7.0])) == 24
     assert g.nearest_node((4.8, 4.9)) == 12
+    # straight-line distance, not city-block: nodes 0 (0.8, 0.8) and 11 (cell (12, 7): (2.8, 4.8)); from
+    # (2.3, 2.45) node 0 is 2.23 m away (3.15 m by blocks), node 11 2.40 m (2.85 m by blocks)
+    g2 = ViewpointGraph(lay)
+    known = np.zeros((25, 25), dtype=bool)
+    known[2, 2] = known[12, 7] = True
+    g2.update(known.ravel())
+    assert g2.node_ids.tolist() == [0, 11]
+    assert g2.nearest_node((2.3, 2.45)) == 0

@@ -260,3 +260,39 @@ def test_randomisation_starts_from_the_nominal_model_each_time(scene):
     sim.randomise(Randomisation())  # all zero: back to nominal
     np.testing.assert_allclose(sim.model.body_mass[scene.body_ids], MASS)
     np.testing.assert_allclose(sim.model.body_inertia[scene.body_ids], [[IXX, IYY, IZZ]] * 2)
+
+
+# ---------------------------------------------------------------- crashes
+@pytest.fixture(scope="module")
+def walled():
+    from viper_sim.maps import OccupancyMap
+
+    free = np.ones((10, 10), bool)
+    free[4:6, 4:6] = False  # one 0.8 m block, x and y 1.6 .. 2.4 m, 0.5 m high
+    occ = OccupancyMap.from_free(free, cell_size=0.4, origin=(0.2, 0.2))
+    return build_scene(occ, 3, starts=[[0.6, 0.6, 1.0], [3.4, 0.6, 1.0], [3.4, 3.4, 1.0]], wall_height=0.5)
+
+
+def test_a_hull_touching_a_wall_crashes_and_its_motors_are_cut(walled):
+    sim = MultiDroneSim(walled)
+    sim.reset(positions=[[1.55, 2.0, 0.3], [3.4, 0.6, 1.0], [3.4, 3.4, 0.013]], hover=True)  # 0: hull into the block
+    sim.step()
+    assert list(sim.crashed) == [True, False, False]  # drone 2 rests on the floor: a landing, not a crash
+    (ev,) = sim.crash_events
+    assert ev.drone == 0 and ev.other == "wall0" and ev.time == pytest.approx(0.002)
+    np.testing.assert_allclose(sim.data.ctrl[walled.actuator_ids[0]], 0.0)
+    sim.set_thrusts(np.full((3, 4), 0.1))  # the crashed drone stays cut until reset
+    np.testing.assert_allclose(sim.data.ctrl[walled.actuator_ids[0]], 0.0)
+    np.testing.assert_allclose(sim.data.ctrl[walled.actuator_ids[1]], 0.1)
+    sim.step()
+    assert len(sim.crash_events) == 1  # one event per crash, not one per step of contact
+    sim.reset()
+    assert not sim.crashed.any() and sim.crash_events == []
+
+
+def test_two_hulls_touching_crash_both(walled):
+    sim = MultiDroneSim(walled)
+    sim.reset(positions=[[0.6, 0.6, 1.0], [0.65, 0.6, 1.0], [3.4, 3.4, 1.0]], hover=True)
+    sim.step()
+    assert list(sim.crashed) == [True, True, False]
+    assert sorted((e.drone, e.other) for e in sim.crash_events) == [(0, "drone1"), (1, "drone0")]

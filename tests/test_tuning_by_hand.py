@@ -90,6 +90,12 @@ def test_a_response_already_there_settles_at_zero_and_one_outside_at_the_end_nev
     assert step_metrics(t, y, 1.0)["settling_time_s"] == 0.0
 
 
+def test_the_rise_thresholds_count_a_sample_exactly_on_them():
+    t = np.arange(6) * DT
+    m = step_metrics(t, np.array([0.0, 0.1, 0.9, 1.0, 1.0, 1.0]), 1.0)
+    assert m["rise_time_s"] == DT
+
+
 def test_the_band_edge_counts_as_inside():
     t = np.arange(9) * DT
     y = np.ones(9)
@@ -356,18 +362,21 @@ def test_bad_step_tests_are_refused_before_flying(monkeypatch, kw, words):
 @pytest.mark.parametrize("path, laps, duration", [("square", 1.5, 15.0), ("figure8", 1.0, None)])
 def test_a_track_test_flies_the_path_from_its_start_and_scores_the_error(monkeypatch, path, laps, duration):
     """Square side 1 at 0.5 m/s: 10 s a lap, starting at the corner (-0.5, -0.5). The fake flies
-    the reference with a constant error (0.03, -0.04, 0): rmse x 3 cm, y 4 cm, 3D 5 cm, max 5 cm."""
+    the reference with an error (+-0.03 alternating, -0.04, 0): rmse x 3 cm, y 4 cm, 3D 5 cm, max 5 cm."""
     sim = FakeSim((0.0, 0.0, 2.0))
-    err = np.array([0.03, -0.04, 0.0])
 
     def make_log(i, duration, target):
         if i == 1:
             return None
         t = sim.time + np.arange(0.0, duration, 0.1)
         sp = np.array([target(x).position[0] for x in t])[:, None, :]
+        err = np.zeros((len(t), 1, 3))
+        err[:, 0, 0] = 0.03 * (-1.0) ** np.arange(len(t))
+        err[:, 0, 1] = -0.04
+        made["err"] = err[:, 0]
         return SimpleNamespace(t=t, position=sp + err, setpoint=sp, crashed=np.zeros((len(t), 1), bool))
 
-    flight = FakeFlight((0.0, 0.0, 2.0), make_log)
+    flight, made = FakeFlight((0.0, 0.0, 2.0), make_log), {}
     monkeypatch.setattr(tuning, "_flight", lambda *a, **k: (sim, flight))
     r = tuning.track_test(path=path, speed=0.5, size=1.0, laps=laps, height=2.0, settle=0.5)
     start = [-0.5, -0.5, 2.0] if path == "square" else [0.0, 0.0, 2.0]
@@ -386,4 +395,4 @@ def test_a_track_test_flies_the_path_from_its_start_and_scores_the_error(monkeyp
     m = r.metrics
     assert (m["rmse_x_m"], m["rmse_y_m"], m["rmse_z_m"]) == pytest.approx((0.03, 0.04, 0.0))
     assert m["rmse_m"] == pytest.approx(0.05) and m["max_error_m"] == pytest.approx(0.05)
-    assert m["crashed"] is False and r.position == pytest.approx(r.reference + err)
+    assert m["crashed"] is False and r.position == pytest.approx(r.reference + made["err"])

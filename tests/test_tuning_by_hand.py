@@ -146,6 +146,9 @@ def test_grid_files(tmp_path):
         parse_grid(str(f))
     with pytest.raises(ConfigError, match="does not exist"):
         parse_grid(str(tmp_path / "missing.yml"))
+    other = tmp_path / "grid.txt"                        # any existing file is read as YAML
+    other.write_text("rate.kp.z: [100, 120]\n")
+    assert parse_grid(str(other)) == {"rate.kp.z": [100.0, 120.0]}
 
 
 # ---------------------------------------------------------------- editing a gain mapping

@@ -245,3 +245,32 @@ def test_the_odometry_sigma_adds_the_drifts_the_ekf_has_no_state_for():
     assert still.horizontal_sigma("ekf+drift") == pytest.approx(0.02)
     with pytest.raises(ConfigError, match="sigma mode"):
         odo.horizontal_sigma("ekf+magic")
+
+
+def test_a_margin_reaching_across_a_wall_vouches_only_for_what_both_sides_see():
+    """Two rooms split by a one-cell wall (column 6), 1 m cells, sensor range 4 m. An agent believed at
+    (row 3, col 4), 2 m from the far room, with a 2.5 m margin may truly be in the other room (the
+    believed position is an estimate; drones also fly over mock-up walls): no cell of its own room that
+    the far room's cells cannot see is vouched for. By hand: from column 7-8 the wall hides every cell of
+    columns 0-5 (a straight wall with no gap), and from column 3-5 it hides every cell of 7-12, so the
+    guaranteed footprint is empty; with a 1 m margin (the disk stays in the near room: columns 3-5,
+    rows 2-4) it is the near room's cells all of that disk sees."""
+    from viper_sim.maps.occupancy import OccupancyMap
+
+    free = np.ones((7, 13), bool)
+    free[:, 6] = False
+    occ = OccupancyMap.from_free(free, cell_size=1.0, name="two rooms")
+    w = World(occ, WorldConfig(n_agents=1, sensor_range=4.0, node_spacing=1.0, sense_spacing=1.0,
+                               utility_range=16.0, frontier_block=1), seed=0)
+    w.reset(seed=0)
+    of_cells = w._cache.footprint_list
+    p = occ.cell_to_world(np.array([[3, 4]]))
+    assert len(guaranteed_footprints(p, [2.5], of_cells, occ, 4.0)[0]) == 0
+    near = guaranteed_footprints(p, [1.0], of_cells, occ, 4.0)[0]
+    cols = np.asarray(near) % occ.cols
+    assert len(near) > 0 and (cols < 6).all()
+    # each claimed cell is seen from every free cell within 1 m (+ half a diagonal and one cell) of p
+    for r in range(7):
+        for c in range(13):
+            if free[r, c] and np.hypot(r - 3, c - 4) <= 1.0 + np.sqrt(0.5) + 1.0:
+                assert np.isin(near, of_cells(np.array([r * 13 + c]))[0]).all()

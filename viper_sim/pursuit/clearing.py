@@ -153,12 +153,15 @@ def sense_cells(occ_map, nearest_free: np.ndarray, points_xy: np.ndarray) -> np.
 
 
 def disk_cells(occ_map, centre_xy, radius_m: float) -> np.ndarray:
-    """Flat indices of the free cells a position within ``radius_m`` of ``centre_xy`` can lie in
-    (cells overlapping the disk) and reach without crossing a wall: the disk's free cells
-    4-connected to the centre's cell inside it (all of them when the centre is in a wall)."""
+    """Flat indices of the free cells an agent truly within ``radius_m`` of ``centre_xy`` may sense
+    from: every free cell overlapping the disk, widened by one cell, since the world senses from the
+    nearest free cell of a point that lies in a wall (not for a radius of 0). Walls inside the disk
+    do not narrow it: the centre is only an estimate, so the true position may lie on the far side
+    of a wall from it (and drones flying over mock-up walls do cross them)."""
     cell = occ_map.cell_size
     c = np.asarray(centre_xy, float).reshape(2)
-    reach = radius_m + cell * math.sqrt(0.5)  # a cell overlaps the disk if its centre is this close
+    # overlapping the disk (half a diagonal), + one cell for a point in a wall (none for an exact position)
+    reach = radius_m + cell * (math.sqrt(0.5) + (1.0 if radius_m > 0 else 0.0))
     r0, c0 = occ_map.world_to_cell(c - reach)
     r1, c1 = occ_map.world_to_cell(c + reach)
     r0, c0 = max(int(r0), 0), max(int(c0), 0)
@@ -168,10 +171,6 @@ def disk_cells(occ_map, centre_xy, radius_m: float) -> np.ndarray:
     rr, cc = np.mgrid[r0:r1 + 1, c0:c1 + 1]
     xy = occ_map.cell_to_world(np.stack([rr, cc], axis=-1))
     inside = (np.linalg.norm(xy - c, axis=-1) <= reach) & occ_map.free[r0:r1 + 1, c0:c1 + 1]
-    labels, _ = ndimage.label(inside, structure=_CROSS)
-    cr, cc0 = occ_map.world_to_cell(c)
-    if r0 <= cr <= r1 and c0 <= cc0 <= c1 and labels[cr - r0, cc0 - c0] > 0:
-        inside &= labels == labels[cr - r0, cc0 - c0]
     rows, cols = np.nonzero(inside)
     return (rows + r0) * occ_map.cols + (cols + c0)
 
@@ -184,7 +183,7 @@ def guaranteed_footprints(points_xy: np.ndarray, margins_m: np.ndarray, footprin
     believes it is at p but may be anywhere within m of it can only vouch for the cells
     seen from all of that disk. The world senses from cells, so these are the cells in the
     footprint of every free cell the agent could be in (``disk_cells``: overlapping the
-    disk, reachable from p without crossing a wall) and within ``sensor_range - m - one
+    disk, on either side of any wall in it) and within ``sensor_range - m - one
     cell`` of p (a position and its cell's centre differ by up to half a cell diagonal).
 
     ``footprints_of_cells(flat cells) -> list of flat index arrays`` gives the nominal

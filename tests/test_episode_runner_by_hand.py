@@ -262,7 +262,8 @@ def test_the_first_stop_wins_and_reset_clears_it():
 
 def test_traces_and_on_decision():
     seen = []
-    world = FakeWorld(done_at=2)
+    world = FakeWorld(done_at=2, cleared_at={1: np.array([[1, 1, 1], [0, 0, 0]], bool),
+                                             2: np.array([[1, 1, 1], [1, 1, 1]], bool)})
     r = _runner(world, FakeWorld(), on_decision=lambda w, obs, a: seen.append((list(obs),
                                                                                None if a is None else a.tolist())))
     r.reset()
@@ -273,7 +274,7 @@ def test_traces_and_on_decision():
     assert seen == [(["obs0"], [0, 1]), (["obs1"], [0, 1]), (["obs2"], None)]
     # starts (0, 0), (4, 0) -> nodes 1, 2 = (4, 0), (0, 4): moves of 4 and 5.657; then none
     assert r.trace_length == pytest.approx([0.0, np.hypot(4, 4), np.hypot(4, 4)])
-    assert len(r.trace_cleared) == 3
+    assert r.trace_cleared == [0.0, 0.5, 1.0]
 
 
 def test_a_teleporting_mover_lets_the_world_step():

@@ -393,8 +393,15 @@ def test_a_mover_s_extras_go_into_the_summary(monkeypatch, tmp_path):
 
 def test_a_lost_agent_is_held_and_listed_from_the_next_step(monkeypatch, tmp_path):
     mover = ScriptedMover()
-    m, s, out = _run(monkeypatch, tmp_path, mover,
-                     callback=lambda mission, info: mission.fail_agent(1) if info.step == 3 else None)
+    now = []
+
+    def lose(mission, info):
+        if info.step == 3:
+            mission.fail_agent(1)
+            now.append((mission.world.failed_agents.tolist(), mission.truth_world.failed_agents.tolist()))
+
+    m, s, out = _run(monkeypatch, tmp_path, mover, callback=lose)
+    assert now == [([False, True], [False, True])]   # both worlds at once, not only from the next step
     rows = _steps_csv(out)
     assert [r["failed_agents"] for r in rows] == ["", "", "", "1", "1", "1"]
     assert [h.tolist() for h in mover.holds] == [[False, False]] * 3 + [[False, True]] * 3

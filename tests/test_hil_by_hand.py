@@ -329,3 +329,32 @@ def test_ardupilot_frame_fields(x500):
     assert fr["quaternion"] == pytest.approx([1.0, 0, 0, 0], abs=1e-9)
     assert fr["imu"]["gyro"] == pytest.approx([0.1, -0.2, -0.3], abs=1e-6)
     assert fr["rng_1"] == pytest.approx(0.5 - 0.061, abs=1e-6)
+
+
+def test_noise_presets_and_seeded_streams(x500):
+    from viper_sim.estimation.flow_sensor import FlowNoise
+    from viper_sim.sim.imu import ImuNoise
+    from viper_sim.sim.rangefinder import RangeNoise
+
+    assert hs._noise_preset("full") == (ImuNoise(), FlowNoise(), RangeNoise())
+    assert hs._noise_preset("white") == (ImuNoise.white_only(), FlowNoise.white_only(), RangeNoise())
+    assert hs._noise_preset("off") == (ImuNoise.off(), FlowNoise.off(), RangeNoise.off())
+    _place(x500, (1.0, 1.0, 1.0))
+
+    def fix(seed):
+        cfg = HilSensorConfig(noise="off", baro_noise_m=0.0, gps_noise_m=(0.5, 0.5), seed=seed)
+        return HilSensors(x500, 0, None, cfg).hil_gps_fields(0)[2:5]
+
+    assert fix(1) == fix(1) and fix(1) != fix(2)              # the same seed, the same noise; another seed, another
+
+
+def test_flow_quality_follows_the_texture(x500):
+    _place(x500, (0, 0, 1.061), vel=(0.2, 0, 0))
+    # noise off: no texture dropout, the quality is the texture's; the full preset drops a flow below 0.35
+    for noise, texture, quality in (("off", 1.0, 255), ("off", 0.5, 128), ("off", 0.2, 51), ("full", 0.2, 0),
+                                    ("full", 0.3, 0), ("full", 1.0, 255)):
+        s = HilSensors(x500, 0, None, HilSensorConfig(noise=noise, baro_noise_m=0.0, gps_noise_m=(0.0, 0.0),
+                                                      texture_quality=texture))
+        s.read_range()
+        s.sample_imu(0.01)
+        assert s.hil_optical_flow_fields(10000)[9] == quality, (noise, texture)   # 255 * quality, 0 invalid

@@ -1,0 +1,169 @@
+"""Rollouts (learning/rollout.py): map specs and their refusals, the expert factory, the helpers that
+index and share arrays, and the transitions of one short episode checked against the episode itself
+(each agent's next observation is its next step's observation, the other agents' next nodes are where
+they went, DAgger with beta 1 executes exactly the expert's labels)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from viper_sim.errors import ConfigError
+from viper_sim.learning.expert import LookaheadExpert
+from viper_sim.learning.rollout import (
+    EpisodeSpec,
+    _Dedup,
+    _index_map,
+    load_training_map,
+    make_expert,
+    run_episode,
+)
+from viper_sim.maps.dungeon import generate_dungeon
+from viper_sim.planners.policy_net import PolicyNet, PolicyNetConfig
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+TINY = PolicyNetConfig(embed_dim=8, n_layers=0, n_heads=1, ff_dim=8)
+
+
+def test_map_specs_and_their_refusals():
+    a = load_training_map("generated:3:10", None)
+    assert np.array_equal(a.cells, generate_dungeon(3, tiles=10).cells)
+    b = load_training_map("generated:4", None)  # tiles default to 20
+    assert np.array_equal(b.cells, generate_dungeon(4, tiles=20).cells)
+    for bad in (0, 3901, 4000):
+        with pytest.raises(ConfigError, match=f"training map viper:{bad}: only ViPER maps 1..3900 may be used for "
+                                              r"training \(3901..4000 are held out\)\."):
+            load_training_map(f"viper:{bad}", "/nowhere")
+    with pytest.raises(ConfigError, match="maps.viper_dir is not set but the curriculum asks for ViPER maps."):
+        load_training_map("viper:1", None)
+    with pytest.raises(ConfigError, match=r"map spec 'maze:1': expected 'viper:ID' or 'generated:SEED:TILES'\."):
+        load_training_map("maze:1", None)
+
+
+def test_make_expert_builds_teachers_and_planners_without_their_loop_breaker(tmp_path):
+    from viper_sim.planners.policy_planner import save_policy_file
+    from viper_sim.pursuit import World, WorldConfig
+
+    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=2), seed=0)
+    e = make_expert("lookahead:0.7", world)
+    assert isinstance(e, LookaheadExpert) and e.world is world and e.pull == 0.7
+    assert make_expert("durham", world).name == "durham"
+    torch.manual_seed(0)
+    save_policy_file(tmp_path / "p" / "policy.pt", PolicyNet(TINY))
+    planner = make_expert(f"policy:{tmp_path / 'p'}", world)
+    assert planner.break_loops is False  # a label depends on the observation only
+
+
+def test_index_map_by_hand():
+    lookup = _index_map(np.array([50, 20, 90, 70]))
+    assert lookup([90, 50, 70, 20]).tolist() == [2, 0, 3, 1]
+    assert lookup(np.array([20])).tolist() == [1]
+    for missing in ([60], [10], [100]):
+        with pytest.raises(ValueError, match="missing from the privileged graph"):
+            lookup(missing)
+
+
+def test_dedup_shares_equal_arrays_read_only_and_keeps_dtypes_apart():
+    d = _Dedup()
+    a = d(np.arange(6).reshape(2, 3), np.int16)
+    b = d(np.arange(6).reshape(2, 3).astype(np.int64), np.int16)
+    c = d(np.arange(6).reshape(2, 3), np.float32)
+    e = d(np.arange(6).reshape(3, 2), np.int16)
+    assert a is b and a.dtype == np.int16 and not a.flags.writeable
+    assert c is not a and c.dtype == np.float32
+    assert e is not a and e.shape == (3, 2)
+    src = np.zeros(4)
+    f = d(src, np.float32)
+    src[0] = 9.0  # a later change to the source never reaches the shared copy
+    assert f[0] == 0.0
+
+
+@pytest.fixture(scope="module")
+def episode():
+    torch.manual_seed(0)
+    net = PolicyNet(TINY).eval()
+    spec = EpisodeSpec(episode=7, map_spec="generated:3:10", n_agents=3, seed=2, beta=1.0, expert="lookahead",
+                       privileged=True, record=True, expert_scores=True)
+    return spec, run_episode(spec, net, {"max_steps": 5})
+
+
+def test_transitions_are_the_episode_agent_by_agent(episode):
+    spec, out = episode
+    st, tr = out["stats"], out["transitions"]
+    n, steps = spec.n_agents, st["steps"]
+    assert 2 <= steps <= 5 and len(tr) == n * steps
+    assert st["episode"] == 7 and st["map"] == "generated:3:10" and st["n_agents"] == 3
+    # DAgger with beta 1: every step executes the expert's labels
+    assert st["expert_share"] == 1.0
+    assert all(t["action"] == t["expert_action"] for t in tr)
+    assert all(t["expert_scores"].shape == (25,) and t["expert_scores"][t["action"]] > -np.inf for t in tr)
+    # the team shares one reward per step; the stats add them up once per step
+    rewards = [tr[s * n]["reward"] for s in range(steps)]
+    assert all(tr[s * n + i]["reward"] == rewards[s] for s in range(steps) for i in range(n))
+    assert st["reward"] == pytest.approx(sum(rewards))
+    assert [tr[s * n]["done"] for s in range(steps)] == [False] * (steps - 1) + [True]
+    agreement = st["expert_agreement"]
+    assert 0.0 <= agreement <= 1.0
+    for s in range(steps - 1):
+        for i in range(n):
+            now, nxt = tr[s * n + i], tr[(s + 1) * n + i]
+            # my next observation is my next step's observation
+            assert nxt["obs_current"] == now["next_obs_current"]
+            assert np.array_equal(nxt["obs_features"], now["next_obs_features"])
+            assert np.array_equal(nxt["obs_neighbors"], now["next_obs_neighbors"])
+            # the action moves me to the node I observe next (no conflicts in an expert's joint move)
+            nb = now["obs_neighbors"][now["obs_current"], now["action"]]
+            assert nb >= 0
+            # the ground-truth graph: the others now, after their move, and the same at the next step
+            assert np.array_equal(nxt["priv_others_current"], now["priv_others_next"])
+            assert np.array_equal(now["next_priv_others_current"], now["priv_others_next"])
+            assert np.array_equal(now["next_priv_others_next"], nxt["priv_others_next"])
+            assert now["next_priv_current"] == nxt["priv_current"]
+    for t in tr:
+        assert len(t["priv_others_current"]) == n - 1 and t["priv_others_current"].dtype == np.int64
+
+
+def test_the_others_are_the_other_agents_in_index_order(episode):
+    spec, out = episode
+    tr, n = out["transitions"], spec.n_agents
+    first = tr[:n]
+    mine = [t["priv_current"] for t in first]
+    for i, t in enumerate(first):
+        assert t["priv_others_current"].tolist() == [mine[j] for j in range(n) if j != i]
+
+
+def test_without_recording_there_are_no_transitions_and_beta_zero_never_executes_the_expert():
+    torch.manual_seed(0)
+    net = PolicyNet(TINY).eval()
+    spec = EpisodeSpec(episode=0, map_spec="generated:3:10", n_agents=2, seed=1, beta=0.0, expert="lookahead",
+                       privileged=False, record=False)
+    out = run_episode(spec, net, {"max_steps": 3})
+    assert out["transitions"] == [] and out["stats"]["expert_share"] == 0.0
+    assert out["stats"]["steps"] == 3
+    spec = EpisodeSpec(episode=0, map_spec="generated:3:10", n_agents=2, seed=1, privileged=False)
+    out = run_episode(spec, net, {"max_steps": 2})
+    assert out["stats"]["expert_agreement"] is None
+    assert all(t["expert_action"] == -1 and "priv_features" not in t for t in out["transitions"])
+    assert all("expert_scores" not in t for t in out["transitions"])
+
+
+def test_an_episode_replays_exactly_from_its_spec():
+    torch.manual_seed(1)
+    net = PolicyNet(TINY).eval()
+    spec = EpisodeSpec(episode=0, map_spec="generated:5:10", n_agents=2, seed=4, privileged=False)
+    a = run_episode(spec, net, {"max_steps": 6})
+    b = run_episode(spec, net, {"max_steps": 6})
+    assert [t["action"] for t in a["transitions"]] == [t["action"] for t in b["transitions"]]
+    c = run_episode(EpisodeSpec(episode=0, map_spec="generated:5:10", n_agents=2, seed=5, privileged=False),
+                    net, {"max_steps": 6})
+    assert [t["action"] for t in a["transitions"]] != [t["action"] for t in c["transitions"]]
+
+
+def test_soft_targets_need_an_expert_that_scores_its_moves():
+    net = PolicyNet(TINY).eval()
+    spec = EpisodeSpec(episode=0, map_spec="generated:3:10", n_agents=2, seed=1, expert="durham",
+                       expert_scores=True)
+    with pytest.raises(ConfigError, match="expert 'durham' gives no per-slot scores for soft imitation targets"):
+        run_episode(spec, net, {"max_steps": 2})

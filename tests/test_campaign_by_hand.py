@@ -9,6 +9,7 @@ import json
 import math
 from statistics import NormalDist
 
+import numpy as np
 import pytest
 
 from viper_sim.errors import ConfigError
@@ -293,6 +294,16 @@ def test_check_plan_gives_each_combination_its_label_fidelity_and_length_budget(
     assert [i["label"] for i in infos] == ["limits.max_length_m=null sensors.noise=off",
                                            "limits.max_length_m=250.0 sensors.noise=off"]
     assert all(i["fidelity"] == "ideal" for i in infos)
+    # a map over 100 m: the documented 3000 m budget
+    from viper_sim.maps.io import save_map
+    from viper_sim.maps.occupancy import OccupancyMap
+
+    free = np.zeros((20, 260), bool)
+    free[1:-1, 1:-1] = True
+    save_map(OccupancyMap.from_free(free, cell_size=0.4), tmp_path / "long.npy")   # 104 m x 8 m
+    long = tmp_path / "long.yaml"
+    long.write_text("name: long\nmap: {file: long.npy, sensor_range_m: 8.0}\nteam: {size: 1}\nplanner: greedy\n")
+    assert [i["length_budget_m"] for i in check_plan(CampaignPlan.build(long, [0]))] == [3000.0]
     bad = CampaignPlan.build(p, [0], [("team.size", [2, 0])])
     with pytest.raises(ConfigError, match=r"^campaign combination 1 \(team\.size=0\): tiny\.yaml: --set team\.size=0"):
         check_plan(bad)

@@ -37,6 +37,19 @@ def test_the_world_is_built_from_the_spec():
     assert cfg.max_length == 1000.0 and cfg.sensor_range == 20.0 and cfg.evader_speed is None
 
 
+def test_a_map_over_100_m_gets_the_documented_3000_m_budget(tmp_path):
+    import numpy as np
+
+    from viper_sim.maps.io import save_map
+    from viper_sim.maps.occupancy import OccupancyMap
+
+    free = np.zeros((20, 260), bool)
+    free[1:-1, 1:-1] = True
+    save_map(OccupancyMap.from_free(free, cell_size=0.4), tmp_path / "long.npy")   # 104 m x 8 m
+    m = Mission.from_dict({"map": {"file": str(tmp_path / "long.npy")}, "team": {"size": 1}, "planner": "greedy"})
+    assert m._world_config(m.validate().occ).max_length == 3000.0
+
+
 def test_reset_gives_step_0_at_the_start_rates(tmp_path):
     m = _m()
     info = m.reset(out=tmp_path / "r")

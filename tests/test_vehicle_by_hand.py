@@ -361,7 +361,7 @@ def test_reposition_in_the_local_frame_keeps_what_is_not_given():
 
 
 def test_reposition_in_global_frames():
-    v, fleet, link = vehicle()
+    v, fleet, link = vehicle(origin=(1.0, 2.0, 0.5))               # home on a 0.5 m platform
     result(v, link, ARM, 1.0)
     home = fleet.home
     lat, lon, _ = home.enu_to_geodetic([3.0, 4.0, 0.0])                # 3 m east, 4 m north of the arena's tie
@@ -370,13 +370,15 @@ def test_reposition_in_global_frames():
     # COMMAND_LONG's params are float32: degrees near 47 N step by 2^-18 deg, 0.4 m (COMMAND_INT exists for this)
     assert v.target.tolist() == pytest.approx([3.0, 4.0, 1.5], abs=0.5)
     assert v.target[2] == pytest.approx(1.5, abs=1e-4)
-    # COMMAND_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT (6): degE7, altitude above home
+    # COMMAND_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT (6): degE7, altitude above home (0.5 m up)
     lat, lon, _ = home.enu_to_geodetic([-2.0, 1.0, 0.0])
     assert command_int(v, link, REPOSITION, 6, round(lat * 1e7), round(lon * 1e7), 0.75) == ACCEPTED
-    assert v.target.tolist() == pytest.approx([-2.0, 1.0, 0.75], abs=0.02)   # degE7: about a centimetre
+    assert v.target.tolist() == pytest.approx([-2.0, 1.0, 1.25], abs=0.02)   # degE7: about a centimetre
+    assert command_int(v, link, REPOSITION, 5, round(lat * 1e7), round(lon * 1e7), 488.75) == ACCEPTED   # AMSL
+    assert v.target[2] == pytest.approx(0.75, abs=1e-4)
     # latitude not given: the horizontal target is kept, only the height changes
     assert result(v, link, REPOSITION, -1, 0, 0, math.nan, math.nan, lon, 488.0 + 0.3) == ACCEPTED
-    assert v.target.tolist() == pytest.approx([-2.0, 1.0, 0.3], abs=0.02)
+    assert v.target.tolist() == pytest.approx([-2.0, 1.0, 0.3], abs=0.02)   # AMSL: from the arena's tie
 
 
 def test_reposition_outside_the_fence_is_denied():

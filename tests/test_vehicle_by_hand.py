@@ -100,12 +100,12 @@ def frame(msg):
 ORIGIN = (1.0, 2.0, 0.0)   # the vehicle's local NED origin and home, arena ENU
 
 
-def vehicle(autopilot="px4", origin=ORIGIN, **params):
+def vehicle(autopilot="px4", origin=ORIGIN, home=None, **params):
     fleet = Fleet(autopilot)
     p = {name: spec[0] for name, spec in px4.PARAMS.items()}
     p.update(params)
     link = Link()
-    v = SimVehicle(0, fleet, [link], np.array(origin), p)
+    v = SimVehicle(0, fleet, [link], np.array(origin), p, None if home is None else np.array(home))
     fleet._positions[0] = origin
     return v, fleet, link
 
@@ -930,3 +930,23 @@ def test_a_fleets_frames_ports_and_fences():
         assert fleet.origins_enu.tolist() == [[0.0] * 3] * 2                           # one shared frame
         assert fleet.vehicles[1].state.home_point.tolist() == [1.5, 1.0, 0.0] and fleet.cells == 1
         assert fleet.vehicles[1].params["GF_N_MAX"] == 1000.0                          # no map: the default box
+
+
+def test_a_shared_arena_frame_keeps_home_apart_from_the_origin():
+    """local_frame="arena": LOCAL_POSITION_NED from the arena origin, home still the take-off point."""
+    v, fleet, link = vehicle(origin=(0.0, 0.0, 0.0), home=(1.0, 2.0, 0.25), MIS_TAKEOFF_ALT=1.0)
+    put(fleet, (1.0, 2.0, 0.25))
+    fleet._rows[0] = ([1.0, 2.0, 1.25], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    v.send_message(242)
+    (hp,) = link.answers("HOME_POSITION")
+    assert [hp.x, hp.y, hp.z] == pytest.approx([2.0, 1.0, -0.25])          # home in the shared local NED frame
+    v.send_message(33)
+    assert link.answers("GLOBAL_POSITION_INT")[0].relative_alt == 1000      # 1 m above home, not 1.25 m
+    v.send_message(32)
+    assert link.answers("LOCAL_POSITION_NED")[0].z == pytest.approx(-1.25)  # from the arena origin
+    result(v, link, ARM, 1.0)
+    result(v, link, TAKEOFF, 0, 0, 0, 0, 0, 0, math.nan)
+    assert v.target.tolist() == pytest.approx([1.0, 2.0, 1.25])            # 1 m above home
+    put(fleet, (3.0, 4.0, 1.25))
+    result(v, link, RTL)
+    assert v.target.tolist() == [1.0, 2.0, 1.25]                            # home's x, y

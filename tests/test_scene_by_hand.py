@@ -182,3 +182,19 @@ def test_build_scene_default_starts_are_spaced_and_clear_at_the_arena_scale():
     np.testing.assert_allclose(scene.starts[:, 2], rest)
     hull = math.hypot(0.0325, 0.0325) + 0.03
     assert hull == pytest.approx(0.076, abs=1e-3)
+
+
+def test_default_start_spacing_and_distance_are_euclidean_and_inclusive():
+    occ = _open_room()
+    # exactly 2 m apart is far enough: (3, 5), 2 cells north of the start cell, comes next
+    np.testing.assert_allclose(default_starts(occ, 2, spacing_map_m=2.0), [[5.0, 5.0], [5.0, 3.0]])
+    # 2.2 m: the nearest by straight-line distance is (3, 4) at 2.24 m (not (2, 5), 3 cells away in a row)
+    np.testing.assert_allclose(default_starts(occ, 2, spacing_map_m=2.2), [[5.0, 5.0], [4.0, 3.0]])
+
+
+def test_build_scene_default_start_keeps_the_rotor_tips_clear_at_a_small_scale():
+    occ = _open_room(start=(2, 2))
+    # at scale 0.04 the 76 mm clearance is 1.9 map m: 2.4 m between cell centres, cells 3 or more from the walls;
+    # the start cell (2, 2) is 2 from them, so the nearest clear cell, (3, 3), is taken
+    scene = build_scene(occ, 1, frame=ArenaFrame(0.04))
+    np.testing.assert_allclose(scene.starts[0, :2], [0.12, 0.12], atol=1e-9)

@@ -263,6 +263,20 @@ def test_a_bound_of_zero_sigma_with_exact_positions_never_fails(monkeypatch, tmp
     assert s["trajectory_length_m"] == pytest.approx(s["true_trajectory_length_m"])
 
 
+def test_conservative_clearing_shrinks_by_k_sigma_and_nominal_does_not(monkeypatch, tmp_path):
+    margins = {}
+    for clearing in ("nominal", "conservative"):
+        got = []
+        _run(monkeypatch, tmp_path, ScriptedMover(OFFSETS, SIGMA),
+             callback=lambda m, info: got.append(None if info.outcome.margins is None
+                                                 else info.outcome.margins.tolist()),
+             sensing={"clearing": clearing, "k_sigma": 2.0})
+        margins[clearing] = got
+    assert margins["nominal"] == [None] * 6
+    assert margins["conservative"][:4] == [pytest.approx([0.0, 0.0])] + [pytest.approx([0.2, 1.0])] * 3
+    assert margins["conservative"][4:] == [None, None]   # no sigma at steps 5 and 6: nominal there
+
+
 def test_no_estimator_no_bound_counted(monkeypatch, tmp_path):
     m, s, out = _run(monkeypatch, tmp_path, ScriptedMover({2: [[0.4, 0.0], [0.0, 0.0]]}))
     assert s["k_sigma_bound_failures"] is None

@@ -284,6 +284,15 @@ def test_start_builds_the_flight_over_the_start_nodes_at_each_altitude(monkeypat
     (f,) = FakeFollower.made
     assert np.stack(f.waypoints)[:, 0] == pytest.approx(got["starts"])
     assert a.end is None and a.true_xy == pytest.approx(np.array([[4.0, 8.0], [12.0, 2.0]]))
-    flow = mv.FlightMover(SimpleNamespace(spec=spec, occ=occ, gains=None), seed=9, on_estimate=True)
-    flow.start(np.array([[4.0, 8.0], [12.0, 2.0]]))
-    assert callable(got["estimator"])
+    import viper_sim.estimation.estimator_source as es
+
+    made = []
+    monkeypatch.setattr(es, "EstimatorSource", lambda sim, drones, suite, seed, texture_quality: made.append(
+        (sim, drones, seed, texture_quality)) or "est")
+    for floor, quality in (("low", 0.05), ("noise", 1.0)):
+        spec = _spec(floor=floor)
+        flow = mv.FlightMover(SimpleNamespace(spec=spec, occ=occ, gains=None), seed=9, on_estimate=True)
+        flow.start(np.array([[4.0, 8.0], [12.0, 2.0]]))
+        assert got["estimator"]("sim") == "est"
+        # every drone on its own estimator, seeded by the mission; a low-texture floor degrades the flow
+        assert made[-1] == ("sim", [0, 1], 9, quality)

@@ -452,3 +452,56 @@ def test_rendered_sample_goes_through_the_drift_model():
     low = s.measure(img, np.zeros(3), DT, 0.05)  # the drift model's minimum height applies
     assert not low.valid and low.reason == "below minimum height"
     assert spec.min_height == 0.08
+
+
+def test_the_draws_follow_the_documented_stream():
+    # one Generator per flight: the scale error first (when not fixed), then blocks of 1024 samples drawn as
+    # standard_normal((1024, 2)) (noise x, y) and random((1024, 4)) (outlier?, size, angle, dropout?)
+    nz = FlowNoise(scale_sigma=0.05, noise_counts=1.5, quantise=False, outlier_prob=0.3, outlier_counts=(10.0, 20.0),
+                   min_quality=0.0, good_quality=0.0)
+    m = FlowDriftModel(noise=nz, rng=12)
+    ref = np.random.default_rng(12)
+    assert m.scale_error == ref.normal(0.0, 0.05)
+    got = np.array([m.apply(np.zeros(2), np.zeros(2), DT, 1.0).counts for _ in range(1030)])
+
+    def block():
+        normals, u = ref.standard_normal((1024, 2)), ref.random((1024, 4))
+        out = u[:, 0] < 0.3
+        mag, ang = 10.0 + 10.0 * u[:, 1], 2 * math.pi * u[:, 2]
+        counts = 1.5 * normals + (out * mag)[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+        return counts, out
+
+    first, out1 = block()
+    second, out2 = block()
+    np.testing.assert_allclose(got, np.vstack([first, second[:6]]), atol=1e-12)
+    assert m.n_outliers == int(out1.sum() + out2[:6].sum())
+
+
+def test_ideal_raw_at_zero_height_is_finite():
+    # the height is floored at 1 um: a drone on the floor gives a huge, finite flow (then invalid, below 8 cm)
+    np.testing.assert_allclose(AnalyticFlowSensor.ideal_raw(np.array([1e-6, 0.0, 0.0]), 1.0, 0.0, np.zeros(3)),
+                               [1.0, 0.0])
+    s = AnalyticFlowSensor(noise=FlowNoise.off(), rng=0).measure(np.array([0.1, 0, 0]), 1.0, 0.0, np.zeros(3),
+                                                                 np.zeros(3), DT)
+    assert not s.valid and s.reason == "below minimum height" and np.all(np.isfinite(s.raw))
+
+
+def test_rendered_sensor_defaults():
+    s = RenderedFlowSensor(np.eye(3))
+    assert s.size == 64 and len(s.points) == 64  # 64 px frames, an 8 x 8 grid
+    assert s.focal == pytest.approx(32.0 / math.tan(math.radians(21.0)))  # 42 deg vertical field of view
+    assert s.fb_threshold == 0.5 and s.blur_sigma == 1.0
+    assert s.spec == FlowDeckSpec() and s.model.noise == FlowNoise()
+
+
+def test_rendered_blank_and_unrelated_frames_are_rejected():
+    s = RenderedFlowSensor(np.eye(3), noise=FlowNoise.off(), blur_sigma=0.0)
+    flat = np.full((64, 64), 128, np.uint8)
+    s.measure(flat, np.zeros(3), DT, 1.0)
+    out = s.measure(flat, np.zeros(3), DT, 1.0)
+    assert not out.valid and out.reason == "low texture" and out.quality < 0.1
+    np.testing.assert_array_equal(out.flow, 0.0)
+    # two unrelated noise frames: LK finds something, the forward-backward check throws most of it out
+    _, _, q = s.track(_texture(1), _texture(2), np.zeros(3), DT)
+    _, _, q_same = s.track(_texture(1), _texture(1), np.zeros(3), DT)
+    assert q < 0.5 and q_same == 1.0

@@ -158,26 +158,31 @@ def test_bridge_configs():
 
 
 def test_realtime_pacer_sleeps_exactly_the_rest_of_the_period():
-    t = [10.0]
+    t = [8.0]                                 # binary fractions throughout: the boundary is exact
     slept = []
 
     def sleep(s):
         slept.append(s)
         t[0] += s
 
-    p = RealtimePacer(0.01, lambda: t[0], sleep, max_lag=0.05)
-    p.wait()                                  # the first step goes at once
+    p = RealtimePacer(0.25, lambda: t[0], sleep, max_lag=0.5)
+    p.wait()                                  # the first step goes at once; the next is due at 8.25
     assert slept == []
-    t[0] += 0.004
+    t[0] += 0.125
+    p.wait()                                  # 0.125 early: sleeps the rest; the next is due at 8.5
+    assert slept == [0.125] and p.slept_s == 0.125
+    t[0] = 9.0                                # 0.5 behind: exactly the lag allowed, caught up, not dropped
     p.wait()
-    assert slept == [pytest.approx(0.006)] and p.slept_s == pytest.approx(0.006)
-    t[0] += 0.05                              # 0.05 behind: exactly the lag allowed, caught up, not dropped
+    assert p.overruns == 0 and len(slept) == 1
+    t[0] = 10.125                             # due at 8.75: 1.375 s behind, more than the lag
     p.wait()
-    assert p.overruns == 0
+    assert p.overruns == 1                    # the backlog dropped, counted
+    p.wait()
+    assert slept[-1] == 0.25                  # and paced from now: one period
     p.restart()
     t[0] += 5.0
     p.wait()                                  # after a restart: no backlog at all
-    assert p.overruns == 0 and len(slept) == 1
+    assert p.overruns == 1
 
 
 # --- ArduPilot: servo packets ----------------------------------------------------------------------------------------

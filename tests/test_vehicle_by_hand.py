@@ -950,3 +950,39 @@ def test_a_shared_arena_frame_keeps_home_apart_from_the_origin():
     put(fleet, (3.0, 4.0, 1.25))
     result(v, link, RTL)
     assert v.target.tolist() == [1.0, 2.0, 1.25]                            # home's x, y
+
+
+def test_mission_upload_retries_then_gives_up_and_takes_float_items():
+    from viper_sim.mavlink.vehicle import MISSION_RETRIES, MISSION_TIMEOUT_S
+
+    assert (MISSION_RETRIES, MISSION_TIMEOUT_S) == (10, 0.25)
+    v, fleet, link = vehicle()
+    v.handle(link, frame(GROUND.mission_count_encode(1, 1, 1, 0)))
+    m = v.mission_protocol
+    m.resend_upload_request()
+    assert [r.seq for r in link.answers("MISSION_REQUEST_INT")] == [0]
+    m.resend_upload_request()                                       # not yet due (wall time): nothing
+    assert link.answers() == []
+    v.handle(link, frame(GROUND.mission_count_encode(1, 1, 1, 0)))  # the count again before any item: ask now
+    m.resend_upload_request()
+    assert [r.seq for r in link.answers("MISSION_REQUEST_INT")] == [0]
+    assert v.state.upload.retries == 0                              # asked at once: not a retry
+    for k in range(1, MISSION_RETRIES + 1):
+        v.state.upload.deadline = 1.0                               # due (wall time long past)
+        m.resend_upload_request()
+        assert v.state.upload.retries == k
+    link.answers()
+    v.state.upload.deadline = 1.0
+    m.resend_upload_request()                                       # silent after 10 retries: cancelled
+    (ack,) = link.answers("MISSION_ACK")
+    assert ack.type == 15 and v.state.upload is None and v.statustexts[-1] == "mission upload timed out"
+    # MISSION_ITEM (floats): local metres and global degrees stored as MISSION_ITEM_INT would carry them
+    v.handle(link, frame(GROUND.mission_count_encode(1, 1, 2, 0)))
+    m.resend_upload_request()
+    v.handle(link, frame(GROUND.mission_item_encode(1, 1, 0, 1, 16, 0, 1, 0, 0, 0, 0, 1.5, -0.25, -1.0, 0)))
+    m.resend_upload_request()
+    v.handle(link, frame(GROUND.mission_item_encode(1, 1, 1, 6, 16, 0, 1, 0, 0, 0, 0, 47.3977, 8.5456, 1.0, 0)))
+    assert link.answers("MISSION_ACK")[-1].type == 0
+    a, b = v.mission
+    assert (a.x, a.y, a.z) == (15000, -2500, -1.0)
+    assert (b.x, b.y) == (round(float(np.float32(47.3977)) * 1e7), round(float(np.float32(8.5456)) * 1e7))

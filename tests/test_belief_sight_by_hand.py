@@ -28,7 +28,7 @@ def cols(fp, width) -> list[int]:
 
 
 def test_certain_stops_at_unknown_and_optimistic_only_at_known_obstacles():
-    """One row F F U F OCC F, range 5 cells, from column 0: certain sight sees 0, 1 and the unknown 2
+    """One row F F U F O F (O: known occupied), range 5 cells, from column 0: certain sight sees 0, 1 and the unknown 2
     (the first opaque cell), nothing beyond; optimistic sight passes the unknown and stops at the
     obstacle at 4, seen, so 0..4. From column 5 both see 5 and the obstacle 4 only."""
     s = sight([[F, F, U, F, OCC, F]], 5.0)

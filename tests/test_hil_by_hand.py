@@ -358,3 +358,17 @@ def test_flow_quality_follows_the_texture(x500):
         s.read_range()
         s.sample_imu(0.01)
         assert s.hil_optical_flow_fields(10000)[9] == quality, (noise, texture)   # 255 * quality, 0 invalid
+
+
+def test_flow_is_body_velocity_over_height_above_the_configured_floor(x500):
+    # nose north (ENU yaw 90), flying north at 0.5 m/s, 1.5 m up over a floor at 0.5 m: 1 m to the floor;
+    # forward motion is +y flow (MAVLink), 0.5 rad/s for 10 ms
+    s = HilSensors(x500, 0, None, _quiet(floor_z=0.5))
+    _place(x500, (0.0, 0.0, 1.5), quat=(S, 0, 0, S), vel=(0.0, 0.5, 0.0))
+    s.sample_imu(0.01)
+    f = s.hil_optical_flow_fields(10000)
+    assert f[4] == pytest.approx(0.5 * 0.01, rel=1e-6) and f[3] == pytest.approx(0.0, abs=1e-9)
+    # the same flight over the ground floor (1.5 m): a third less flow
+    s = HilSensors(x500, 0, None, _quiet())
+    s.sample_imu(0.01)
+    assert s.hil_optical_flow_fields(10000)[4] == pytest.approx(0.5 / 1.5 * 0.01, rel=1e-6)

@@ -240,8 +240,10 @@ def test_yaw_that_leaves_the_spread_at_the_full_range_is_kept_whole_on_the_crazy
     r = rng.uniform(0.1, 0.9, n)
     tx = rng.uniform(1.2, 3.0, n) * 2 * A_CF * FMAX_CF / (1 + r)      # M3 - M1 = (tau_x + tau_y) / 2a: 1.2-3 f_max
     y = rng.uniform(0.0, 0.5, n) * FMAX_CF / 2 * r / (1 + r)
-    u = np.column_stack([np.full(n, 0.3), tx, r * tx, 4 * C_CF * y])
-    f = m.mix(u)
-    got = f @ hand_B(A_CF, C_CF).T
-    assert got[:, 3] == pytest.approx(u[:, 3], rel=1e-9, abs=1e-15)
-    assert f.max(1) - f.min(1) == pytest.approx(np.full(n, FMAX_CF), rel=1e-12)
+    for T in (0.3, 0.2):                     # the collective shifted down (top motor at f_max) or up (bottom at 0)
+        u = np.column_stack([np.full(n, T), tx, r * tx, 4 * C_CF * y])
+        f = m.mix(u)
+        got = f @ hand_B(A_CF, C_CF).T
+        assert got[:, 3] == pytest.approx(u[:, 3], rel=1e-9, abs=1e-15)
+        assert f.max(1) - f.min(1) == pytest.approx(np.full(n, FMAX_CF), rel=1e-12)
+        assert f.min() >= 0.0 and f.max() <= FMAX_CF          # exactly: the motor range is a hard limit

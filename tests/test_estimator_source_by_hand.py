@@ -213,3 +213,21 @@ def test_a_source_started_mid_flight_restarts_only_when_the_sim_goes_back(sim):
     sim.step(10)  # earlier than the source's start, though not at t = 0
     est.reset(sim)
     assert est.odometry(0) is not odo
+
+
+def test_each_step_reads_the_gyro_and_accelerometer_into_the_odometry(sim):
+    # drone 0 in free fall from 1 m, spinning at known body rates, noise off: the accelerometer reads 0 (free
+    # fall), the gyro the rates; after five 2 ms steps the EKF has predicted once, v_z = -g x 10 ms, and the flow
+    # (all rotation) was derotated with the gyro: no horizontal velocity
+    est = EstimatorSource(sim, [0], SensorSuite.preset("off"))
+    _place(sim, 0, (0.0, 0.0, 1.0), omega=(0.2, -0.1, 0.3))
+    for _ in range(5):
+        sim.step()
+        est.step(sim)
+    odo = est.odometry(0)
+    np.testing.assert_allclose(odo.gyro, [0.2, -0.1, 0.3], atol=2e-3)
+    v = odo.ekf.velocity
+    assert v[2] == pytest.approx(-9.81 * 0.01, abs=1e-3)
+    np.testing.assert_allclose(v[:2], 0.0, atol=1e-3)
+    assert odo.flow_samples == 1 and odo.last_flow.valid
+    np.testing.assert_allclose(odo.last_flow.raw, [0.1, 0.2], atol=5e-3)  # (-q, +p)

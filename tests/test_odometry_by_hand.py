@@ -313,6 +313,7 @@ def _sigma_case(attitude="complementary", moved=(3.0, 4.0), t=10.0):
     suite = _suite(imu=imu, attitude=attitude, flow=FlowNoise(scale_sigma=0.04))
     odo = DroneOdometry(np.array([1.0, 2.0, 0.5]), np.eye(3), suite, 0.1)
     odo.ekf.kf.P[:2, :2] = [[0.0008, 0.0006], [0.0006, 0.0017]]  # eigenvalues 0.0005 and 0.0020
+    odo.ekf.kf.P[2, 2] = 0.01  # the height's variance, larger, is not horizontal
     odo.ekf.kf.x[:2] = moved  # 5 m from take-off (the local origin)
     odo.t = t
     return odo
@@ -378,6 +379,17 @@ def test_drift_report_on_a_hand_made_log():
     assert r["error_pct_of_distance"] == pytest.approx(100 * 0.6 / 7.0)
 
 
+@pytest.mark.xfail(strict=True, raises=IndexError, reason="library bug: drift_report guards every figure with "
+                   "'if len(...) else nan' but indexes err[:, :2] first, which raises on an empty log (no prediction "
+                   "yet, a flight under 10 ms)")
+def test_drift_report_of_an_empty_log():
+    r = drift_report(OdometryLog())
+    assert r["duration_s"] == 0.0 and r["distance_flown_m"] == 0.0 and r["horizontal_distance_m"] == 0.0
+    for key in ("final_error_m", "final_horizontal_error_m", "rms_horizontal_error_m", "max_horizontal_error_m",
+                "final_height_error_m", "rms_height_error_m", "error_pct_of_distance"):
+        assert math.isnan(r[key]), key
+
+
 def test_drift_report_of_a_hover_has_no_percentage():
     log = OdometryLog()
     for k in range(3):
@@ -406,3 +418,19 @@ def test_run_kinematic_noise_off_hover_logs_at_the_prediction_rate_and_fuses_eve
     np.testing.assert_allclose(a["est_position"], pos[5::5], atol=1e-9)  # the take-off point is the origin
     assert odo.flow_samples == 100 and odo.flow_invalid == 0
     assert odo.ekf.stats.flow_accepted == 100 and odo.ekf.stats.range_accepted == 40
+
+
+def test_run_kinematic_can_start_the_filter_off_by_a_draw_from_its_prior():
+    from viper_sim.estimation.kinematic_truth import KinematicTruth
+
+    n, dt = 6, 0.002
+    t = np.arange(n) * dt
+    truth = KinematicTruth(t, np.tile([0.0, 0.0, 1.0], (n, 1)), np.zeros((n, 3)), np.tile(np.eye(3), (n, 1, 1)),
+                           np.zeros((n, 3)), np.tile([0.0, 0.0, G], (n, 1)), dt)
+    odo, log = run_kinematic(truth, SensorSuite.preset("off"), seed=1)
+    np.testing.assert_allclose(log.est_position[0], [0.0, 0.0, 1.0], atol=1e-9)
+    odo, log = run_kinematic(truth, SensorSuite.preset("off"), seed=1, draw_initial_error=True, log_nees=True)
+    # 5 mm of position sigma at take-off (EkfConfig.pos_sigma0): off by millimetres, not by nothing
+    off = np.abs(log.est_position[0] - [0.0, 0.0, 1.0])
+    assert 1e-5 < off.max() < 0.03
+    assert len(log.nees_pv) == 1 and log.nees_pv[0] > 0

@@ -284,6 +284,11 @@ def test_dead_ends_islands_frontier_and_contacts():
     assert dungeon._islands_of(ring) == 1
     ring[1, 1] = False  # touches (2, 2) by a corner and the border by an edge: the island reaches the edge
     assert dungeon._islands_of(ring) == 0
+    gap = np.zeros((7, 7), dtype=bool)
+    gap[1:6, 1:6] = True
+    gap[3, 3] = False
+    gap[0, 3] = True  # a free tile on the edge: the border's obstacle is still one component, the island another
+    assert dungeon._islands_of(gap) == 1 == islands_by_flood(gap)
     f = np.zeros((6, 6), dtype=bool)
     f[2, 2] = True
     assert dungeon._frontier_tiles(f).tolist() == [[1, 2], [2, 1], [2, 3], [3, 2]]  # index order

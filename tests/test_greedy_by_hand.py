@@ -324,6 +324,8 @@ ROOMS = {
     ("two rooms and a door", 3, False, None),
     ("two rooms and a door", 2, True, None),
     ("pillars", 3, False, AgentFailure(1, at_step=4)),
+    ("two rooms and a door", 5, True, None),  # bigger teams: later agents want nodes earlier ones took
+    ("pillars", 6, True, None),
 ])
 def test_every_move_of_an_episode_follows_the_rule(name, n_agents, known, fail):
     free = ROOMS[name]

@@ -167,3 +167,33 @@ def test_soft_targets_need_an_expert_that_scores_its_moves():
                        expert_scores=True)
     with pytest.raises(ConfigError, match="expert 'durham' gives no per-slot scores for soft imitation targets"):
         run_episode(spec, net, {"max_steps": 2})
+
+
+def test_the_stats_are_the_episode_replayed_in_a_fresh_world():
+    """Replaying the recorded joint moves in a fresh world of the same map and seed gives the same first
+    observations, the same rewards and the metrics the stats report."""
+    from viper_sim.pursuit import World, WorldConfig
+
+    torch.manual_seed(2)
+    net = PolicyNet(TINY).eval()
+    spec = EpisodeSpec(episode=3, map_spec="generated:6:10", n_agents=2, seed=8, privileged=False)
+    out = run_episode(spec, net, {"max_steps": 6})
+    st, tr = out["stats"], out["transitions"]
+    n = 2
+    world = World(load_training_map("generated:6:10", None), WorldConfig(n_agents=2, max_steps=6), seed=8)
+    obs = world.reset(seed=8)
+    for i in range(n):
+        assert np.array_equal(tr[i]["obs_features"], obs[i].features) and tr[i]["obs_current"] == obs[i].current
+    total = 0.0
+    for s in range(st["steps"]):
+        res = world.step([tr[s * n + i]["action"] for i in range(n)])
+        total += float(res.reward)
+        assert tr[s * n]["reward"] == pytest.approx(float(res.reward))
+        assert tr[s * n]["done"] == bool(res.done)
+    assert world.done
+    m = world.metrics
+    assert st["length"] == pytest.approx(float(m["trajectory_length"]))
+    assert st["cleared_rate"] == pytest.approx(float(m["cleared_rate"]))
+    assert st["steps"] == int(m["steps"]) and st["success"] == bool(world.success)
+    assert st["reward"] == pytest.approx(total)
+    assert st["expert_share"] == 0.0 and st["seconds"] >= 0.0

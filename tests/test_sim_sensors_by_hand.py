@@ -338,3 +338,22 @@ def test_relative_rotation_of_a_turned_camera():
     m.cam_quat[cid] = Rotation.from_euler("z", 90, degrees=True).as_quat(scalar_first=True)
     np.testing.assert_allclose(relative_rotation(m, "imu0", "down_cam0"),
                                Rotation.from_euler("z", 90, degrees=True).as_matrix(), atol=1e-9)
+
+
+def test_each_drone_camera_renders_its_own_view():
+    sc = build_scene(None, 2, starts=np.array([[0.0, 0.0, 1.0], [1.3, 0.7, 0.6]]))
+    ref = mujoco.Renderer(sc.model, 32, 32)
+    try:
+        ref.update_scene(sc.data, camera="down_cam1")
+        want = ref.render()
+        ref.update_scene(sc.data, camera="down_cam0")
+        other = ref.render()
+    finally:
+        ref.close()
+    cam = DownwardCamera.for_drone(sc.model, sc.data, 1, width=32, height=32)
+    try:
+        got = cam.render_rgb()
+    finally:
+        cam.close()
+    assert np.abs(want.astype(int) - other.astype(int)).mean() > 5  # the two views differ
+    np.testing.assert_array_equal(got, want)

@@ -82,3 +82,47 @@ def test_one_imitation_episode_has_beta_start(tmp_path):
     t = trainer(tmp_path, imitation={"episodes": 1, "beta_start": 0.7, "beta_end": 0.1})
     assert t.episode_spec(0).beta == pytest.approx(0.7)
     assert t.phase(0) == "imitation" and t.phase(1) == "sac"
+
+
+def _items(keys: str):
+    import numpy as np
+
+    graphs = {}
+    out = []
+    for k in keys:
+        if k not in graphs:
+            f = np.full((2, 8), float(ord(k)), np.float32)
+            nb = -np.ones((2, 25), np.int16)
+            nb[:, 12] = [0, 1]
+            graphs[k] = (f, nb)
+        out.append({"obs_features": graphs[k][0], "obs_neighbors": graphs[k][1]})
+    return out
+
+
+def test_team_encoder_imitation_batches_are_whole_team_steps(tmp_path):
+    """Items A A A B B C C C D: team steps of 3, 2, 3 and 1 (mean 2.25). A batch of about 9 rows is
+    round(9 / 2.25) = 4 whole team steps; SAC batches and the paper layout draw 9 single rows."""
+    import numpy as np
+
+    team = trainer(tmp_path / "t", network={"agent_features": "decoder"})
+    team.dataset.extend(_items("AAABBCCCD"))
+    groups = {0: [0, 1, 2], 3: [3, 4], 5: [5, 6, 7], 8: [8]}
+    for _ in range(20):
+        idx = team._batch_indices(team.dataset, 9, "imitation").tolist()
+        picked, pos = [], 0
+        while pos < len(idx):
+            g = groups[idx[pos]]  # every pick starts a team step and takes all of it
+            assert idx[pos:pos + len(g)] == g
+            picked.append(idx[pos])
+            pos += len(g)
+        assert len(picked) == 4
+    assert len(team._batch_indices(team.dataset, 9, "sac")) == 9
+    paper = trainer(tmp_path / "p")
+    paper.dataset.extend(_items("AAABBCCCD"))
+    assert len(paper._batch_indices(paper.dataset, 9, "imitation")) == 9
+    # new items make new team steps: the groups follow the buffer
+    team.dataset.extend(_items("EEEEEE"))  # one team step cut at 5: E5 + E1
+    seen = set()
+    for _ in range(60):
+        seen.update(team._batch_indices(team.dataset, 9, "imitation").tolist())
+    assert {9, 14} <= seen and np.all(np.array(sorted(seen)) < 15)

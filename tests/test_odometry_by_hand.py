@@ -418,6 +418,11 @@ def test_run_kinematic_noise_off_hover_logs_at_the_prediction_rate_and_fuses_eve
     np.testing.assert_allclose(a["est_position"], pos[5::5], atol=1e-9)  # the take-off point is the origin
     assert odo.flow_samples == 100 and odo.flow_invalid == 0
     assert odo.ekf.stats.flow_accepted == 100 and odo.ekf.stats.range_accepted == 40
+    # the last row is the filter's state now: the position variances (not the velocity's), both velocities
+    np.testing.assert_array_equal(a["pos_var"][-1], np.diag(odo.ekf.kf.P)[:3])
+    np.testing.assert_array_equal(a["est_velocity"][-1], odo.ekf.velocity)
+    np.testing.assert_array_equal(a["true_velocity"], np.zeros((100, 3)))
+    assert a["nees_pv"].size == 0  # not asked for
 
 
 def test_run_kinematic_can_start_the_filter_off_by_a_draw_from_its_prior():

@@ -296,3 +296,16 @@ def test_two_hulls_touching_crash_both(walled):
     sim.step()
     assert list(sim.crashed) == [True, True, False]
     assert sorted((e.drone, e.other) for e in sim.crash_events) == [(0, "drone1"), (1, "drone0")]
+
+
+def test_truth_is_a_copy_and_truth_view_follows_the_simulation(scene):
+    sim = _sim(scene)
+    t = sim.truth()
+    v = sim.truth_view()
+    t.position[0, 0] = 99.0  # a copy: safe to keep, changes nothing
+    assert sim.truth().position[0, 0] == 0.0
+    sim.step(5)  # free fall for 10 ms: the view moves with the simulation, the copy does not
+    assert v.velocity[0, 2] == pytest.approx(sim.truth().velocity[0, 2]) and v.velocity[0, 2] < -0.09
+    assert t.velocity[0, 2] == 0.0
+    np.testing.assert_allclose(sim.truth().quaternion, [[1.0, 0, 0, 0]] * 2)
+    np.testing.assert_allclose(sim.truth().body_rates, 0.0)

@@ -439,3 +439,17 @@ def test_run_kinematic_can_start_the_filter_off_by_a_draw_from_its_prior():
     off = np.abs(log.est_position[0] - [0.0, 0.0, 1.0])
     assert 1e-5 < off.max() < 0.03
     assert len(log.nees_pv) == 1 and log.nees_pv[0] > 0
+
+
+def test_the_filter_is_built_at_the_take_off_point_above_the_floor_given():
+    cfg = EkfConfig(accel_extra=0.0, sensor_offset=0.013)
+    odo = DroneOdometry(np.array([1.0, 2.0, 1.0]), np.eye(3), _suite(), 0.1, floor_z=0.3, ekf_config=cfg,
+                        keep_nis=True)
+    assert odo.ekf.h0 == pytest.approx(0.7)  # IMU height above the floor at take-off
+    np.testing.assert_array_equal(odo.ekf.takeoff, [1.0, 2.0, 1.0])
+    assert odo.ekf.cfg is cfg and odo.ekf.keep_nis
+    default = DroneOdometry(np.zeros(3), np.eye(3), _suite(attitude="gyro"), 0.1)
+    assert default.ekf.cfg == _suite(attitude="gyro").ekf_config()  # the suite's own figures by default
+    assert default.ekf.h0 == 0.0 and not default.ekf.keep_nis
+    np.testing.assert_array_equal(default.rot, np.eye(3))
+    assert (default.flow_samples, default.flow_invalid, default.flow_outliers, default.last_flow) == (0, 0, 0, None)

@@ -100,15 +100,15 @@ def _items(keys: str):
 
 
 def test_team_encoder_imitation_batches_are_whole_team_steps(tmp_path):
-    """Items A A A B B C C C D: team steps of 3, 2, 3 and 1 (mean 2.25). A batch of about 9 rows is
-    round(9 / 2.25) = 4 whole team steps; SAC batches and the paper layout draw 9 single rows."""
+    """Items A A A B B C C C D: team steps of 3, 2, 3 and 1 (mean 2.25). A batch of about 8 rows is
+    round(8 / 2.25) = round(3.56) = 4 whole team steps; SAC batches and the paper layout draw 8 single rows."""
     import numpy as np
 
     team = trainer(tmp_path / "t", network={"agent_features": "decoder"})
     team.dataset.extend(_items("AAABBCCCD"))
     groups = {0: [0, 1, 2], 3: [3, 4], 5: [5, 6, 7], 8: [8]}
     for _ in range(20):
-        idx = team._batch_indices(team.dataset, 9, "imitation").tolist()
+        idx = team._batch_indices(team.dataset, 8, "imitation").tolist()
         picked, pos = [], 0
         while pos < len(idx):
             g = groups[idx[pos]]  # every pick starts a team step and takes all of it
@@ -116,10 +116,10 @@ def test_team_encoder_imitation_batches_are_whole_team_steps(tmp_path):
             picked.append(idx[pos])
             pos += len(g)
         assert len(picked) == 4
-    assert len(team._batch_indices(team.dataset, 9, "sac")) == 9
+    assert len(team._batch_indices(team.dataset, 8, "sac")) == 8
     paper = trainer(tmp_path / "p")
     paper.dataset.extend(_items("AAABBCCCD"))
-    assert len(paper._batch_indices(paper.dataset, 9, "imitation")) == 9
+    assert len(paper._batch_indices(paper.dataset, 8, "imitation")) == 8
     # new items make new team steps: the groups follow the buffer
     team.dataset.extend(_items("EEEEEE"))  # one team step cut at 5: E5 + E1
     seen = set()

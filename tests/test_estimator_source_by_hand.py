@@ -26,6 +26,11 @@ from viper_sim.sim.scene import build_scene
 OFFSET = 0.013  # the Crazyflie's flow deck and rangefinder, 13 mm below the IMU (assets/crazyflie2)
 
 
+def _wxyz(rot):
+    """A scipy rotation as MuJoCo's quaternion (w, x, y, z); scipy gives (x, y, z, w)."""
+    return np.roll(rot.as_quat(), 1)
+
+
 @pytest.fixture(scope="module")
 def scene():
     return build_scene(None, 3, starts=np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [2.0, 0.0, 1.0]]))
@@ -58,7 +63,7 @@ def test_drone_indices_outside_the_sim_are_refused(sim):
 def test_the_sensor_offset_is_read_from_the_model_and_given_to_the_ekf(sim):
     est = EstimatorSource(sim, [0, 1], SensorSuite.preset("off"))
     assert est.sensors[0].sensor_offset() == pytest.approx(OFFSET, abs=1e-9)
-    _place(sim, 1, (1.0, 0.0, 1.0), quat=Rotation.from_euler("x", 30, degrees=True).as_quat(scalar_first=True))
+    _place(sim, 1, (1.0, 0.0, 1.0), quat=_wxyz(Rotation.from_euler("x", 30, degrees=True)))
     assert est.sensors[1].sensor_offset() == pytest.approx(OFFSET, abs=1e-9)  # in the body frame: tilt-free
     assert est.odometry(0).ekf.cfg.sensor_offset == pytest.approx(OFFSET, abs=1e-9)
 
@@ -82,7 +87,7 @@ def test_restart_takes_the_current_positions_as_take_off_points(sim):
 ])
 def test_analytic_flow_reads_body_velocity_over_the_sensor_height(sim, yaw_deg, vel, expect_body):
     est = EstimatorSource(sim, [1], SensorSuite.preset("off"))
-    q = Rotation.from_euler("z", yaw_deg, degrees=True).as_quat(scalar_first=True)
+    q = _wxyz(Rotation.from_euler("z", yaw_deg, degrees=True))
     _place(sim, 1, (1.0, 0.0, 0.8), vel=vel, quat=q)
     est.sensors[1]._omega_true = np.zeros(3)
     s = est.sensors[1].read_flow(np.zeros(3), 0.01)
@@ -95,7 +100,7 @@ def test_analytic_flow_of_a_tilted_drone_and_a_raised_floor(scene):
     sim = MultiDroneSim(scene)
     est = EstimatorSource(sim, [0], SensorSuite.preset("off"), floor_z=0.2)
     tilt = Rotation.from_euler("y", 20, degrees=True)  # pitched: R22 = cos 20 deg
-    _place(sim, 0, (0.0, 0.0, 1.0), vel=(0.4, 0.0, 0.0), quat=tilt.as_quat(scalar_first=True))
+    _place(sim, 0, (0.0, 0.0, 1.0), vel=(0.4, 0.0, 0.0), quat=_wxyz(tilt))
     est.sensors[0]._omega_true = np.zeros(3)
     s = est.sensors[0].read_flow(np.zeros(3), 0.01)
     c = math.cos(math.radians(20))
@@ -140,7 +145,7 @@ def test_fly_on_estimate_chooses_who_answers_with_the_estimate(sim):
 
 def test_state_attitude_true_mode_is_the_simulator_quaternion_and_rates_are_the_gyro(sim):
     est = EstimatorSource(sim, [0], SensorSuite.preset("off"))
-    q = Rotation.from_euler("xyz", [5, -3, 40], degrees=True).as_quat(scalar_first=True)
+    q = _wxyz(Rotation.from_euler("xyz", [5, -3, 40], degrees=True))
     _place(sim, 0, (0.0, 0.0, 1.0), quat=q)
     np.testing.assert_allclose(est.state(0).quaternion, q, atol=1e-12)
     est.odometry(0).gyro = np.array([0.1, -0.2, 0.3])
@@ -153,7 +158,7 @@ def test_state_attitude_estimated_modes_give_the_filter_attitude(sim):
         r = Rotation.from_euler("z", 30, degrees=True)
         est.odometry(0).rot = r.as_matrix()  # what the estimator believes, not what the simulator says
         q = est.state(0).quaternion
-        assert abs(float(np.dot(q, r.as_quat(scalar_first=True)))) == pytest.approx(1.0, abs=1e-9)
+        assert abs(float(np.dot(q, _wxyz(r)))) == pytest.approx(1.0, abs=1e-9)
 
 
 def test_step_advances_once_per_physics_step_however_often_it_is_called(sim):

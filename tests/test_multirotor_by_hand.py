@@ -30,6 +30,11 @@ G = 9.81
 HOVER = MASS * G  # 0.26487 N
 
 
+def _wxyz(rot):
+    """A scipy rotation as MuJoCo's quaternion (w, x, y, z); scipy gives (x, y, z, w)."""
+    return np.roll(rot.as_quat(), 1)
+
+
 @pytest.fixture(scope="module")
 def scene():
     return build_scene(None, 2, starts=np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]]))
@@ -88,7 +93,7 @@ def test_total_thrust_accelerates_along_body_z(scene):
     tilt = Rotation.from_euler("y", 30, degrees=True)
     sim.reset(positions=[[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]])
     qa = int(sim.scene.qpos_adr[0])
-    sim.data.qpos[qa + 3:qa + 7] = tilt.as_quat(scalar_first=True)
+    sim.data.qpos[qa + 3:qa + 7] = _wxyz(tilt)
     _forces(sim, 0, [0.1] * 4)
     lin, _ = _accel(sim, 0)
     np.testing.assert_allclose(lin, tilt.as_matrix() @ [0, 0, 0.4 / MASS] - [0, 0, G], atol=1e-9)
@@ -204,7 +209,7 @@ def test_axisymmetric_drag_is_minus_m_c_v_in_body_axes(scene):
 def test_anisotropic_drag_on_a_yawed_drone(scene):
     sim = _sim(scene, drag=True, drag_per_kg=(0.1, 0.5, 0.3))
     yaw = Rotation.from_euler("z", 90, degrees=True)
-    _set_velocity(sim, 0, [1.0, 0.0, 0.0], yaw.as_quat(scalar_first=True))  # world +x is body -y
+    _set_velocity(sim, 0, [1.0, 0.0, 0.0], _wxyz(yaw))  # world +x is body -y
     sim.step()
     np.testing.assert_allclose(sim.data.xfrc_applied[scene.body_ids[0], :3], [-MASS * 0.5, 0.0, 0.0],
                                atol=1e-12)

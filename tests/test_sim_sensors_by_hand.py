@@ -29,6 +29,11 @@ ALPHA = 1e-6
 OFFSET = 0.013  # the rangefinder sits 13 mm below the IMU (assets/crazyflie2)
 
 
+def _wxyz(rot):
+    """A scipy rotation as MuJoCo's quaternion (w, x, y, z); scipy gives (x, y, z, w)."""
+    return np.roll(rot.as_quat(), 1)
+
+
 def _chi2_ok(x, sigma):
     x = np.ravel(x)
     s = float(np.sum(x ** 2)) / sigma ** 2
@@ -176,7 +181,7 @@ def test_imu_names_and_bad_sensors(scene):
 
 def test_imu_rotation_is_the_site_attitude(scene):
     r = Rotation.from_euler("xyz", [10, -5, 70], degrees=True)
-    _place(scene, 0, (0.0, 0.0, 1.0), r.as_quat(scalar_first=True))
+    _place(scene, 0, (0.0, 0.0, 1.0), _wxyz(r))
     imu = Imu.for_drone(scene.model, scene.data, 0, ImuNoise.off())
     np.testing.assert_allclose(imu.rotation(), r.as_matrix(), atol=1e-9)
     g, a = imu.read(0.002)
@@ -259,7 +264,7 @@ def test_rangefinder_names(scene):
 
 @pytest.mark.parametrize("axis, deg", [("x", 0.0), ("x", 20.0), ("y", -30.0)])
 def test_rangefinder_reads_along_the_tilted_body_axis(scene, axis, deg):
-    q = Rotation.from_euler(axis, deg, degrees=True).as_quat(scalar_first=True)
+    q = _wxyz(Rotation.from_euler(axis, deg, degrees=True))
     _place(scene, 0, (0.0, 0.0, 1.2), q)
     rf = Rangefinder.for_drone(scene.model, scene.data, 0, RangeNoise.off())
     c = math.cos(math.radians(deg))
@@ -335,7 +340,7 @@ def test_relative_rotation_of_a_turned_camera():
     m = sc.model
     cid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "down_cam0")
     np.testing.assert_allclose(relative_rotation(m, "imu0", "down_cam0"), np.eye(3), atol=1e-9)
-    m.cam_quat[cid] = Rotation.from_euler("z", 90, degrees=True).as_quat(scalar_first=True)
+    m.cam_quat[cid] = _wxyz(Rotation.from_euler("z", 90, degrees=True))
     np.testing.assert_allclose(relative_rotation(m, "imu0", "down_cam0"),
                                Rotation.from_euler("z", 90, degrees=True).as_matrix(), atol=1e-9)
 

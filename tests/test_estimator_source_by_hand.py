@@ -236,3 +236,22 @@ def test_each_step_reads_the_gyro_and_accelerometer_into_the_odometry(sim):
     np.testing.assert_allclose(v[:2], 0.0, atol=1e-3)
     assert odo.flow_samples == 1 and odo.last_flow.valid
     np.testing.assert_allclose(odo.last_flow.raw, [0.1, 0.2], atol=5e-3)  # (-q, +p)
+
+
+def test_rendered_mode_renders_the_drone_camera_and_measures_its_motion(scene):
+    sim = MultiDroneSim(scene)
+    sim.reset()
+    est = EstimatorSource(sim, [1], SensorSuite.preset("off", flow_mode="rendered"), camera_size=48)
+    try:
+        s = est.sensors[1]
+        assert s.camera is not None and (s.camera.width, s.camera.height) == (48, 48) and s.camera.rate_hz == 100.0
+        assert s.flow.size == 48 and s.flow.focal == pytest.approx(24.0 / math.tan(math.radians(21.0)))
+        s._omega_true = np.zeros(3)
+        first = s.read_flow(np.zeros(3), 0.01)
+        assert not first.valid and first.reason == "first frame"
+        _place(sim, 1, (1.005, 0.0, 1.0))  # 5 mm along +x in 10 ms: 0.5 m/s at 0.987 m above the floor
+        second = s.read_flow(np.zeros(3), 0.01)
+        assert second.valid
+        np.testing.assert_allclose(second.flow, [0.5 / (1.0 - OFFSET), 0.0], rtol=0.05, atol=0.02)
+    finally:
+        est.close()

@@ -181,3 +181,19 @@ def test_resolve_policy_path(tmp_path):
         resolve_policy_path(tmp_path / "empty")
     with pytest.raises(CheckpointError, match=f"{tmp_path / 'absent.pt'}: no policy file there"):
         resolve_policy_path(tmp_path / "absent.pt")
+
+
+def test_a_team_encoder_shares_its_pass_only_when_the_agents_see_one_graph():
+    """Two agents on different graphs (one has discovered more): each row's probabilities are the
+    network's own for that row, never another row's encoding."""
+    torch.manual_seed(1)
+    net = PolicyNet(PolicyNetConfig(embed_dim=8, n_layers=1, n_heads=2, ff_dim=8, agent_features="decoder")).eval()
+    with torch.no_grad():
+        net.encoder.slot_bias.normal_(0.0, 1.0)
+    f, nb, _ = lattice_graph(4, 5, seed=7, keep=0.7)
+    g, gnb, _ = lattice_graph(5, 5, seed=8, keep=0.7)
+    obs = [FakeObservation(f, nb, 2, 0, [2, 3]), FakeObservation(g, gnb, 3, 1, [2, 3])]
+    got = PolicyPlanner(policy=net).action_probabilities(obs)
+    for i, o in enumerate(obs):
+        alone = PolicyPlanner(policy=net).action_probabilities([o])[0]
+        np.testing.assert_allclose(got[i], alone, atol=1e-6)

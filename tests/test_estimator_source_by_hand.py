@@ -249,9 +249,10 @@ def test_rendered_mode_renders_the_drone_camera_and_measures_its_motion(scene):
         s._omega_true = np.zeros(3)
         first = s.read_flow(np.zeros(3), 0.01)
         assert not first.valid and first.reason == "first frame"
-        _place(sim, 1, (1.005, 0.0, 1.0))  # 5 mm along +x in 10 ms: 0.5 m/s at 0.987 m above the floor
+        # 5 mm along +x and 3 mm along +y in 10 ms: (0.5, 0.3) m/s at 0.987 m above the floor
+        _place(sim, 1, (1.005, 0.003, 1.0))
         second = s.read_flow(np.zeros(3), 0.01)
         assert second.valid
-        np.testing.assert_allclose(second.flow, [0.5 / (1.0 - OFFSET), 0.0], rtol=0.05, atol=0.02)
+        np.testing.assert_allclose(second.flow, np.array([0.5, 0.3]) / (1.0 - OFFSET), rtol=0.05, atol=0.02)
     finally:
         est.close()

@@ -495,8 +495,8 @@ def test_read_report_refuses_what_is_not_a_report_in_one_sentence(tmp_path):
         rep.read_report(bad)
     (bad / rep.SUMMARY).unlink()
     (bad / rep.STEPS).write_text("step,false_clear_cells\nx,0\n")
-    with pytest.raises(ConfigError, match="not a steps table written by viper-sim"):
-        rep.read_report(bad)
+    with pytest.raises(ConfigError, match=r"steps\.csv: not a steps table written by viper-sim \(ValueError: "):
+        rep.read_report(bad)   # int("x"): the error's own kind, named
 
 
 def _full(**over) -> dict:

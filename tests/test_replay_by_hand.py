@@ -182,3 +182,12 @@ def test_team_step_groups_are_runs_of_equal_encoder_input_cut_at_max_size():
                                                                           [9, 10], [11]]
     assert [len(g) for g in team_step_groups(items, max_size=100)] == [3, 2, 6, 1]
     assert team_step_groups([]) == []
+
+
+def test_sampling_is_uniform_over_the_stored_items():
+    """30 items stored of 100, 30000 seeded draws: each item 1000 times expected, standard deviation
+    sqrt(30000 * (1/30) * (29/30)) = 31.1; every count within 150 (about 5 of them) of 1000."""
+    buf = ReplayBuffer(100)
+    buf.extend([{"i": i} for i in range(30)])
+    counts = np.bincount(buf.sample_indices(30000, np.random.default_rng(11)), minlength=30)
+    assert len(counts) == 30 and np.all(np.abs(counts - 1000) < 150), counts

@@ -495,8 +495,15 @@ def test_read_report_refuses_what_is_not_a_report_in_one_sentence(tmp_path):
         rep.read_report(bad)
     (bad / rep.SUMMARY).unlink()
     (bad / rep.STEPS).write_text("step,false_clear_cells\nx,0\n")
-    with pytest.raises(ConfigError, match=r"steps\.csv: not a steps table written by viper-sim \(ValueError: "):
-        rep.read_report(bad)   # int("x"): the error's own kind, named
+    with pytest.raises(ConfigError, match=r"steps\.csv: not a steps table written by viper-sim \(KeyError: "
+                                          r"'believed_cleared_rate'\)\.$"):
+        rep.read_report(bad)   # the missing column and the error's kind, named
+    (bad / rep.STEPS).write_text(rep.rows_to_csv(rep.STEP_FIELDS, [{"step": "x", "believed_cleared_rate": 0.5,
+                                                                    "true_cleared_rate": 0.5,
+                                                                    "trajectory_length_m": 1.0,
+                                                                    "false_clear_cells": 2}]))
+    with pytest.raises(ConfigError, match=r"not a steps table written by viper-sim \(ValueError: "):
+        rep.read_report(bad)   # int("x")
 
 
 def _full(**over) -> dict:

@@ -2,11 +2,11 @@
 # the sim-to-real gap of missions/demo.yaml, ideal -> MuJoCo on the truth -> MuJoCo on each drone's
 # flow/IMU/range EKF (the full drift model, attitude from the complementary filter: the default), and on the flow
 # fidelity nominal against conservative clearing (each footprint shrunk by 3 sigma of its own EKF).
-# 12 seeds x 4 combinations = 48 runs on 2 workers: about 29 minutes at the 100.1 runs/h that
-# `python benchmarks/campaign_speed.py --repeats 1` measured for this mission (ideal and mujoco+flow runs,
-# 2 workers, 03:51 on 2026-12-18 with the 2 cores shared: load average 5-6, our runs got 100 s of CPU in
-# 144 s); on an idle machine about a third of that. Not run as a whole. A killed campaign resumes when the
-# same command runs again; --seeds 0:30 extends it to 30 seeds.
+# 12 seeds x 4 combinations = 48 runs. Run whole on 2026-12-18 10:01-10:51 UTC with --workers 1 on the
+# shared, loaded 2-core machine: 17 / 26 / 58 / 95 s of wall a run (ideal / mujoco / mujoco+flow /
+# conservative), about 39 minutes of runs on one worker; the README's demo table is its output
+# (results/campaign_demo/). The file asks for 2 workers (not timed that way). A killed campaign resumes
+# when the same command runs again; --seeds 0:30 extends it to 30 seeds.
 campaign:
   mission: demo.yaml
   seeds: "0:12"

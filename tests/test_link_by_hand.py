@@ -227,3 +227,11 @@ def test_an_unfinished_frame_is_dropped_with_its_datagram():
     finally:
         out.close()
         rx.close()
+
+
+def test_a_serial_device_that_is_not_there_is_one_sentence():
+    with pytest.raises(ConfigError) as err:
+        open_link("serial:/dev/nonexistent_viper_tty:57600", source_system=1)
+    assert str(err.value).startswith("MAVLink connection 'serial:/dev/nonexistent_viper_tty:57600' could not be "
+                                     "opened: ")
+    assert "/dev/nonexistent_viper_tty" in str(err.value)[60:] and str(err.value).endswith(".")

@@ -100,10 +100,6 @@ def test_a_new_range_on_another_belief_starts_the_memory_over():
     assert len(s.certain([(3, 3)])[0]) == 13  # radius 2, not the remembered radius-1 disc
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason="library bug: BeliefSight.update with a new sensor range "
-                   "but an unchanged belief clears the footprints but keeps the transparency grids padded for the "
-                   "old range (_padded is cleared only when the belief changes): the next footprint raises "
-                   "ValueError (cannot reshape) or, where both pads agree, reads a grid of the wrong width")
 def test_a_new_range_on_the_same_belief_starts_the_memory_over():
     b = np.full((7, 7), F, np.uint8)
     s = sight(b, 1.0)
@@ -172,10 +168,6 @@ def test_memory_sees_a_short_chain_unsealed_within_its_reach():
     _compare(kept, after, 2.0, cells)
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: belief_sight.BeliefSight.update forgets only footprints "
-                   "within R + 2 cells of a change, but seal_diagonal_gaps repeats until no gap is left, so one "
-                   "change can seal or unseal a whole chain of cells (here 9 rows long) and footprints far from "
-                   "it go stale")
 def test_memory_equals_fresh_footprints_after_a_change_that_unseals_a_chain():
     """Ten rows: (9, 3) found occupied unseals all of column 2, and from (0, 2), 9 rows from the change,
     optimistic sight reaches (2, 2) through the now open column. The remembered footprint still stops

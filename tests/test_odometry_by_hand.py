@@ -379,10 +379,8 @@ def test_drift_report_on_a_hand_made_log():
     assert r["error_pct_of_distance"] == pytest.approx(100 * 0.6 / 7.0)
 
 
-@pytest.mark.xfail(strict=True, raises=IndexError, reason="library bug: drift_report guards every figure with "
-                   "'if len(...) else nan' but indexes err[:, :2] first, which raises on an empty log (no prediction "
-                   "yet, a flight under 10 ms)")
 def test_drift_report_of_an_empty_log():
+    # no prediction yet (a flight under 10 ms): every figure guarded, none raising (an IndexError before the fix)
     r = drift_report(OdometryLog())
     assert r["duration_s"] == 0.0 and r["distance_flown_m"] == 0.0 and r["horizontal_distance_m"] == 0.0
     for key in ("final_error_m", "final_horizontal_error_m", "rms_horizontal_error_m", "max_horizontal_error_m",

@@ -55,9 +55,6 @@ def test_sampling_is_the_inverse_cdf_of_the_uniform():
     assert got.dtype == np.int64 and got.tolist() == [3, 3, 7, 7, 12, 12]
 
 
-@pytest.mark.xfail(strict=True, reason="library quirk: sample_slots maps a uniform of exactly 0 to slot 0 and, "
-                   "that being padding here, falls back on the LAST valid slot (12) instead of the first (3); "
-                   "numpy's random() returns exactly 0 with probability 2**-53, so no run is affected")
 def test_a_uniform_of_zero_draws_the_first_real_slot():
     p = _row(s3=0.2, s7=0.5, s12=0.3)
     assert sample_slots(p[None], FixedU(0.0)).tolist() == [3]

@@ -173,3 +173,14 @@ def test_line_table_equals_segments_clear():
     got = lt.clear(free.ravel(), a, b)
     assert np.array_equal(got, segments_clear(free.ravel(), 90, a, b))
     assert got.any() and not got.all()
+
+
+def test_a_range_past_the_map_diagonal_sees_the_whole_open_room_and_fits_in_memory():
+    """1000 m on a 12 x 9 m open room (0.5 m cells): nothing blocks, so every cell is seen from a
+    corner; the fan is cut at the map's diagonal (a full 2000-cell fan would need gigabytes)."""
+    shape = (18, 24)
+    fan = VisibilityFan(1000.0 / 0.5, shape)
+    assert fan.R <= int(np.hypot(*shape)) + 1
+    transparent = np.ones(shape, bool)
+    fp = fan.footprints(fan.padded(transparent), np.array([[0, 0]]))[0]
+    assert np.array_equal(np.sort(fp), np.arange(shape[0] * shape[1]))

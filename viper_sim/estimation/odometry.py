@@ -260,9 +260,10 @@ def _log(log: OdometryLog, odo: DroneOdometry, t: float, p_true: np.ndarray, v_t
 def drift_report(log: OdometryLog) -> dict:
     """Final and RMS error, distance flown and final error as a percentage of it."""
     a = log.arrays()
-    err = a["est_position"] - a["true_position"]
+    true = np.asarray(a["true_position"], float).reshape(-1, 3)  # an empty log has no rows, not a 1-D array
+    err = np.asarray(a["est_position"], float).reshape(-1, 3) - true
     err_h = np.linalg.norm(err[:, :2], axis=1)
-    steps = np.diff(a["true_position"], axis=0)
+    steps = np.diff(true, axis=0)
     dist = float(np.linalg.norm(steps, axis=1).sum()) if len(steps) else 0.0
     dist_h = float(np.linalg.norm(steps[:, :2], axis=1).sum()) if len(steps) else 0.0
     final_h = float(err_h[-1]) if len(err_h) else float("nan")

@@ -9,9 +9,11 @@ Two transparency grids:
   view would newly clear, counting unknown space as if it were free.
 
 Footprints are remembered across planning steps: a footprint only depends on the
-belief within ``R + 2`` cells of its origin (R = sensor range in cells; +2 for the
-gap sealing), so after each belief update only origins near a changed cell are
-recomputed. In known maps the belief never changes and nothing is recomputed.
+sealed transparency within R cells of its origin (R = sensor range in cells), so after
+each belief update only origins within R + 2 cells of a cell whose sealed transparency
+changed are recomputed (sealing can carry one belief change along a chain of diagonal
+gaps, so the belief's own changes are not enough). In known maps the belief never
+changes and nothing is recomputed.
 """
 
 from __future__ import annotations
@@ -38,35 +40,45 @@ class BeliefSight:
         self._belief: np.ndarray | None = None
         self._radius = None
         self._cache: dict[tuple[str, int, int], np.ndarray] = {}
-        self._padded: dict[str, np.ndarray] = {}
+        self._sealed: dict[str, np.ndarray] = {}  # kind -> transparency after gap sealing (rows, cols)
+        self._padded: dict[str, np.ndarray] = {}  # kind -> the same, padded for the fan
 
     def update(self, belief: np.ndarray, sensor_range_cells: float, free_value, occupied_value) -> "BeliefSight":
         belief = np.asarray(belief)
         key = (float(sensor_range_cells), belief.shape)
+        self._free_value, self._occupied_value = free_value, occupied_value
         if self._belief is None or self._radius != key:
             self._cache.clear()
+            self._sealed.clear()
+            self._padded.clear()
             self._radius = key
             self.fan = _fan(key[0], belief.shape)
-        else:
-            changed = belief != self._belief
-            if changed.any():
-                size = 2 * (self.fan.R + 2) + 1
-                dirty = ndimage.maximum_filter(changed.view(np.uint8), size=size, mode="constant") > 0
-                for k in [k for k in self._cache if dirty[k[1], k[2]]]:
-                    del self._cache[k]
-        if self._belief is None or self._belief.shape != belief.shape or (belief != self._belief).any():
-            self._padded.clear()
+        elif (belief != self._belief).any():
+            # A footprint depends on the sealed transparency within R of its origin. Sealing can carry one
+            # belief change along a whole chain of diagonal gaps, so forget footprints near a change of the
+            # sealed grid, not of the belief.
+            size = 2 * (self.fan.R + 2) + 1
+            for kind in list(self._sealed):
+                sealed = seal_diagonal_gaps(self._transparent(kind, belief))
+                changed = sealed != self._sealed[kind]
+                if changed.any():
+                    dirty = ndimage.maximum_filter(changed.view(np.uint8), size=size, mode="constant") > 0
+                    for k in [k for k in self._cache if k[0] == kind and dirty[k[1], k[2]]]:
+                        del self._cache[k]
+                    self._sealed[kind] = sealed
+                    self._padded[kind] = self.fan.padded(sealed)
         self._belief = belief.copy()
-        self._free_value, self._occupied_value = free_value, occupied_value
         return self
+
+    def _transparent(self, kind: str, belief: np.ndarray) -> np.ndarray:
+        if kind == "certain":
+            return belief == self._free_value
+        return belief != self._occupied_value
 
     def _grid(self, kind: str) -> np.ndarray:
         if kind not in self._padded:
-            if kind == "certain":
-                transparent = self._belief == self._free_value
-            else:
-                transparent = self._belief != self._occupied_value
-            self._padded[kind] = self.fan.padded(seal_diagonal_gaps(transparent))
+            self._sealed[kind] = seal_diagonal_gaps(self._transparent(kind, self._belief))
+            self._padded[kind] = self.fan.padded(self._sealed[kind])
         return self._padded[kind]
 
     def footprints(self, kind: str, cells_rc) -> list[np.ndarray]:

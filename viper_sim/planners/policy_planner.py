@@ -118,7 +118,8 @@ def sample_slots(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     (p = 0) are never drawn, even when float round-off lands past the last valid one."""
     u = rng.random(len(probs))
     cdf = np.cumsum(probs, axis=1)
-    picks = np.minimum((cdf < u[:, None] * cdf[:, -1:]).sum(axis=1), probs.shape[1] - 1)
+    # the first slot whose cumulative share passes u: a slot there has p > 0 (a uniform of 0 skips leading padding)
+    picks = np.minimum((cdf <= u[:, None] * cdf[:, -1:]).sum(axis=1), probs.shape[1] - 1)
     valid = probs > 0
     return np.array([p if valid[i, p] else int(np.flatnonzero(valid[i])[-1]) for i, p in enumerate(picks)], np.int64)
 

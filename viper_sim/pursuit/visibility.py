@@ -184,7 +184,9 @@ class VisibilityFan:
     """
 
     def __init__(self, radius_cells: float, shape: tuple[int, int]):
-        self.radius_cells = float(radius_cells)
+        # No cell of the map lies farther than its diagonal from an origin in it: a longer range sees
+        # nothing more, and its fan (memory ~ radius squared) would not fit (1000 m at 0.4 m cells: 26 GiB).
+        self.radius_cells = min(float(radius_cells), float(np.hypot(shape[0], shape[1])) + 1.0)
         dr, dc, rays, order, starts, R = _visibility_rays(self.radius_cells)
         self.R = R
         self.rows, self.cols = int(shape[0]), int(shape[1])

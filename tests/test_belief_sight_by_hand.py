@@ -170,8 +170,8 @@ def test_memory_sees_a_short_chain_unsealed_within_its_reach():
 
 def test_memory_equals_fresh_footprints_after_a_change_that_unseals_a_chain():
     """Ten rows: (9, 3) found occupied unseals all of column 2, and from (0, 2), 9 rows from the change,
-    optimistic sight reaches (2, 2) through the now open column. The remembered footprint still stops
-    at (1, 2)."""
+    optimistic sight reaches (2, 2) through the now open column; the memory must not keep the footprint
+    that stopped at (1, 2) (before 3d39e2a it did: it forgot only footprints within R + 2 of the change)."""
     before, after = _staircase(10)
     cells = np.argwhere(np.ones(before.shape, bool))
     assert 2 * 5 + 2 in sight(after, 2.0).optimistic([(0, 2)])[0]  # (2, 2): the open column, by hand

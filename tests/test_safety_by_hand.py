@@ -308,3 +308,20 @@ def test_segment_to_several_boxes_at_once():
     hi = lo + 1.0
     got = _segment_box_distance(np.array([1.5, 0.5]), np.array([2.5, 0.5]), lo, hi)
     assert got == pytest.approx([0.5, 0.5, math.hypot(0.5, 2.5)])  # the last: from (1.5, 0.5) to (1, 3)
+
+
+def test_the_wall_named_is_the_nearest_in_every_direction():
+    # an x500 at scale 0.25 needs 0.373 arena m = 1.49 map m: the search for the nearest wall reaches far
+    occ = pillar_map()
+    for point, wall in (((2.7, 1.75), "the wall at cell row 3, col 4"),     # the pillar to the west
+                        ((1.8, 1.75), "the wall at cell row 3, col 4"),     # to the east
+                        ((2.25, 2.7), "the wall at cell row 4, col 4"),     # to the south
+                        ((2.25, 1.3), "the wall at cell row 3, col 4")):    # to the north
+        with pytest.raises(ConfigError, match=f"from {wall}; a x500"):
+            check_fits(occ, [point], 0.25, "x500", 0.0)
+    cells = np.zeros((8, 8), np.uint8)
+    cells[3:5, 4] = 1
+    cells[0, 7] = 1                                                          # a wall in the south-east corner
+    corner = OccupancyMap(cells, cell_size=0.5, origin=(0.25, 0.25))
+    with pytest.raises(ConfigError, match="from the wall at cell row 0, col 7; a x500"):
+        check_fits(corner, [(3.25, 0.75)], 0.25, "x500", 0.0)

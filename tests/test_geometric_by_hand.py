@@ -330,3 +330,25 @@ def test_the_tilt_limit_of_one_drone_leaves_its_teammates_alone():
     for k, ax in enumerate([G * np.tan(np.radians(30)), 0.8]):
         e_R = vee_error(Rotation.identity(), desired_rotation([ax, 0.0, G]))
         assert B_CF @ f[k] == pytest.approx([M_CF * G, *expected_moment(e_R)], rel=1e-6, abs=1e-12)
+
+
+def test_a_small_tilt_limit_cuts_a_small_demand_to_its_angle():
+    """Tilt limit 1 deg: a 5 cm error asks for 0.8 m/s^2, cut to g tan 1 deg = 0.171 m/s^2."""
+    c = lee(position__tilt_limit_deg=1.0)
+    assert c.dt == 0.002
+    f = c.update(state(), hold((0.05, 0.0, 1.0)))
+    e_R = vee_error(Rotation.identity(), desired_rotation([G * np.tan(np.radians(1.0)), 0.0, G]))
+    assert wrench(f)[1:] == pytest.approx(expected_moment(e_R), rel=1e-6, abs=1e-13)
+
+
+def test_the_speed_cap_is_per_drone():
+    """Drone 0 1 m behind (2 m/s capped at 0.5: a_x = 4), drone 1 5 cm behind (0.1 m/s, under the cap: a_x = 0.8)."""
+    c = lee(n=2)
+    s = DroneState(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]), np.zeros((2, 3)), np.array([[1.0, 0, 0, 0]] * 2),
+                   np.zeros((2, 3)))
+    sp = Setpoint.hold([[1.0, 0.0, 1.0], [0.05, 0.0, 1.0]], np.zeros(2))
+    sp.max_speed = np.array([0.5, 0.5])
+    f = c.update(s, sp)
+    for k, ax in enumerate([4.0, 0.8]):
+        e_R = vee_error(Rotation.identity(), desired_rotation([ax, 0.0, G]))
+        assert B_CF @ f[k] == pytest.approx([M_CF * G, *expected_moment(e_R)], rel=1e-6, abs=1e-12)

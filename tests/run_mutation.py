@@ -147,7 +147,8 @@ ONE_IN_FIVE = "*_mutmut_*[05]"
 SAMPLED: dict[str, str] = {key: ONE_IN_FIVE for key in (
     "world", "graph", "search", "policy_net", "rollout", "trainer", "report", "spec", "mission", "movers",
     "flow_sensor", "odometry", "tuning", "scene", "multirotor", "vehicle", "handoff", "px4_bridge",
-    "ardupilot_bridge", "hil_sensors", "dungeon", "maps_io", "typed_config", "durham", "pid")}
+    "ardupilot_bridge", "hil_sensors", "dungeon", "maps_io", "typed_config", "durham", "pid", "safety", "campaign",
+    "frames")}
 
 
 # Data the package reads from beside itself (gain files, airframes, mission files, configs, shipped policies):

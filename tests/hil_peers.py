@@ -482,3 +482,19 @@ class ArduPilotPeer(_PeerBase):
         self.replies.append(reply)
         self.state = reply
         return True
+
+
+def place_drone(sim, pos, quat=(1, 0, 0, 0), vel=(0, 0, 0), rates=(0, 0, 0)) -> None:
+    """Put drone 0 of a MultiDroneSim at a pose and velocity by hand (qpos, qvel), then mj_forward."""
+    import mujoco
+
+    sim.data.qpos[0:7] = [*pos, *quat]
+    sim.data.qvel[0:6] = [*vel, *rates]
+    mujoco.mj_forward(sim.model, sim.data)
+
+
+def quiet_sensors(**kw):
+    """A HilSensorConfig with every noise off (sensor fields exact), plus ``kw``."""
+    from viper_sim.mavlink.hil_sensors import HilSensorConfig
+
+    return HilSensorConfig(noise="off", baro_noise_m=0.0, gps_noise_m=(0.0, 0.0), **kw)

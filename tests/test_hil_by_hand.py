@@ -12,9 +12,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import mujoco
 import numpy as np
 import pytest
+from hil_peers import place_drone, quiet_sensors
 
 from viper_sim.errors import ConfigError
 from viper_sim.mavlink import hil_sensors as hs
@@ -120,14 +120,6 @@ def x500():
     return MultiDroneSim(build_scene(None, 1, airframe="x500", timestep=0.002))
 
 
-def _place(sim, pos, quat=(1, 0, 0, 0), vel=(0, 0, 0), rates=(0, 0, 0)):
-    sim.data.qpos[0:7] = [*pos, *quat]
-    sim.data.qvel[0:6] = [*vel, *rates]
-    mujoco.mj_forward(sim.model, sim.data)
-
-
-def _quiet(**kw):
-    return HilSensorConfig(noise="off", baro_noise_m=0.0, gps_noise_m=(0.0, 0.0), **kw)
 
 
 def test_config_defaults_and_refusals():
@@ -149,28 +141,28 @@ def test_config_defaults_and_refusals():
 
 def test_magnetometer_in_frd_for_placed_attitudes(x500):
     n, e, d = 0.2, 0.05, 0.4
-    s = HilSensors(x500, 0, None, _quiet(mag_field_ned=(n, e, d)))
+    s = HilSensors(x500, 0, None, quiet_sensors(mag_field_ned=(n, e, d)))
     # nose north, level: FRD = NED
-    _place(x500, (0, 0, 1.0), quat=(S, 0, 0, S))
+    place_drone(x500, (0, 0, 1.0), quat=(S, 0, 0, S))
     assert s.hil_sensor_fields(0)[7:10] == pytest.approx([n, e, d], abs=1e-9)
     # nose west (ENU yaw 180): forward = west, right = north
-    _place(x500, (0, 0, 1.0), quat=(0, 0, 0, 1.0))
+    place_drone(x500, (0, 0, 1.0), quat=(0, 0, 0, 1.0))
     assert s.hil_sensor_fields(0)[7:10] == pytest.approx([-e, n, d], abs=1e-9)
     # nose north, pitched 30 deg nose up (FLU -30 about left): body x (cos30, 0, -sin30), z (sin30, 0, cos30) in NED
     c30, s30 = math.cos(math.radians(30)), math.sin(math.radians(30))
     q = (S * math.cos(math.radians(-15)), -S * math.sin(math.radians(-15)), S * math.sin(math.radians(-15)),
          S * math.cos(math.radians(-15)))          # qz(90) * qy(-30)
-    _place(x500, (0, 0, 1.0), quat=q)
+    place_drone(x500, (0, 0, 1.0), quat=q)
     assert s.hil_sensor_fields(0)[7:10] == pytest.approx([n * c30 - d * s30, e, n * s30 + d * c30], abs=1e-9)
     # upside down, nose north (180 about north): right = west, down = up
-    _place(x500, (0, 0, 1.0), quat=(0, S, S, 0))
+    place_drone(x500, (0, 0, 1.0), quat=(0, S, S, 0))
     assert s.hil_sensor_fields(0)[7:10] == pytest.approx([n, -e, -d], abs=1e-9)
 
 
 def test_baro_fields_and_time(x500):
     home = GeodeticHome(lat_deg=10.0, lon_deg=20.0, alt_m=1000.0)
-    s = HilSensors(x500, 0, home, _quiet())
-    _place(x500, (0.5, 0.5, 2.0))
+    s = HilSensors(x500, 0, home, quiet_sensors())
+    place_drone(x500, (0.5, 0.5, 2.0))
     f = s.hil_sensor_fields(987654321)
     assert len(f) == 16 and f[0] == 987654321
     assert f[12] == pytest.approx(1002.0)                     # pressure altitude, m AMSL
@@ -185,9 +177,9 @@ def test_baro_fields_and_time(x500):
 
 
 def test_imu_fields_are_the_latest_sample_in_frd(x500):
-    s = HilSensors(x500, 0, None, _quiet())
+    s = HilSensors(x500, 0, None, quiet_sensors())
     assert s.accel_frd.tolist() == [0.0, 0.0, -9.81] and s.gyro_frd.tolist() == [0.0, 0.0, 0.0]   # before any read
-    _place(x500, (0, 0, 1.0), rates=(0.5, 0.2, 0.3))
+    place_drone(x500, (0, 0, 1.0), rates=(0.5, 0.2, 0.3))
     s.sample_imu(0.004)
     f = s.hil_sensor_fields(0)
     assert f[4:7] == pytest.approx([0.5, -0.2, -0.3], abs=1e-6)
@@ -207,8 +199,8 @@ def test_imu_fields_are_the_latest_sample_in_frd(x500):
                                      ((-0.1, 0.1, 0.0), 31500), ((0.03, 0.03, 0.0), 65535),
                                      ((0.0, 0.0, 1.0), 65535)])
 def test_gps_course_over_ground(x500, vel, cog):
-    s = HilSensors(x500, 0, None, _quiet())
-    _place(x500, (0, 0, 1.0), vel=vel)
+    s = HilSensors(x500, 0, None, quiet_sensors())
+    place_drone(x500, (0, 0, 1.0), vel=vel)
     g = s.hil_gps_fields(0)
     assert g[11] == cog                                       # cdeg from north, clockwise; 65535 when standing
     assert g[7] == round(math.hypot(vel[0], vel[1]) * 100)   # ground speed cm/s
@@ -217,8 +209,8 @@ def test_gps_course_over_ground(x500, vel, cog):
 
 def test_gps_fix_accuracy_and_position_units(x500):
     home = GeodeticHome()
-    s = HilSensors(x500, 0, home, _quiet())
-    _place(x500, (3.0, -4.0, 1.25))
+    s = HilSensors(x500, 0, home, quiet_sensors())
+    place_drone(x500, (3.0, -4.0, 1.25))
     g = s.hil_gps_fields(555)
     assert len(g) == 15 and g[0] == 555 and g[1] == 3 and g[12] == 10          # 3D fix, 10 satellites
     assert (g[5], g[6]) == (1, 1)                              # no noise: 1 cm, the floor
@@ -234,8 +226,8 @@ def test_gps_fix_accuracy_and_position_units(x500):
 
 def test_state_message_units(x500):
     home = GeodeticHome()
-    s = HilSensors(x500, 0, home, _quiet())
-    _place(x500, (1.0, 2.0, 0.5), quat=(S, 0, 0, S), vel=(0.3, -0.4, 1.2), rates=(0.1, 0.2, 0.3))
+    s = HilSensors(x500, 0, home, quiet_sensors())
+    place_drone(x500, (1.0, 2.0, 0.5), quat=(S, 0, 0, S), vel=(0.3, -0.4, 1.2), rates=(0.1, 0.2, 0.3))
     st = s.hil_state_fields(42)
     assert st[0] == 42
     assert st[1] == pytest.approx([1.0, 0.0, 0.0, 0.0], abs=1e-9)   # nose north, level: NED identity
@@ -279,9 +271,9 @@ def test_rate_gates_fire_at_their_period_and_catch_up_once():
 
 
 def test_distance_sensor_fields(x500):
-    s = HilSensors(x500, 0, None, _quiet())
+    s = HilSensors(x500, 0, None, quiet_sensors())
     assert s.max_range_cm == 400
-    _place(x500, (0, 0, 3.061))                 # the sensor sits 6.1 cm below the IMU: 3.0 m to the floor
+    place_drone(x500, (0, 0, 3.061))                 # the sensor sits 6.1 cm below the IMU: 3.0 m to the floor
     s.read_range()
     d = s.distance_sensor_fields(77)
     assert d[0] == 77 and d[1] == 1 and d[2] == 400 and d[3] == 300
@@ -291,7 +283,7 @@ def test_distance_sensor_fields(x500):
     sigma_cm = 0.25 * (1 + math.exp(k * 0.5))
     assert d[7] == round(sigma_cm ** 2) == 2
     assert d[11] == 100
-    _place(x500, (0, 0, 5.0))                  # beyond 4 m: invalid, max + 1, covariance unknown
+    place_drone(x500, (0, 0, 5.0))                  # beyond 4 m: invalid, max + 1, covariance unknown
     s.read_range()
     d = s.distance_sensor_fields(78)
     assert (d[3], d[7], d[11]) == (401, 255, 1)
@@ -300,8 +292,8 @@ def test_distance_sensor_fields(x500):
 
 def test_flow_message_bookkeeping(x500):
     home = GeodeticHome(alt_m=488.0)
-    s = HilSensors(x500, 0, home, _quiet())
-    _place(x500, (0, 0, 1.061))                # range 1.0 m, hovering still
+    s = HilSensors(x500, 0, home, quiet_sensors())
+    place_drone(x500, (0, 0, 1.061))                # range 1.0 m, hovering still
     s.read_range()
     s.sample_imu(0.01)
     f = s.hil_optical_flow_fields(20000)
@@ -313,14 +305,14 @@ def test_flow_message_bookkeeping(x500):
     assert f[5:8] == (0.0, 0.0, 0.0)                          # the gyro integral was handed over and cleared
     f = s.hil_optical_flow_fields(30000)
     assert f[2] == 100                                        # never a zero integration time: 0.1 ms
-    _place(x500, (0, 0, 5.0))
+    place_drone(x500, (0, 0, 5.0))
     s.read_range()
     assert s.hil_optical_flow_fields(40000)[11] == -1.0       # no range: -1
 
 
 def test_ardupilot_frame_fields(x500):
-    s = HilSensors(x500, 0, None, _quiet())
-    _place(x500, (1.0, 2.0, 0.5), quat=(S, 0, 0, S), vel=(0.3, -0.2, 0.1), rates=(0.1, 0.2, 0.3))
+    s = HilSensors(x500, 0, None, quiet_sensors())
+    place_drone(x500, (1.0, 2.0, 0.5), quat=(S, 0, 0, S), vel=(0.3, -0.2, 0.1), rates=(0.1, 0.2, 0.3))
     s.sample_imu(0.004)
     s.read_range()
     fr = s.ardupilot_frame(12.5)
@@ -339,7 +331,7 @@ def test_noise_presets_and_seeded_streams(x500):
     assert hs._noise_preset("full") == (ImuNoise(), FlowNoise(), RangeNoise())
     assert hs._noise_preset("white") == (ImuNoise.white_only(), FlowNoise.white_only(), RangeNoise())
     assert hs._noise_preset("off") == (ImuNoise.off(), FlowNoise.off(), RangeNoise.off())
-    _place(x500, (1.0, 1.0, 1.0))
+    place_drone(x500, (1.0, 1.0, 1.0))
 
     def fix(seed):
         cfg = HilSensorConfig(noise="off", baro_noise_m=0.0, gps_noise_m=(0.5, 0.5), seed=seed)
@@ -349,7 +341,7 @@ def test_noise_presets_and_seeded_streams(x500):
 
 
 def test_flow_quality_follows_the_texture(x500):
-    _place(x500, (0, 0, 1.061), vel=(0.2, 0, 0))
+    place_drone(x500, (0, 0, 1.061), vel=(0.2, 0, 0))
     # noise off: no texture dropout, the quality is the texture's; the full preset drops a flow below 0.35
     for noise, texture, quality in (("off", 1.0, 255), ("off", 0.5, 128), ("off", 0.2, 51), ("full", 0.2, 0),
                                     ("full", 0.3, 0), ("full", 1.0, 255)):
@@ -363,12 +355,12 @@ def test_flow_quality_follows_the_texture(x500):
 def test_flow_is_body_velocity_over_height_above_the_configured_floor(x500):
     # nose north (ENU yaw 90), flying north at 0.5 m/s, 1.5 m up over a floor at 0.5 m: 1 m to the floor;
     # forward motion is +y flow (MAVLink), 0.5 rad/s for 10 ms
-    s = HilSensors(x500, 0, None, _quiet(floor_z=0.5))
-    _place(x500, (0.0, 0.0, 1.5), quat=(S, 0, 0, S), vel=(0.0, 0.5, 0.0))
+    s = HilSensors(x500, 0, None, quiet_sensors(floor_z=0.5))
+    place_drone(x500, (0.0, 0.0, 1.5), quat=(S, 0, 0, S), vel=(0.0, 0.5, 0.0))
     s.sample_imu(0.01)
     f = s.hil_optical_flow_fields(10000)
     assert f[4] == pytest.approx(0.5 * 0.01, rel=1e-6) and f[3] == pytest.approx(0.0, abs=1e-9)
     # the same flight over the ground floor (1.5 m): a third less flow
-    s = HilSensors(x500, 0, None, _quiet())
+    s = HilSensors(x500, 0, None, quiet_sensors())
     s.sample_imu(0.01)
     assert s.hil_optical_flow_fields(10000)[4] == pytest.approx(0.5 / 1.5 * 0.01, rel=1e-6)

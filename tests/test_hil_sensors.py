@@ -3,9 +3,9 @@
 import math
 import struct
 
-import mujoco
 import numpy as np
 import pytest
+from hil_peers import place_drone, quiet_sensors
 
 from viper_sim.errors import ConfigError
 from viper_sim.mavlink.ardupilot_bridge import parse_servo_packet
@@ -40,19 +40,11 @@ def x500():
     return MultiDroneSim(scene)
 
 
-def _place(sim, pos, quat=(1, 0, 0, 0), vel=(0, 0, 0), rates=(0, 0, 0)):
-    sim.data.qpos[0:7] = [*pos, *quat]
-    sim.data.qvel[0:6] = [*vel, *rates]
-    mujoco.mj_forward(sim.model, sim.data)
-
-
-def _quiet(**kw):
-    return HilSensorConfig(noise="off", baro_noise_m=0.0, gps_noise_m=(0.0, 0.0), **kw)
 
 
 def test_hil_sensor_at_rest_frd_mag_baro(x500):
     home = GeodeticHome()
-    s = HilSensors(x500, 0, home, _quiet())
+    s = HilSensors(x500, 0, home, quiet_sensors())
     x500.reset()
     x500.step(250)  # settled on the floor (0.5 s)
     accel, gyro = s.read_imu(0.004)
@@ -70,9 +62,9 @@ def test_hil_sensor_at_rest_frd_mag_baro(x500):
 
 
 def test_gyro_signs_under_known_rotations(x500):
-    s = HilSensors(x500, 0, None, _quiet())
+    s = HilSensors(x500, 0, None, quiet_sensors())
     # FLU +x (right wing down... left side up) is FRD +x; FLU +y (nose down) is FRD -y; FLU +z (yaw left) is FRD -z
-    _place(x500, (0, 0, 1.0), rates=(0.5, 0.2, 0.3))
+    place_drone(x500, (0, 0, 1.0), rates=(0.5, 0.2, 0.3))
     _, gyro = s.read_imu(0.004)
     assert gyro == pytest.approx([0.5, -0.2, -0.3], abs=1e-6)
     _, _, _, rates = s.truth_ned()
@@ -81,8 +73,8 @@ def test_gyro_signs_under_known_rotations(x500):
 
 def test_ned_vs_enu_positions_velocities_gps_state(x500):
     home = GeodeticHome()
-    s = HilSensors(x500, 0, home, _quiet())
-    _place(x500, (1.0, 2.0, 0.5), vel=(0.3, -0.2, 0.1))
+    s = HilSensors(x500, 0, home, quiet_sensors())
+    place_drone(x500, (1.0, 2.0, 0.5), vel=(0.3, -0.2, 0.1))
     p, v, q, _ = s.truth_ned()
     assert p == pytest.approx([2.0, 1.0, -0.5]) and v == pytest.approx([-0.2, 0.3, -0.1])
     assert q == pytest.approx([math.sqrt(0.5), 0, 0, math.sqrt(0.5)])  # facing east: NED heading 90 deg
@@ -100,9 +92,9 @@ def test_ned_vs_enu_positions_velocities_gps_state(x500):
 
 
 def test_flow_and_distance_messages(x500):
-    s = HilSensors(x500, 0, None, _quiet())
+    s = HilSensors(x500, 0, None, quiet_sensors())
     # 1 m up, flying forward (body x) at 0.5 m/s, level: flow about +y (MAVLink: +x motion -> +y flow)
-    _place(x500, (0, 0, 1.0), vel=(0.5, 0, 0))
+    place_drone(x500, (0, 0, 1.0), vel=(0.5, 0, 0))
     s.read_imu(0.01)
     s.read_range()
     d = s.distance_sensor_fields(10)
@@ -114,17 +106,17 @@ def test_flow_and_distance_messages(x500):
     assert flow[4] == pytest.approx(0.5 * 0.01, rel=1e-6) and flow[3] == pytest.approx(0.0, abs=1e-9)
     assert flow[9] == 255 and flow[11] == pytest.approx(0.939, abs=0.002)
     # moving right (FRD +y = ENU -y when facing east... here facing east so body y is north): -x flow
-    _place(x500, (0, 0, 1.0), vel=(0, -0.4, 0))  # ENU -y = south = body right when facing east
+    place_drone(x500, (0, 0, 1.0), vel=(0, -0.4, 0))  # ENU -y = south = body right when facing east
     s.read_imu(0.01)
     flow = s.hil_optical_flow_fields(20000)
     assert flow[3] == pytest.approx(-0.4 * 0.01, rel=1e-6)
     # pure roll rate p: +x flow and +x integrated gyro
-    _place(x500, (0, 0, 1.0), rates=(0.3, 0, 0))
+    place_drone(x500, (0, 0, 1.0), rates=(0.3, 0, 0))
     s.read_imu(0.01)
     flow = s.hil_optical_flow_fields(30000)
     assert flow[3] == pytest.approx(0.3 * 0.01, rel=1e-6) and flow[5] == pytest.approx(0.3 * 0.01, rel=1e-6)
     # on the floor the range is invalid: flagged, max + 1
-    _place(x500, (0, 0, 0.05))
+    place_drone(x500, (0, 0, 0.05))
     s.read_range()
     d = s.distance_sensor_fields(40)
     assert d[11] == 1 and d[3] == d[2] + 1
@@ -202,7 +194,7 @@ def test_fast_framing_is_byte_identical_to_pymavlink(x500):
     from viper_sim.mavlink import px4_bridge as pb
 
     s = HilSensors(x500, 0, None, HilSensorConfig())
-    _place(x500, (1.0, 2.0, 0.7), vel=(0.3, -0.2, 0.1), rates=(0.1, 0.2, 0.3))
+    place_drone(x500, (1.0, 2.0, 0.7), vel=(0.3, -0.2, 0.1), rates=(0.1, 0.2, 0.3))
     s.read_imu(0.004)
     s.read_range()
     framer = pb.Mav2Framer(1, 51)

@@ -380,6 +380,8 @@ class SearchPlanner(Planner):
     (unknown space may hide an evader and a passage), but its sensor sees through known free cells only,
     so a simulated step clears only what the team could be sure to see; what lies behind unknown space is
     valued by :class:`ExplorationValue` instead (``explore``). Nodes the team knows keep their real cells.
+    With ``walls=1`` (on in ``search-fast`` and ``search-deep``) the unknown cells :class:`UnseenWalls` has
+    proven to be walls are planned as walls.
     Footprints on the belief are remembered across decisions (``belief_sight.BeliefSight``: only origins
     near a cell that changed are recomputed).
 

@@ -13,8 +13,10 @@ The global estimate is p + take-off position.
   Crazyflie's onboard estimator, which is accurate in roll/pitch; the drift this module
   studies is the position drift of flow odometry.
 - Flow update: derotated flow = R22 (R^T v)_xy / z_s with z_s the sensor's height above
-  the floor. Range update: d = z_s / R22. Both pass a chi-square gate on the innovation
-  (Mahalanobis distance with S = H P H^T + R); rejected samples are counted.
+  the floor. Range update: d = z_s / R22. Anchor range update (a UWB position fix, ``sim/uwb.py``):
+  d = |p + take-off - anchor|, H = ((p - a) / d, 0, 0), the Crazyflie Kalman estimator's TWR model.
+  All pass a chi-square gate on the innovation (Mahalanobis distance with S = H P H^T + R);
+  rejected samples are counted.
 """
 
 from __future__ import annotations
@@ -56,6 +58,8 @@ class GateStats:
     flow_rejected: int = 0
     range_accepted: int = 0
     range_rejected: int = 0
+    uwb_accepted: int = 0
+    uwb_rejected: int = 0
     nis_flow: list[float] = field(default_factory=list)  # accepted normalised innovations squared
 
 
@@ -194,6 +198,27 @@ class FlowOdometryEkf:
             self.stats.range_accepted += 1
         else:
             self.stats.range_rejected += 1
+        return ok
+
+
+    def update_anchor_range(self, distance: float, anchor: np.ndarray, sigma: float) -> bool:
+        """Fuse one distance (m) to a fixed anchor (global metres); False if the gate rejected it."""
+        anchor = np.asarray(anchor, float)
+
+        def hx(x):
+            return np.array([np.linalg.norm(x[:3] + self.takeoff - anchor)])
+
+        def hjac(x):
+            diff = x[:3] + self.takeoff - anchor
+            h = np.zeros((1, 9))
+            h[0, :3] = diff / max(float(np.linalg.norm(diff)), 1e-6)  # at the anchor itself: no direction
+            return h
+
+        ok, _ = self._gated_update(np.array([distance], float), hjac, hx, np.array([[sigma ** 2]]), 1)
+        if ok:
+            self.stats.uwb_accepted += 1
+        else:
+            self.stats.uwb_rejected += 1
         return ok
 
 

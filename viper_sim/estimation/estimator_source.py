@@ -1,7 +1,8 @@
 """An EKF per drone as a state source for ``viper_sim.control.flight.Flight``.
 
-``EstimatorSource(sim, drones, suite, seed)`` reads each listed drone's IMU, rangefinder
-and (analytic or rendered) flow sensor after every physics step and answers
+``EstimatorSource(sim, drones, suite, seed)`` reads each listed drone's IMU, rangefinder,
+(analytic or rendered) flow sensor and, with ``suite.position_fix == "uwb"``, its UWB ranges to
+``anchors`` (world metres, ``sim/uwb.py``) after every physics step and answers
 ``state(i)`` with the estimate: position and velocity from the EKF, attitude from the
 truth, the gyro or the complementary filter (``suite.attitude``), body rates from the noisy gyro. The controller
 then flies on the estimate (sim/README.md, "State sources"):
@@ -23,15 +24,17 @@ import numpy as np
 
 from viper_sim.errors import ConfigError
 from viper_sim.estimation.flow_sensor import AnalyticFlowSensor, RenderedFlowSensor
-from viper_sim.estimation.odometry import DroneOdometry, OdometryLog, SensorSuite, _log
+from viper_sim.estimation.odometry import DroneOdometry, OdometryLog, SensorSuite, _log, sensor_suite
 from viper_sim.sim.camera import DownwardCamera, relative_rotation
 from viper_sim.sim.imu import Imu
 from viper_sim.sim.rangefinder import Rangefinder
 from viper_sim.sim.state import DroneState
+from viper_sim.sim.uwb import UwbRanger, box_anchors
 
 
 class _DroneSensors:
-    def __init__(self, sim, i: int, suite: SensorSuite, rng: np.random.Generator, camera_size: int):
+    def __init__(self, sim, i: int, suite: SensorSuite, rng: np.random.Generator, camera_size: int,
+                 anchors=None, uwb_rng: np.random.Generator | None = None):
         m, d = sim.model, sim.data
         self.i, self.suite = i, suite
         self.imu = Imu.for_drone(m, d, i, suite.imu, rng)
@@ -56,6 +59,11 @@ class _DroneSensors:
         self._rot_view = d.site_xmat[self.imu.site_id].reshape(3, 3)
         self._pos_view = d.qpos[self.qpos:self.qpos + 3]
         self._vel_view = d.qvel[self.qvel:self.qvel + 3]
+        self.uwb = None
+        if suite.position_fix == "uwb":
+            if anchors is None:
+                raise ConfigError("the sensor suite has position_fix 'uwb': give the UWB anchors (world metres).")
+            self.uwb = UwbRanger(anchors, suite.uwb, uwb_rng)
         self.odo: DroneOdometry | None = None
         self.log = OdometryLog()
 
@@ -85,10 +93,13 @@ class _DroneSensors:
             return self.flow.measure(self.camera.render_gray(), gyro, dt, height / max(r22, 1e-6))
         return self.flow.measure(rot.T @ self._vel_view, r22, height, self._omega_true, gyro, dt, self.texture_quality)
 
+    def read_uwb(self):
+        return self.uwb.read(self._pos_view)  # the tag at the body's origin
+
     def step(self, dt: float, t: float) -> None:
         g_true = self._omega_true = self._gyro_true
         gyro, accel = self.imu.noise_model.sample(g_true, self._accel_true, dt)
-        if self.odo.tick(dt, gyro, accel, self._rot_view, self.read_flow, self.range.read):
+        if self.odo.tick(dt, gyro, accel, self._rot_view, self.read_flow, self.range.read, self.read_uwb):
             _log(self.log, self.odo, t, self._pos_view, self._vel_view, False)
 
 
@@ -96,7 +107,7 @@ class EstimatorSource:
     """Flow/IMU/range EKF odometry for the listed drones of a ``MultiDroneSim``."""
 
     def __init__(self, sim, drones, suite: SensorSuite | None = None, seed: int = 0, camera_size: int = 64,
-                 floor_z: float = 0.0, texture_quality: float = 1.0, fly_on_estimate=None):
+                 floor_z: float = 0.0, texture_quality: float = 1.0, fly_on_estimate=None, anchors=None):
         self.suite = suite or SensorSuite()
         self.seed, self.floor_z, self.texture_quality = seed, floor_z, texture_quality
         self.drones = [int(i) for i in drones]
@@ -110,9 +121,26 @@ class EstimatorSource:
         self._last_step_time = -1.0
         # one independent, seeded stream per drone: adding a drone never changes another's noise
         seeds = np.random.SeedSequence(seed).spawn(max(self.drones) + 1)
-        self.sensors = {i: _DroneSensors(sim, i, self.suite, np.random.default_rng(seeds[i]), camera_size)
+        # the UWB readings draw from streams of their own: a position fix changes no other sensor's noise
+        uwb_seeds = np.random.SeedSequence([seed, 1]).spawn(max(self.drones) + 1)
+        self.sensors = {i: _DroneSensors(sim, i, self.suite, np.random.default_rng(seeds[i]), camera_size,
+                                         anchors, np.random.default_rng(uwb_seeds[i]))
                         for i in self.drones}
         self.restart(sim)
+
+    @classmethod
+    def for_mission(cls, sim, sensors, map_size_m, arena_scale: float, seed: int, texture_quality: float = 1.0):
+        """Every drone estimated and flown on its estimate, as a mission's ``sensors`` block says
+        (``odometry.sensor_suite``); with ``position_fix: uwb`` the anchors are ``sensors.uwb_anchors`` (arena
+        metres) or, when empty, the 8 corners of the map's box (``map_size_m`` scaled) at 0.1 and 2.0 m."""
+        suite = sensor_suite(sensors)
+        anchors = None
+        if suite.position_fix == "uwb":
+            w, h = (float(v) * arena_scale for v in map_size_m)
+            given = getattr(sensors, "uwb_anchors", ())
+            anchors = (np.asarray(given, float) if given
+                       else box_anchors((0.0, 0.0), (w, h)))
+        return cls(sim, list(range(sim.n)), suite, seed=seed, texture_quality=texture_quality, anchors=anchors)
 
     def restart(self, sim) -> None:
         """New odometry: origins at the drones' current positions, their take-off points."""

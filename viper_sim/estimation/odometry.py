@@ -24,9 +24,10 @@ from viper_sim.estimation.attitude_filter import ComplementaryAttitudeFilter
 from viper_sim.estimation.ekf import AttitudeIntegrator, EkfConfig, FlowOdometryEkf
 from viper_sim.estimation.flow_sensor import AnalyticFlowSensor, FlowNoise, FlowSample
 from viper_sim.estimation.kinematic_truth import KinematicTruth
-from viper_sim.estimation.sensor_modes import NOISE_PRESETS, SIGMA_MODES, AttitudeMode, FlowMode
+from viper_sim.estimation.sensor_modes import NOISE_PRESETS, SIGMA_MODES, AttitudeMode, FlowMode, PositionFix
 from viper_sim.sim.imu import ImuNoise, ImuNoiseModel
 from viper_sim.sim.rangefinder import RangeNoise, RangeNoiseModel, RangeSample
+from viper_sim.sim.uwb import UwbNoise, UwbRanger, UwbSample
 from viper_sim.typed_config import Checked, bounds
 
 # low-pass time constant of the linear-acceleration estimate the attitude filter subtracts (s): long enough
@@ -43,6 +44,8 @@ class SensorSuite(Checked):
     range: RangeNoise = field(default_factory=RangeNoise)
     flow_mode: FlowMode = "analytic"
     attitude: AttitudeMode = "true"
+    position_fix: PositionFix = "none"  # uwb: distances to fixed anchors (sim/uwb.py) fused at uwb.rate_hz
+    uwb: UwbNoise = field(default_factory=UwbNoise)
     predict_rate: float = field(default=100.0, metadata=bounds(0, lo_open=True))
     flow_rate: float = field(default=100.0, metadata=bounds(0, lo_open=True))
 
@@ -53,6 +56,7 @@ class SensorSuite(Checked):
         if name == "white":
             return cls(imu=ImuNoise.white_only(), flow=FlowNoise.white_only(), range=RangeNoise(), **kw)
         if name == "off":
+            kw.setdefault("uwb", UwbNoise(sigma_m=0.0))  # exact ranges
             return cls(imu=ImuNoise.off(), flow=FlowNoise.off(), range=RangeNoise.off(), **kw)
         raise ConfigError(f"noise preset must be one of {NOISE_PRESETS}, got {name!r}.")
 
@@ -76,9 +80,16 @@ class SensorSuite(Checked):
 
 
 def sensor_suite(sensors) -> SensorSuite:
-    """The SensorSuite of a mission's ``sensors`` block (``noise``, ``flow``, ``attitude``, ``drift``; drift off: no
-    scale error, no biases); every mover that flies on the estimate (mujoco+flow, betaflight+flow) uses it."""
-    suite = SensorSuite.preset(sensors.noise, flow_mode=sensors.flow, attitude=sensors.attitude)
+    """The SensorSuite of a mission's ``sensors`` block (``noise``, ``flow``, ``attitude``, ``drift``, ``position_fix``
+    and its ``uwb_*`` figures; drift off: no scale error, no biases); every mover that flies on the estimate
+    (mujoco+flow, betaflight+flow) uses it."""
+    # a block from before the position fix (or a stand-in without its fields) has none
+    fix = getattr(sensors, "position_fix", "none")
+    suite = SensorSuite.preset(sensors.noise, flow_mode=sensors.flow, attitude=sensors.attitude, position_fix=fix)
+    if fix != "none":
+        uwb = UwbNoise(sigma_m=0.0 if sensors.noise == "off" else getattr(sensors, "uwb_sigma_m", UwbNoise.sigma_m),
+                       rate_hz=getattr(sensors, "uwb_rate_hz", UwbNoise.rate_hz))
+        suite = replace(suite, uwb=uwb)
     if not sensors.drift:
         suite = replace(suite, flow=replace(suite.flow, scale_sigma=0.0, scale_error=0.0),
                         imu=replace(suite.imu, gyro_bias_walk=0.0, gyro_bias_sigma=0.0,
@@ -119,7 +130,7 @@ class DroneOdometry:
         self._acc_sum = np.zeros(3)
         self._acc_time = 0.0
         self._next = {"predict": 1.0 / suite.predict_rate, "flow": 1.0 / suite.flow_rate,
-                      "range": 1.0 / suite.range.rate_hz}
+                      "range": 1.0 / suite.range.rate_hz, "uwb": 1.0 / suite.uwb.rate_hz}
         self.flow_samples = 0
         self.flow_invalid = 0
         self.flow_outliers = 0  # valid samples the drift model made outliers
@@ -136,8 +147,9 @@ class DroneOdometry:
 
     def tick(self, dt: float, gyro: np.ndarray, accel: np.ndarray, rot_true: np.ndarray,
              read_flow: Callable[[np.ndarray, float], FlowSample],
-             read_range: Callable[[], RangeSample]) -> bool:
-        """One IMU sample after ``dt``; returns True when the EKF predicted on this tick."""
+             read_range: Callable[[], RangeSample], read_uwb: Callable[[], UwbSample] | None = None) -> bool:
+        """One IMU sample after ``dt``; returns True when the EKF predicted on this tick. ``read_uwb`` is asked
+        for a UWB reading when one is due, if the suite has ``position_fix: uwb`` (required then)."""
         self.t += dt
         self.gyro = gyro
         if self.attitude is not None:
@@ -159,17 +171,28 @@ class DroneOdometry:
             s = read_flow(self.gyro, 1.0 / self.suite.flow_rate)
             self.last_flow = s
             self.flow_samples += 1
-            if s.valid:
+            if not s.valid:
+                self.flow_invalid += 1
+            elif self.suite.position_fix == "none":
                 accepted = self.ekf.update_flow(s.flow, self.rot, self.flow_sigma)
                 if s.outlier:
                     self.flow_outliers += 1
                     self.flow_outliers_rejected += int(not accepted)
-            else:
-                self.flow_invalid += 1
+            # with a position fix the flow is read but not fused: the EKF has no state for its per-flight scale
+            # error or an estimated attitude's heading error, and fused as white noise beside UWB they made it
+            # overconfident (a square flown in tests/test_uwb_fix.py: up to 30 % of samples beyond 3 sigma with
+            # the flow, none with UWB and the IMU alone, at the same 3-4 cm error)
         if self._due("range", self.suite.range.rate_hz):
             r = read_range()
             if r.valid:
                 self.ekf.update_range(r.distance, self.rot, max(r.sigma, 1e-3))
+        if self.suite.position_fix == "uwb":
+            # several readings may fall due in one prediction interval at a high ranging rate
+            while self._due("uwb", self.suite.uwb.rate_hz):
+                if read_uwb is None:
+                    raise ConfigError("the sensor suite has position_fix 'uwb' but no UWB reading was given.")
+                u = read_uwb()
+                self.ekf.update_anchor_range(u.distance, u.anchor, u.sigma)
         # world-frame linear acceleration from the estimate's velocity, low-passed (ACCEL_TAU_S)
         v = self.ekf.velocity
         dt_p = 1.0 / self.suite.predict_rate
@@ -194,7 +217,10 @@ class DroneOdometry:
         if mode not in SIGMA_MODES:
             raise ConfigError(f"sigma mode must be one of {SIGMA_MODES}, got {mode!r}.")
         var = float(np.linalg.eigvalsh(self.ekf.kf.P[:2, :2]).max())
-        if mode == "ekf":
+        if mode == "ekf" or self.suite.position_fix != "none":
+            # with a position fix the two drifts no longer grow with the distance from take-off: every fix
+            # pulls the estimate back, so the filter's covariance is the whole sigma (measured, not argued:
+            # the campaigns count the k-sigma bound's failures)
             return math.sqrt(max(var, 0.0))
         moved = float(np.linalg.norm(self.ekf.position[:2] - self.ekf.takeoff[:2]))
         var += (self.suite.flow.scale_sigma * moved) ** 2
@@ -207,8 +233,10 @@ class DroneOdometry:
 
 def run_kinematic(truth: KinematicTruth, suite: SensorSuite, seed: int, takeoff: np.ndarray | None = None,
                   floor_z: float = 0.0, texture_quality: float = 1.0, ekf_config: EkfConfig | None = None,
-                  log_nees: bool = False, draw_initial_error: bool = False) -> tuple[DroneOdometry, OdometryLog]:
-    """Fly a kinematic trajectory through IMU, analytic flow, range and the EKF (seeded).
+                  log_nees: bool = False, draw_initial_error: bool = False,
+                  anchors: np.ndarray | None = None) -> tuple[DroneOdometry, OdometryLog]:
+    """Fly a kinematic trajectory through IMU, analytic flow, range and the EKF (seeded); with
+    ``suite.position_fix == "uwb"``, also UWB ranges to ``anchors`` ((n, 3) world metres).
 
     ``draw_initial_error``: start the filter off the truth by a draw from its own prior
     covariance, as a consistency (NEES) check requires.
@@ -235,10 +263,19 @@ def run_kinematic(truth: KinematicTruth, suite: SensorSuite, seed: int, takeoff:
         rot = truth.rot[k_now]
         return rng_range.apply((truth.position[k_now, 2] - floor_z) / max(rot[2, 2], 1e-6))
 
+    read_uwb = None
+    if suite.position_fix == "uwb":
+        if anchors is None:
+            raise ConfigError("run_kinematic: the suite has position_fix 'uwb'; give the anchors.")
+        ranger = UwbRanger(anchors, suite.uwb, np.random.default_rng([seed, 1]))
+
+        def read_uwb():
+            return ranger.read(truth.position[k_now])
+
     for k in range(1, len(truth)):
         k_now = k
         g, a = imu.sample(truth.omega[k], truth.specific_force[k], truth.dt)
-        if odo.tick(truth.dt, g, a, truth.rot[k], read_flow, read_range):
+        if odo.tick(truth.dt, g, a, truth.rot[k], read_flow, read_range, read_uwb):
             _log(log, odo, truth.t[k], truth.position[k], truth.velocity[k], log_nees)
     return odo, log
 

@@ -18,8 +18,11 @@ AttitudeMode = Literal["true", "gyro", "complementary"]
 # a flown agent's position sigma (odometry.DroneOdometry.horizontal_sigma): the EKF's covariance alone, with the
 # flow's scale error x the displacement, or with the scale and the heading error (unobservable z gyro bias)
 SigmaMode = Literal["ekf", "ekf+scale", "ekf+drift"]
+# an absolute position fix fused beside the flow: none, or UWB two-way ranging to fixed anchors (sim/uwb.py)
+PositionFix = Literal["none", "uwb"]
 
 NOISE_PRESETS: tuple[str, ...] = get_args(NoisePreset)
 FLOW_MODES: tuple[str, ...] = get_args(FlowMode)
 ATTITUDE_MODES: tuple[str, ...] = get_args(AttitudeMode)
 SIGMA_MODES: tuple[str, ...] = get_args(SigmaMode)
+POSITION_FIXES: tuple[str, ...] = get_args(PositionFix)

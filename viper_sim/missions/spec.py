@@ -21,7 +21,7 @@ import numpy as np
 
 from viper_sim.control.config import ControllerKind, load_gains
 from viper_sim.errors import ConfigError, MapError, ViperError
-from viper_sim.estimation.sensor_modes import AttitudeMode, FlowMode, NoisePreset, SigmaMode
+from viper_sim.estimation.sensor_modes import AttitudeMode, FlowMode, NoisePreset, PositionFix, SigmaMode
 from viper_sim.learning import search_teacher  # noqa: F401 (fills the registry's teacher: entry)
 from viper_sim.maps.dungeon import generate_dungeon
 from viper_sim.maps.io import load_map
@@ -32,6 +32,7 @@ from viper_sim.pursuit import World, WorldConfig
 from viper_sim.pursuit.config import AgentFailure
 from viper_sim.sim.airframe import AirframeName
 from viper_sim.sim.textures import FloorTexture
+from viper_sim.sim.uwb import check_anchors
 from viper_sim.typed_config import Checked, bounds, from_dict, read_yaml_mapping, replace_path, to_dict
 
 Fidelity = Literal["ideal", "mujoco", "mujoco+flow", "mavlink", "betaflight", "betaflight+flow"]  # missions/movers.py
@@ -100,6 +101,13 @@ class SensorsSpec(Checked):
     # the default for the flown fidelities; true: the simulator's (controlled experiments); gyro: integrated
     # with no correction. Ideal and mujoco fidelities have no estimator and ignore it
     attitude: AttitudeMode = "complementary"
+    # an absolute position fix (flown fidelities that fly on the estimate): none, or uwb, the Loco deck's
+    # two-way ranging to fixed anchors (sim/uwb.py). With a fix the flow is read but not fused (odometry.py)
+    position_fix: PositionFix = "none"
+    uwb_sigma_m: float = field(default=0.10, metadata=bounds(0, 10))  # a reading's error std, metres
+    uwb_rate_hz: float = field(default=100.0, metadata=bounds(0, 1000, lo_open=True))  # readings/s, all anchors
+    # anchor positions, arena metres [x, y, z]; empty: the 8 corners of the map's box, 0.1 m and 2.0 m high
+    uwb_anchors: tuple[tuple[float, float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -283,6 +291,11 @@ def check_mission(spec: MissionSpec, base_dir: str | Path = ".", where: str = "m
             if gains.airframe != spec.team.airframe or gains.controller != fl.controller:
                 raise ConfigError(f"{where}: flight.gains {fl.gains!r} is for {gains.airframe}/{gains.controller}, "
                                   f"not team.airframe {spec.team.airframe} with flight.controller {fl.controller}.")
+    if spec.sensors.uwb_anchors:
+        try:
+            check_anchors(spec.sensors.uwb_anchors, "sensors.uwb_anchors")
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
     if fl.fidelity == "mavlink":
         check_mavlink(spec, where)
     return CheckedMission(spec, occ, start_nodes, planner, gains, base_dir)

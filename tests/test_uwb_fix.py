@@ -146,20 +146,34 @@ def _errors(log):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_with_the_fix_the_error_stays_small_and_within_three_sigma(square, seed):
+def test_with_the_fix_the_error_stays_small_and_mostly_within_three_sigma(square, seed):
     """The full drift model and the complementary attitude, flying a 10 m square and a diagonal (about 45 m):
-    flow alone ends 0.2-0.3 m off (the drift), with the fix the error stays under 0.15 m and within 3 sigma
-    at every sample (measured 0 of about 6,000 per seed, at 3-4 cm RMS)."""
+    flow alone ends 0.2-0.3 m off (the drift), with the fix the error stays under 0.15 m, and beyond 3 sigma at
+    no more than 5 % of the samples (measured 0.2 / 3.1 / 0.4 % for seeds 0-2; a 2D Gaussian with this sigma on
+    its worst axis: at most 1.1 %; the flow's drift is a bias, which no white-noise weight makes exact)."""
     fixed = SensorSuite.preset("full", attitude="complementary", position_fix="uwb")
     odo, log = run_kinematic(square, fixed, seed, anchors=ANCHORS)
     err, sigma = _errors(log)
     assert err.max() < 0.15
-    assert np.mean(err > 3 * sigma) == 0.0
+    assert np.mean(err > 3 * sigma) <= 0.05
     assert odo.ekf.stats.uwb_accepted > 0.9 * 100 * square.t[-1]  # 100 readings a second, nearly all in the gate
-    assert odo.ekf.stats.flow_accepted == 0  # read, not fused
+    assert odo.ekf.stats.flow_accepted > 0.9 * odo.flow_samples  # the flow is still fused
     flow_only, log2 = run_kinematic(square, SensorSuite.preset("full", attitude="complementary"), seed)
     err2, _ = _errors(log2)
     assert err2[-1] > 2 * err[-1]
+
+
+def test_beside_the_fix_the_flow_carries_its_drift_in_its_noise():
+    odo = DroneOdometry(np.zeros(3), np.eye(3), SensorSuite(position_fix="uwb", attitude="complementary"), 0.05)
+    plain = DroneOdometry(np.zeros(3), np.eye(3), SensorSuite(attitude="complementary"), 0.05)
+    flow = np.array([3.0, 4.0])  # |flow| = 5 rad/s
+    odo.t = plain.t = 100.0
+    imu = odo.suite.imu
+    kappa = np.sqrt(odo.suite.flow.scale_sigma ** 2 + (imu.gyro_bias_sigma * 100.0) ** 2
+                    + imu.gyro_bias_walk ** 2 * 100.0 ** 3 / 3.0)
+    assert odo.drift_rate_sigma() == pytest.approx(kappa)
+    assert odo._flow_update_sigma(flow) == pytest.approx(np.hypot(odo.flow_sigma, 3.0 * kappa * 5.0))
+    assert plain._flow_update_sigma(flow) == plain.flow_sigma  # flow alone: white noise only
 
 
 def test_with_the_fix_the_sigma_is_the_filters_in_every_mode(square):
@@ -228,3 +242,22 @@ def test_the_estimator_ranges_the_maps_box_corners_in_mujoco():
     own = EstimatorSource.for_mission(sim, SimpleNamespace(**{**sensors.__dict__,
                                                                "uwb_anchors": ANCHORS.tolist()}), (40.0, 30.0), 0.1, 0)
     np.testing.assert_array_equal(own.sensors[1].uwb.anchors, ANCHORS)
+
+
+def test_a_lost_estimate_is_reacquired_once_most_recent_fixes_are_refused():
+    """Believing it is 1 m from where it is, with a 1 cm covariance, every range fails the gate: the 9th refusal
+    of the last 16 (more than half) widens the covariance and takes the fix, and the fixes then pull it back."""
+    takeoff = np.array([5.0, 5.0, 0.5])
+    ekf = FlowOdometryEkf(takeoff)
+    ekf.kf.P[:3, :3] = np.eye(3) * 0.01 ** 2
+    ekf.kf.x[:3] = [1.0, 0.0, 0.0]
+    ranges = [(float(np.linalg.norm(takeoff - a)), a) for a in ANCHORS]
+    for k in range(8):
+        assert not ekf.update_anchor_range(*ranges[k % 8], 0.05)
+    assert ekf.stats.uwb_reacquired == 0
+    assert ekf.update_anchor_range(*ranges[0], 0.05)  # the 9th refusal: reacquired and taken
+    assert ekf.stats.uwb_reacquired == 1 and ekf.stats.uwb_rejected == 8
+    for _ in range(10):
+        for d, a in ranges:
+            ekf.update_anchor_range(d, a, 0.05)
+    assert np.linalg.norm(ekf.position - takeoff) < 0.02

@@ -48,6 +48,9 @@ class EkfConfig(Checked):
     vel_sigma0: float = field(default=0.01, metadata=bounds(0))  # m/s, starts at rest
     # chi-square gate: samples beyond this quantile are rejected
     gate_prob: float = field(default=0.999, metadata=bounds(0.5, 1, lo_open=True, hi_open=True))
+    # more than half of this many last anchor ranges (two rounds of the usual eight anchors) refused and the
+    # estimate is taken to be lost: its position covariance is widened so the fixes pull it back
+    uwb_reacquire: int = field(default=16, metadata=bounds(1, 10000))
     min_height: float = 0.05  # m, floor on z_s in the flow model (avoids dividing by ~0)
     sensor_offset: float = 0.0  # m, flow and range sensors below the IMU along body -z
 
@@ -60,6 +63,7 @@ class GateStats:
     range_rejected: int = 0
     uwb_accepted: int = 0
     uwb_rejected: int = 0
+    uwb_reacquired: int = 0  # times every recent fix was refused and the covariance was widened (EkfConfig)
     nis_flow: list[float] = field(default_factory=list)  # accepted normalised innovations squared
 
 
@@ -79,6 +83,7 @@ class FlowOdometryEkf:
         self.stats = GateStats()
         self.keep_nis = keep_nis
         self._dt = -1.0
+        self._uwb_recent = 0  # bit k: the k-th last anchor range was refused (EkfConfig.uwb_reacquire of them)
         self._gate = {d: float(chi2.ppf(c.gate_prob, d)) for d in (1, 2)}
 
     # -- state access -------------------------------------------------------------------
@@ -214,7 +219,19 @@ class FlowOdometryEkf:
             h[0, :3] = diff / max(float(np.linalg.norm(diff)), 1e-6)  # at the anchor itself: no direction
             return h
 
-        ok, _ = self._gated_update(np.array([distance], float), hjac, hx, np.array([[sigma ** 2]]), 1)
+        z, r = np.array([distance], float), np.array([[sigma ** 2]])
+        ok, d2 = self._gated_update(z, hjac, hx, r, 1)
+        self._uwb_recent = (self._uwb_recent << 1 | (not ok)) & ((1 << self.cfg.uwb_reacquire) - 1)
+        if not ok and self._uwb_recent.bit_count() > self.cfg.uwb_reacquire // 2:
+            # most recent fixes refused: the estimate, not the ranges, is wrong (the gate would go on refusing
+            # the fixes from the anchors it is off towards while the IMU alone carries it away; those across
+            # still pass). Widen the position covariance to the innovation's size and take this fix: the next
+            # ones then pull the estimate back.
+            innov = float(np.sqrt(d2 * float(self.kf.S[0, 0]))) if math.isfinite(d2) else 1.0
+            self.kf.P[:3, :3] += np.eye(3) * innov ** 2
+            self.kf.update(z, hjac, hx, R=r)
+            self.stats.uwb_reacquired += 1
+            self._uwb_recent, ok = 0, True
         if ok:
             self.stats.uwb_accepted += 1
         else:

@@ -33,6 +33,11 @@ from viper_sim.typed_config import Checked, bounds
 # low-pass time constant of the linear-acceleration estimate the attitude filter subtracts (s): long enough
 # to smooth the flow's noise out of the velocity's differences, short next to a move's acceleration phase
 ACCEL_TAU_S = 0.1
+# beside a position fix, the flow's unmodelled drift (scale and heading errors) is fused as white noise this many
+# times its 1-sigma size: the error is a bias, not white, and at 1x the filter stayed overconfident (a 45 m
+# square flown in tests/test_uwb_fix.py: up to 18 % of samples beyond 3 sigma; at 3x at most 3 %; without the
+# flow, none, but the controller then flies on the fixes' noisier velocity)
+FLOW_DRIFT_WEIGHT = 3.0
 
 
 @dataclass(frozen=True)
@@ -88,7 +93,8 @@ def sensor_suite(sensors) -> SensorSuite:
     suite = SensorSuite.preset(sensors.noise, flow_mode=sensors.flow, attitude=sensors.attitude, position_fix=fix)
     if fix != "none":
         uwb = UwbNoise(sigma_m=0.0 if sensors.noise == "off" else getattr(sensors, "uwb_sigma_m", UwbNoise.sigma_m),
-                       rate_hz=getattr(sensors, "uwb_rate_hz", UwbNoise.rate_hz))
+                       rate_hz=getattr(sensors, "uwb_rate_hz", UwbNoise.rate_hz),
+                       ekf_sigma_m=getattr(sensors, "uwb_ekf_sigma_m", UwbNoise.ekf_sigma_m))
         suite = replace(suite, uwb=uwb)
     if not sensors.drift:
         suite = replace(suite, flow=replace(suite.flow, scale_sigma=0.0, scale_error=0.0),
@@ -173,15 +179,11 @@ class DroneOdometry:
             self.flow_samples += 1
             if not s.valid:
                 self.flow_invalid += 1
-            elif self.suite.position_fix == "none":
-                accepted = self.ekf.update_flow(s.flow, self.rot, self.flow_sigma)
+            else:
+                accepted = self.ekf.update_flow(s.flow, self.rot, self._flow_update_sigma(s.flow))
                 if s.outlier:
                     self.flow_outliers += 1
                     self.flow_outliers_rejected += int(not accepted)
-            # with a position fix the flow is read but not fused: the EKF has no state for its per-flight scale
-            # error or an estimated attitude's heading error, and fused as white noise beside UWB they made it
-            # overconfident (a square flown in tests/test_uwb_fix.py: up to 30 % of samples beyond 3 sigma with
-            # the flow, none with UWB and the IMU alone, at the same 3-4 cm error)
         if self._due("range", self.suite.range.rate_hz):
             r = read_range()
             if r.valid:
@@ -199,6 +201,24 @@ class DroneOdometry:
         self._accel_world += (dt_p / (ACCEL_TAU_S + dt_p)) * ((v - self._v_prev) / dt_p - self._accel_world)
         self._v_prev = v
         return True
+
+    def drift_rate_sigma(self) -> float:
+        """1-sigma relative error of the flow's velocity that the EKF has no state for (dimensionless): the
+        per-flight scale error and, with an estimated attitude, the heading error (see ``horizontal_sigma``)."""
+        var = self.suite.flow.scale_sigma ** 2
+        if self.attitude is not None:
+            imu, t = self.suite.imu, self.t
+            var += (imu.gyro_bias_sigma * t) ** 2 + imu.gyro_bias_walk ** 2 * t ** 3 / 3.0
+        return math.sqrt(var)
+
+    def _flow_update_sigma(self, flow: np.ndarray) -> float:
+        """A flow sample's std in the update. Flow alone: its white noise (the drifts are added to the sigma
+        afterwards, ``horizontal_sigma``). Beside a position fix the filter must carry them itself, or it trusts
+        the flow's velocity, and so its fixed position, more than it should: FLOW_DRIFT_WEIGHT x drift_rate_sigma
+        x |flow| is added as if it were white noise."""
+        if self.suite.position_fix == "none":
+            return self.flow_sigma
+        return math.hypot(self.flow_sigma, FLOW_DRIFT_WEIGHT * self.drift_rate_sigma() * float(np.linalg.norm(flow)))
 
     def horizontal_sigma(self, mode: str = "ekf+drift") -> float:
         """1-sigma horizontal position uncertainty (m) along the worst axis, for ``sensing.sigma``.

@@ -102,9 +102,10 @@ class SensorsSpec(Checked):
     # with no correction. Ideal and mujoco fidelities have no estimator and ignore it
     attitude: AttitudeMode = "complementary"
     # an absolute position fix (flown fidelities that fly on the estimate): none, or uwb, the Loco deck's
-    # two-way ranging to fixed anchors (sim/uwb.py). With a fix the flow is read but not fused (odometry.py)
+    # two-way ranging to fixed anchors (sim/uwb.py), fused beside the flow (odometry.py: FLOW_DRIFT_WEIGHT)
     position_fix: PositionFix = "none"
     uwb_sigma_m: float = field(default=0.10, metadata=bounds(0, 10))  # a reading's error std, metres
+    uwb_ekf_sigma_m: float = field(default=0.25, metadata=bounds(0, 10, lo_open=True))  # the std the EKF is told
     uwb_rate_hz: float = field(default=100.0, metadata=bounds(0, 1000, lo_open=True))  # readings/s, all anchors
     # anchor positions, arena metres [x, y, z]; empty: the 8 corners of the map's box, 0.1 m and 2.0 m high
     uwb_anchors: tuple[tuple[float, float, float], ...] = ()

@@ -261,3 +261,20 @@ def test_a_lost_estimate_is_reacquired_once_most_recent_fixes_are_refused():
         for d, a in ranges:
             ekf.update_anchor_range(d, a, 0.05)
     assert np.linalg.norm(ekf.position - takeoff) < 0.02
+
+
+def test_a_flown_mission_fuses_the_fix_from_its_sensors_block(tmp_path):
+    """The whole plumbing: the mission's sensors block -> the flying mover -> each drone's EKF ranging the map's
+    box corners (a 32 m map at 1:10: the anchors at the corners of 3.2 m x 3.2 m)."""
+    from viper_sim.missions.mission import Mission
+    m = Mission.from_dict({"map": {"seed": 0, "tiles": 8}, "team": {"size": 2}, "limits": {"max_steps": 3},
+                           "flight": {"fidelity": "mujoco+flow", "arena_scale": 0.1, "wall_height_m": 0.1},
+                           "sensors": {"position_fix": "uwb"}, "outputs": {"dir": str(tmp_path / "out")}})
+    with m:
+        m.reset(tmp_path / "out")
+        m.step()
+        est = m.mover.estimator
+        w, h = (v * 0.1 for v in m.mover.occ.size_m)
+        for i in range(2):
+            np.testing.assert_allclose(est.sensors[i].uwb.anchors, box_anchors((0.0, 0.0), (w, h)))
+            assert est.odometry(i).ekf.stats.uwb_accepted > 0

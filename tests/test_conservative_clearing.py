@@ -274,3 +274,42 @@ def test_a_margin_reaching_across_a_wall_vouches_only_for_what_both_sides_see():
         for c in range(13):
             if free[r, c] and np.hypot(r - 3, c - 4) <= 1.0 + np.sqrt(0.5) + 1.0:
                 assert np.isin(near, of_cells(np.array([r * 13 + c]))[0]).all()
+
+
+def _varying_margin_episode(occ, seed, margins_by_step, clearing, steps=20):
+    """As ``_episode``, but each step has its own margin (a drone's sigma shrinks as well as grows: the scale
+    term of ``ekf+scale`` falls when it flies back toward its take-off point), and the true position of each
+    arrival lies just inside that step's margin."""
+    cfg = WorldConfig(n_agents=2, max_steps=steps)
+    believed, truth = World(occ, cfg), World(occ, cfg)
+    believed.reset(seed=seed)
+    truth.reset(start_nodes=believed.agent_nodes, seed=seed)
+    planner, view, obs = make_planner("greedy"), BeliefView(believed), believed.observe()
+    rng = np.random.default_rng(seed)
+    false_clear, k = [], 0
+    while not believed.done:
+        m = margins_by_step[k % len(margins_by_step)]
+        k += 1
+        targets = believed.layout.xy[believed.resolve_actions(planner.plan(obs, view))]
+        angle = rng.uniform(0, 2 * np.pi, 2)
+        true_xy = targets + 0.95 * m * np.c_[np.cos(angle), np.sin(angle)]
+        true_xy = np.where(occ.is_free_world(true_xy)[:, None], true_xy, targets)
+        obs = believed.step_to(targets, margins=[m, m] if clearing == "conservative" else None).observations
+        if not truth.done:
+            truth.step_to(true_xy)
+        false_clear.append(int(np.count_nonzero(believed.cleared & ~truth.cleared)))
+    return false_clear, believed
+
+
+@pytest.mark.parametrize("seed", [0, 3, 5])
+def test_a_margin_that_shrinks_between_steps_still_never_false_clears(occ, seed):
+    """The straight true path of a move runs from within the last arrival's margin to within this one's, so
+    the points sensed on the way are only as sure as the larger of the two (found on the demo's campaign:
+    seeds 2, 23 and 27 false-cleared with conservative clearing while the 3-sigma bound held at every
+    arrival, where a drone's sigma had just fallen; before the fix this test false-cleared 3 to 14 cells on
+    each of these seeds)."""
+    margins = (3.0, 0.0)
+    nominal, _ = _varying_margin_episode(occ, seed, margins, "nominal")
+    conservative, world = _varying_margin_episode(occ, seed, margins, "conservative")
+    assert max(nominal) > 0
+    assert conservative == [0] * len(conservative)

@@ -204,6 +204,7 @@ class World:
         self.agent_nodes = nodes.copy()
         self.agent_xy = c.layout.xy[nodes].copy()
         self.failed_agents = np.zeros(n, dtype=bool)
+        self._arrival_margins = np.zeros(n)  # each agent's margin at its last arrival (step_to), 0: exact
         self.step_count = 0
         self.done = False
         self.success = False
@@ -299,9 +300,11 @@ class World:
         t = np.where(self.failed_agents[:, None], self.agent_xy, t)
         self._sense_margins = margins  # read by _transition for this step only (step() and preview() sense nominally)
         try:
-            return self._advance(t, None)
+            result = self._advance(t, None)
         finally:
             self._sense_margins = None
+        self._arrival_margins = np.zeros(n) if margins is None else margins.copy()
+        return result
 
     def _check_running(self) -> None:
         if not self._ready:
@@ -376,10 +379,15 @@ class World:
             cells = sense_cells(c.map, c.nearest_free, pts)
             fps = c.footprint_list(cells)
             margins = getattr(self, "_sense_margins", None)
-            if margins is not None and (margins > 0).any():
-                # an en-route point of the believed path matches the true path at the same fraction, and the
-                # truth senses within sense_spacing / 2 of that point: en-route margins grow by that much
-                point_margins = margins[owners] + np.where(ends | (margins[owners] <= 0), 0.0, cfg.sense_spacing / 2)
+            start = getattr(self, "_arrival_margins", np.zeros(n))
+            if margins is not None and ((margins > 0).any() or (start > 0).any()):
+                # an en-route point of the believed path matches the true path at the same fraction, which runs
+                # from within the last arrival's margin to within this one's: it is as sure as the larger of the
+                # two (a sigma may fall between arrivals), and the truth senses within sense_spacing / 2 of that
+                # point: en-route margins grow by that much
+                route = np.maximum(margins, start)[owners]
+                point_margins = np.where(ends, margins[owners],
+                                         route + np.where(route > 0, cfg.sense_spacing / 2, 0.0))
                 fps = guaranteed_footprints(pts, point_margins, c.footprint_list, c.map, c.sensor_range, nominal=fps)
             for fp, e, i in zip(fps, ends, owners):
                 sweep[fp] = True

@@ -157,3 +157,33 @@ def test_bad_paths_are_refused_by_name(kw, words):
     with pytest.raises(ConfigError) as e:
         square(**kw)
     assert words in str(e.value)
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+
+
+def test_the_heading_defaults_to_zero():
+    """No ``yaw`` given: every drone holds heading 0 (the signature's default), on both paths."""
+    assert square()(3.0).yaw == pytest.approx([0.0], abs=0.0)
+    assert PathReference("figure8", 0.5, 1.0, [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]])(1.0).yaw == pytest.approx(
+        [0.0, 0.0], abs=0.0)
+
+
+def test_the_lead_in_ends_at_exactly_lead_in_and_the_cruise_starts_there():
+    """At t = T = lead_in the phase rate has reached w and stays there: the acceleration is the cruise's
+    (th'' = 0), as at a corner of the square the next side's value holds (half-open intervals)."""
+    r = eight()
+    w, T, a = 2 * np.pi / r.period, r.lead_in, 0.5
+    th = w * T / 2                                       # 0.5 w T^2 / T = w (T - T / 2)
+    p, v, acc = r.offset(T)
+    assert p == pytest.approx([a * np.sin(th), a * np.sin(2 * th) / 2, 0.0], rel=1e-12)
+    assert v == pytest.approx([a * np.cos(th) * w, a * np.cos(2 * th) * w, 0.0], rel=1e-12)
+    assert acc == pytest.approx([-a * np.sin(th) * w**2, -2 * a * np.sin(2 * th) * w**2, 0.0], rel=1e-12)
+
+
+def test_a_time_just_before_zero_is_the_end_of_the_previous_lap():
+    """The square repeats every lap: t = -1e-20 is, to rounding, the lap's end, the start corner at rest
+    (t % period gives exactly the period there, so the side index must stay at the last side)."""
+    pos, vel, acc = square().offset(-1e-20)
+    assert pos == pytest.approx([-0.5, -0.5, 0.0], abs=1e-12)
+    assert vel == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)

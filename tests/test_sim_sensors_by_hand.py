@@ -362,3 +362,30 @@ def test_each_drone_camera_renders_its_own_view():
         cam.close()
     assert np.abs(want.astype(int) - other.astype(int)).mean() > 5  # the two views differ
     np.testing.assert_array_equal(got, want)
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+_ONE_CAMERA = """<mujoco><worldbody><body name="b" pos="0 0 1">
+  <site name="s"/><camera name="c" euler="0 0 90"/>
+</body></worldbody></mujoco>"""
+
+
+def test_relative_rotation_with_the_site_and_camera_first_in_the_model():
+    """Id 0 is a valid MuJoCo id (only -1 means "no such name"): a model whose only site and camera both
+    have id 0, the camera turned 90 deg about the body's z, gives Rz(90)."""
+    m = mujoco.MjModel.from_xml_string(_ONE_CAMERA)
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "s") == 0
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "c") == 0
+    np.testing.assert_allclose(relative_rotation(m, "s", "c"), [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+
+
+@pytest.mark.parametrize("width, height", [(640, 16), (16, 480)])
+def test_a_frame_exactly_the_offscreen_buffer_size_is_accepted(scene, width, height):
+    """The scene's offscreen buffer is 640 x 480: a frame of exactly that width or height fits."""
+    cam = DownwardCamera(scene.model, scene.data, "down_cam0", width=width, height=height)
+    try:
+        assert cam.render_gray().shape == (height, width)
+    finally:
+        cam.close()
+    with pytest.raises(ConfigError, match="exceeds the model's offscreen buffer 640 x 480"):
+        DownwardCamera(scene.model, scene.data, "down_cam0", width=16, height=481)

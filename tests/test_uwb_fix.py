@@ -15,7 +15,7 @@ import pytest
 import viper_sim  # noqa: F401  (headless GL before mujoco)
 from viper_sim.errors import ConfigError
 from viper_sim.estimation.ekf import FlowOdometryEkf
-from viper_sim.estimation.estimator_source import EstimatorSource
+from viper_sim.estimation.estimator_source import EstimatorSource, mission_anchors
 from viper_sim.estimation.kinematic_truth import min_jerk_path
 from viper_sim.estimation.odometry import DroneOdometry, SensorSuite, run_kinematic, sensor_suite
 from viper_sim.missions.spec import MissionSpec, check_mission
@@ -229,8 +229,9 @@ def test_the_estimator_ranges_the_maps_box_corners_in_mujoco():
     mujoco.mj_forward(sim.model, sim.data)
     sensors = SimpleNamespace(noise="off", flow="analytic", attitude="true", drift=False, position_fix="uwb",
                               uwb_sigma_m=0.1, uwb_rate_hz=100.0, uwb_anchors=())
-    est = EstimatorSource.for_mission(sim, sensors, map_size_m=(40.0, 30.0), arena_scale=0.1, seed=0)
-    np.testing.assert_array_equal(est.sensors[0].uwb.anchors, box_anchors((0.0, 0.0), (4.0, 3.0)))
+    anchors = mission_anchors(sensors, SimpleNamespace(size_m=(40.0, 30.0)), arena_scale=0.1)
+    np.testing.assert_array_equal(anchors, box_anchors((0.0, 0.0), (4.0, 3.0)))
+    est = EstimatorSource(sim, [0, 1], sensor_suite(sensors), seed=0, anchors=anchors)
     # at rest on their take-off points: the ranges agree with the estimates and keep them there
     for _ in range(200):
         mujoco.mj_step(sim.model, sim.data)
@@ -239,9 +240,11 @@ def test_the_estimator_ranges_the_maps_box_corners_in_mujoco():
         odo = est.odometry(i)
         assert odo.ekf.stats.uwb_accepted >= 35  # 0.4 s at 100 readings a second
         assert np.linalg.norm(est.state(i).position - sim.truth().position[i]) < 0.02
-    own = EstimatorSource.for_mission(sim, SimpleNamespace(**{**sensors.__dict__,
-                                                               "uwb_anchors": ANCHORS.tolist()}), (40.0, 30.0), 0.1, 0)
-    np.testing.assert_array_equal(own.sensors[1].uwb.anchors, ANCHORS)
+    own = SimpleNamespace(**{**sensors.__dict__, "uwb_anchors": ANCHORS.tolist()})
+    np.testing.assert_array_equal(mission_anchors(own, None, 0.1), ANCHORS)
+    assert mission_anchors(SimpleNamespace(**{**sensors.__dict__, "position_fix": "none"}), None, 0.1) is None
+    with pytest.raises(ConfigError, match="give the UWB anchors"):
+        EstimatorSource(sim, [0], sensor_suite(sensors), seed=0)
 
 
 def test_a_lost_estimate_is_reacquired_once_most_recent_fixes_are_refused():

@@ -24,7 +24,7 @@ import numpy as np
 
 from viper_sim.errors import ConfigError
 from viper_sim.estimation.flow_sensor import AnalyticFlowSensor, RenderedFlowSensor
-from viper_sim.estimation.odometry import DroneOdometry, OdometryLog, SensorSuite, _log, sensor_suite
+from viper_sim.estimation.odometry import DroneOdometry, OdometryLog, SensorSuite, _log
 from viper_sim.sim.camera import DownwardCamera, relative_rotation
 from viper_sim.sim.imu import Imu
 from viper_sim.sim.rangefinder import Rangefinder
@@ -103,6 +103,19 @@ class _DroneSensors:
             _log(self.log, self.odo, t, self._pos_view, self._vel_view, False)
 
 
+def mission_anchors(sensors, occ, arena_scale: float) -> np.ndarray | None:
+    """The UWB anchors (arena metres) a mission's ``sensors`` block asks for: None without ``position_fix: uwb``;
+    ``sensors.uwb_anchors``, or when that is empty the 8 corners of the box of map ``occ`` (its ``size_m`` x
+    ``arena_scale``) at 0.1 and 2.0 m (``sim.uwb.box_anchors``)."""
+    if getattr(sensors, "position_fix", "none") != "uwb":
+        return None
+    given = getattr(sensors, "uwb_anchors", ())
+    if given:
+        return np.asarray(given, float)
+    w, h = (float(v) * arena_scale for v in occ.size_m)
+    return box_anchors((0.0, 0.0), (w, h))
+
+
 class EstimatorSource:
     """Flow/IMU/range EKF odometry for the listed drones of a ``MultiDroneSim``."""
 
@@ -127,20 +140,6 @@ class EstimatorSource:
                                          anchors, np.random.default_rng(uwb_seeds[i]))
                         for i in self.drones}
         self.restart(sim)
-
-    @classmethod
-    def for_mission(cls, sim, sensors, map_size_m, arena_scale: float, seed: int, texture_quality: float = 1.0):
-        """Every drone estimated and flown on its estimate, as a mission's ``sensors`` block says
-        (``odometry.sensor_suite``); with ``position_fix: uwb`` the anchors are ``sensors.uwb_anchors`` (arena
-        metres) or, when empty, the 8 corners of the map's box (``map_size_m`` scaled) at 0.1 and 2.0 m."""
-        suite = sensor_suite(sensors)
-        anchors = None
-        if suite.position_fix == "uwb":
-            w, h = (float(v) * arena_scale for v in map_size_m)
-            given = getattr(sensors, "uwb_anchors", ())
-            anchors = (np.asarray(given, float) if given
-                       else box_anchors((0.0, 0.0), (w, h)))
-        return cls(sim, list(range(sim.n)), suite, seed=seed, texture_quality=texture_quality, anchors=anchors)
 
     def restart(self, sim) -> None:
         """New odometry: origins at the drones' current positions, their take-off points."""

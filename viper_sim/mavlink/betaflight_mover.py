@@ -58,11 +58,14 @@ class BetaflightMover:
         estimator = None
         if self.on_estimate:
             # deferred: the estimator imports OpenCV; only betaflight+flow missions load it
-            from viper_sim.estimation.estimator_source import EstimatorSource
+            from viper_sim.estimation.estimator_source import EstimatorSource, mission_anchors
+            from viper_sim.estimation.odometry import sensor_suite
 
             def estimator(sim):
-                return EstimatorSource.for_mission(sim, sp.sensors, self.occ.size_m, fl.arena_scale, self.seed,
-                                                   texture_quality=1.0 if fl.floor == "noise" else 0.05)
+                anchors = mission_anchors(sp.sensors, self.occ, fl.arena_scale)
+                return EstimatorSource(sim, list(range(n)), sensor_suite(sp.sensors), seed=self.seed,
+                                       texture_quality=1.0 if fl.floor == "noise" else 0.05,
+                                       **({} if anchors is None else {"anchors": anchors}))
         # the firmware is the controller: the stack is the scene, its physics and the estimator
         stack = build_flight_stack(self.occ, n, self.frame.map_to_arena(np.asarray(start_xy, float)),
                                    frame=self.frame, airframe=AIRFRAME, controller=None, estimator=estimator,

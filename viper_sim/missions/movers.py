@@ -100,7 +100,8 @@ class FlightMover:
     def start(self, start_xy: np.ndarray) -> Arrival:
         # deferred: the flight stack imports mujoco (and the estimator OpenCV); ideal missions never load them
         from viper_sim.control.flight_stack import build_flight_stack
-        from viper_sim.estimation.estimator_source import EstimatorSource
+        from viper_sim.estimation.estimator_source import EstimatorSource, mission_anchors
+        from viper_sim.estimation.odometry import sensor_suite
         from viper_sim.sim.arena_frame import ArenaFrame
         from viper_sim.sim.multirotor import PhysicsOptions
 
@@ -117,8 +118,10 @@ class FlightMover:
         estimator = None
         if self.on_estimate:
             def estimator(sim):
-                return EstimatorSource.for_mission(sim, sp.sensors, self.occ.size_m, fl.arena_scale, self.seed,
-                                                   texture_quality=1.0 if fl.floor == "noise" else 0.05)
+                anchors = mission_anchors(sp.sensors, self.occ, fl.arena_scale)
+                return EstimatorSource(sim, list(range(n)), sensor_suite(sp.sensors), seed=self.seed,
+                                       texture_quality=1.0 if fl.floor == "noise" else 0.05,
+                                       **({} if anchors is None else {"anchors": anchors}))
         stack = build_flight_stack(self.occ, n, starts, frame=self.frame, airframe=sp.team.airframe,
                                    wall_height=fl.wall_height_m, floor_texture=fl.floor, texture_seed=self.seed,
                                    physics=physics, hover=True, controller=fl.controller, gains=self.gains,

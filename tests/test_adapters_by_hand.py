@@ -529,3 +529,83 @@ def test_parallel_env_seeds_reproduce():
         a.reset(seed=s)
         shapes.add(a.world.map.shape)
     assert shapes == {(10, 10), (13, 16)}
+
+
+# --- survivors of the mutation runs (fourth session) -------------------------------------------------------
+
+def test_gym_env_without_teammates_names_what_it_needs():
+    with pytest.raises(ConfigError) as e:
+        ViperGymEnv(corridor_rooms(), WorldConfig(n_agents=2))
+    assert str(e.value) == ("ViperGymEnv: n_agents = 2 needs a teammates callable (Observation -> slot) "
+                            "for agents 1..n-1.")
+
+
+def test_gym_env_observation_space_uses_the_configs_utility_scale():
+    # utility features are scaled by 1 / utility_scale and may go down to -1 / utility_scale
+    env = ViperGymEnv(open_room(10, 10), WorldConfig(n_agents=1, utility_scale=8.0), seed=0)
+    assert env.observation_space["features"].low[0, 2] == pytest.approx(-1 / 8)
+    assert env.observation_space["features"].low[0, 3] == pytest.approx(-1 / 8)
+
+
+def test_gym_env_construction_seed_decides_the_episodes_reset_draws_without_a_seed():
+    maps = [open_room(10, 10), open_room(13, 16)]
+    cfg = WorldConfig(n_agents=1, node_spacing=1.2, sensor_range=1.0, max_steps=5)
+    runs = []
+    for _ in range(2):
+        env = ViperGymEnv(maps, cfg, seed=11)
+        runs.append([(env.world.map.shape, env.reset()[0]) for _ in range(6)])
+    for (shape_a, obs_a), (shape_b, obs_b) in zip(*runs):
+        assert shape_a == shape_b
+        for key in obs_a:
+            np.testing.assert_array_equal(obs_a[key], obs_b[key])
+
+
+def test_gym_env_with_a_map_factory_draws_its_first_map_from_the_seed():
+    # a callable factory: the first map (drawn at construction) sizes the node slots; the same seed gives the
+    # same first draw, hence the same map and the same slot count
+    def run():
+        draws = []
+
+        def factory(rng):
+            draws.append(float(rng.random()))
+            return open_room(10, 10) if len(draws) == 1 else open_room(13, 16)
+
+        env = ViperGymEnv(factory, WorldConfig(n_agents=1, node_spacing=1.2), seed=5)
+        return draws, env
+
+    (draws_a, env_a), (draws_b, _) = run(), run()
+    assert draws_a == draws_b and len(draws_a) == 1
+    assert env_a.max_nodes == lattice_size((10, 10), 1.2, 0.4) == 4 * 4
+    assert env_a.world.map.shape == (10, 10)
+
+
+def test_gym_env_episode_seeds_span_63_bits():
+    # reset draws each episode's world seed from [0, 2**63 - 1): ten draws all below 2**32 would have
+    # probability 2**-310; a narrower range means few distinct episodes
+    env = ViperGymEnv(open_room(10, 10), WorldConfig(n_agents=1, node_spacing=1.2), seed=0)
+    seeds = []
+    reset = env.world.reset
+
+    def spy(*args, seed=None, **kw):
+        seeds.append(seed)
+        return reset(*args, seed=seed, **kw)
+
+    env.world.reset = spy
+    for _ in range(10):
+        env.reset()
+    assert all(isinstance(s, int) and 0 <= s < 2**63 - 1 for s in seeds) and len(seeds) == 10
+    assert max(seeds) >= 2**32
+
+
+def test_gym_env_slot_zero_is_a_valid_action():
+    # slot 0 is the lattice offset (-2, -2): two spacings south and two west. In a 12 x 12 open room at
+    # spacing 1.2 (a 4 x 4 lattice on cells 1, 4, 7, 10; node id = 4 row + column) an agent on lattice
+    # (3, 3), node 15, has it once the whole room is seen (every cell within 20 m)
+    env = ViperGymEnv(open_room(12, 12), WorldConfig(n_agents=1, node_spacing=1.2, sensor_range=20.0), seed=0)
+    env.reset(seed=1)
+    obs = env.world.reset(start_nodes=[15])[0]
+    assert obs.action_mask[0]
+    x0, y0 = obs.node_xy[obs.current]
+    obs2, _, _, _, info = env.step(0)
+    assert info["invalid_action"] is False and int(env.world.agent_nodes[0]) == 4 * 1 + 1
+    assert obs2["node_xy"][obs2["current"]] == pytest.approx([x0 - 2.4, y0 - 2.4], abs=1e-5)

@@ -389,3 +389,25 @@ def test_a_frame_exactly_the_offscreen_buffer_size_is_accepted(scene, width, hei
         cam.close()
     with pytest.raises(ConfigError, match="exceeds the model's offscreen buffer 640 x 480"):
         DownwardCamera(scene.model, scene.data, "down_cam0", width=16, height=481)
+
+
+def test_camera_defaults_are_64_x_64_at_100_hz(scene):
+    """The module's docstring: 64 x 64 at 100 Hz by default."""
+    cam = DownwardCamera(scene.model, scene.data, "down_cam0")
+    try:
+        assert (cam.width, cam.height, cam.rate_hz) == (64, 64, 100.0)
+        assert cam.render_gray().shape == (64, 64)
+    finally:
+        cam.close()
+
+
+def test_no_offscreen_context_is_refused_with_the_remedy(scene, monkeypatch):
+    def no_context(*args, **kwargs):
+        raise mujoco.FatalError("gladLoadGL error")
+
+    monkeypatch.setattr(mujoco, "Renderer", no_context)
+    with pytest.raises(ConfigError) as e:
+        DownwardCamera(scene.model, scene.data, "down_cam1")
+    assert str(e.value) == ("cannot open an offscreen OpenGL context for camera 'down_cam1' (gladLoadGL error); "
+                            "without a display set MUJOCO_GL=egl (or import viper_sim before mujoco).")
+    assert isinstance(e.value.__cause__, mujoco.FatalError)

@@ -609,3 +609,15 @@ def test_gym_env_slot_zero_is_a_valid_action():
     obs2, _, _, _, info = env.step(0)
     assert info["invalid_action"] is False and int(env.world.agent_nodes[0]) == 4 * 1 + 1
     assert obs2["node_xy"][obs2["current"]] == pytest.approx([x0 - 2.4, y0 - 2.4], abs=1e-5)
+
+
+def test_observation_space_is_built_without_warnings():
+    # the bounds are float32 already: gymnasium warns ("Box low's precision lowered by casting to float32")
+    # when handed float64 bounds for a float32 box, which every environment built here would repeat
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sp = observation_space(max_nodes=5, n_agents=2, utility_scale=7.0)
+    assert sp["features"].low.dtype == np.float32 and sp["features"].high.dtype == np.float32
+    assert sp["features"].low[0, 2] == np.float32(-1 / 7)

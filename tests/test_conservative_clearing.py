@@ -313,3 +313,40 @@ def test_a_margin_that_shrinks_between_steps_still_never_false_clears(occ, seed)
     conservative, world = _varying_margin_episode(occ, seed, margins, "conservative")
     assert max(nominal) > 0
     assert conservative == [0] * len(conservative)
+
+
+def test_a_true_position_inside_a_thick_wall_senses_from_its_far_side_and_nothing_false_is_vouched_for():
+    """Two rooms split by a wall 5 cells thick (columns 5-9), 1 m cells, sensor range 6 m. An agent believed at
+    the centre of cell (3, 4) (the near room's last column) with a 4.1 m margin may truly stand over the wall
+    at cell (3, 8) (the demo's drones fly over mock-up walls). The world senses from the nearest free cell of
+    a point in a wall: for column 8 that is column 10, in the far room, 6 m from the believed point, which a
+    disk of free cells widened by one cell misses. Found on the demo's campaign (seed 2, step 13: a drone 2.7 m off
+    inside a 2.8 m thick wall, its guaranteed footprint disjoint from the true one). Expected by hand: from
+    column 10 the wall hides every cell of columns 0-4, and from column 4 every cell of 10-14, so nothing
+    can be vouched for."""
+    from viper_sim.maps.occupancy import OccupancyMap
+
+    free = np.ones((7, 15), bool)
+    free[:, 5:10] = False
+    occ = OccupancyMap.from_free(free, cell_size=1.0, name="thick wall")
+    w = World(occ, WorldConfig(n_agents=1, sensor_range=6.0, node_spacing=1.0, sense_spacing=1.0,
+                               utility_range=16.0, frontier_block=1), seed=0)
+    w.reset(seed=0)
+    c = w._cache
+    of_cells = c.footprint_list
+    believed, true = occ.cell_to_world(np.array([[3, 4], [3, 8]]))  # 4 m apart, the second over the wall
+    sense = sense_cells(occ, c.nearest_free, true[None, :])[0]
+    assert sense % occ.cols == 10  # the far room's first column is the nearest free cell of column 8
+    sure = guaranteed_footprints(believed[None, :], [4.1], of_cells, occ, 6.0, nearest_free=c.nearest_free)[0]
+    assert len(sure) == 0
+    # the cells it may sense from: with the world's nearest free cells the far room's column 10 is one; the
+    # free cells of the disk widened by one cell (reach 4.1 + 0.71 + 1 = 5.81 m < 6 m) miss it
+    from viper_sim.pursuit.clearing import disk_cells
+    assert sense in disk_cells(occ, believed, 4.1, c.nearest_free)
+    assert sense not in disk_cells(occ, believed, 4.1)
+    # where the disk holds no wall the exact rule vouches for at least what the widened one does (the extra
+    # ring of cells only shrinks the intersection)
+    inside = np.array([[2.5, 3.5]])
+    exact = guaranteed_footprints(inside, [1.0], of_cells, occ, 6.0, nearest_free=c.nearest_free)[0]
+    widened = guaranteed_footprints(inside, [1.0], of_cells, occ, 6.0)[0]
+    assert len(widened) > 0 and np.isin(widened, exact).all()

@@ -152,14 +152,31 @@ def sense_cells(occ_map, nearest_free: np.ndarray, points_xy: np.ndarray) -> np.
     return nearest_free[rc[:, 0] * occ_map.cols + rc[:, 1]]
 
 
-def disk_cells(occ_map, centre_xy, radius_m: float) -> np.ndarray:
+def disk_cells(occ_map, centre_xy, radius_m: float, nearest_free: np.ndarray | None = None) -> np.ndarray:
     """Flat indices of the free cells an agent truly within ``radius_m`` of ``centre_xy`` may sense
-    from: every free cell overlapping the disk, widened by one cell, since the world senses from the
-    nearest free cell of a point that lies in a wall (not for a radius of 0). Walls inside the disk
-    do not narrow it: the centre is only an estimate, so the true position may lie on the far side
-    of a wall from it (and drones flying over mock-up walls do cross them)."""
+    from. Walls inside the disk do not narrow it: the centre is only an estimate, so the true position
+    may lie on the far side of a wall from it (and drones flying over mock-up walls do cross them).
+
+    The world senses from the nearest free cell of a point that lies in a wall (``sense_cells``).
+    With ``nearest_free`` (the world's flat map of it) that is exact: the sense cells of every cell
+    overlapping the disk, free or not, however thick a wall under it is. Without it, every free cell
+    overlapping the disk, widened by one cell (walls of one cell; not for a radius of 0)."""
     cell = occ_map.cell_size
     c = np.asarray(centre_xy, float).reshape(2)
+    if nearest_free is not None:
+        reach = radius_m + cell * math.sqrt(0.5)  # a cell overlaps the disk when its centre is this close
+        r0, c0 = occ_map.world_to_cell(c - reach)
+        r1, c1 = occ_map.world_to_cell(c + reach)
+        r0, c0 = max(int(r0), 0), max(int(c0), 0)
+        r1, c1 = min(int(r1), occ_map.rows - 1), min(int(c1), occ_map.cols - 1)
+        if r1 < r0 or c1 < c0:  # the disk lies off the map: a point there senses from its clipped cell
+            rc = np.clip(occ_map.world_to_cell(c[None, :])[0], 0, [occ_map.rows - 1, occ_map.cols - 1])
+            return np.unique(nearest_free[[rc[0] * occ_map.cols + rc[1]]]).astype(np.int64)
+        rr, cc = np.mgrid[r0:r1 + 1, c0:c1 + 1]
+        xy = occ_map.cell_to_world(np.stack([rr, cc], axis=-1))
+        near = np.linalg.norm(xy - c, axis=-1) <= reach
+        near[np.unravel_index(np.argmin(np.linalg.norm(xy - c, axis=-1)), near.shape)] = True  # the centre's own cell
+        return np.unique(nearest_free[(rr[near] * occ_map.cols + cc[near]).ravel()]).astype(np.int64)
     # overlapping the disk (half a diagonal), + one cell for a point in a wall (none for an exact position)
     reach = radius_m + cell * (math.sqrt(0.5) + (1.0 if radius_m > 0 else 0.0))
     r0, c0 = occ_map.world_to_cell(c - reach)
@@ -176,15 +193,17 @@ def disk_cells(occ_map, centre_xy, radius_m: float) -> np.ndarray:
 
 
 def guaranteed_footprints(points_xy: np.ndarray, margins_m: np.ndarray, footprints_of_cells, occ_map,
-                          sensor_range: float, nominal: list | None = None) -> list[np.ndarray]:
+                          sensor_range: float, nominal: list | None = None,
+                          nearest_free: np.ndarray | None = None) -> list[np.ndarray]:
     """For each sensing point, the cells seen from *every* position within its margin (metres).
 
     The conservative clearing mode (``sensing.clearing: conservative``): an agent that
     believes it is at p but may be anywhere within m of it can only vouch for the cells
     seen from all of that disk. The world senses from cells, so these are the cells in the
-    footprint of every free cell the agent could be in (``disk_cells``: overlapping the
-    disk, on either side of any wall in it) and within ``sensor_range - m - one
-    cell`` of p (a position and its cell's centre differ by up to half a cell diagonal).
+    footprint of every free cell the agent could sense from (``disk_cells``: overlapping the
+    disk, on either side of any wall in it, and with ``nearest_free`` the cell a point in a
+    wall senses from) and within ``sensor_range - m - one cell`` of p (a position and its
+    cell's centre differ by up to half a cell diagonal).
 
     ``footprints_of_cells(flat cells) -> list of flat index arrays`` gives the nominal
     footprints; ``nominal`` (optional) those of ``points_xy`` already computed, kept as
@@ -200,7 +219,7 @@ def guaranteed_footprints(points_xy: np.ndarray, margins_m: np.ndarray, footprin
         if m <= 0 and nominal is not None:
             out.append(np.asarray(nominal[k], dtype=np.int64))
             continue
-        cells = disk_cells(occ_map, p, float(m))
+        cells = disk_cells(occ_map, p, float(m), nearest_free)
         if m >= sensor_range - cell or not len(cells):
             out.append(np.zeros(0, dtype=np.int64))
             continue

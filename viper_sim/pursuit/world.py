@@ -388,7 +388,8 @@ class World:
                 route = np.maximum(margins, start)[owners]
                 point_margins = np.where(ends, margins[owners],
                                          route + np.where(route > 0, cfg.sense_spacing / 2, 0.0))
-                fps = guaranteed_footprints(pts, point_margins, c.footprint_list, c.map, c.sensor_range, nominal=fps)
+                fps = guaranteed_footprints(pts, point_margins, c.footprint_list, c.map, c.sensor_range, nominal=fps,
+                                            nearest_free=c.nearest_free)
             for fp, e, i in zip(fps, ends, owners):
                 sweep[fp] = True
                 if e:

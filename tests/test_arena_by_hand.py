@@ -163,3 +163,24 @@ def test_repr_and_record():
     assert d["headings_deg"] == [90.0]
     assert "map (x, y) = arena (x, y) / scale" in d["meaning"]
     assert ArenaFrame(2.0).to_dict()["origins_arena_enu_m"] == [] and ArenaFrame(2.0).to_dict()["headings_deg"] == []
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+
+
+def test_integer_input_is_read_as_metres_and_radians_in_floats():
+    """Integer origins, headings and points are numbers like any other: kept and converted as floats."""
+    f = ArenaFrame(2, [[1, 2, 0]], [1])
+    assert f.origins_enu.dtype == np.float64 and f.headings_rad.dtype == np.float64
+    assert repr(f) == "ArenaFrame(arena_scale=2, origins_enu=[[1.0, 2.0, 0.0]], headings_rad=[1.0])"
+    d = f.to_dict()
+    assert d["origins_arena_enu_m"] == [[1.0, 2.0, 0.0]] and all(type(v) is float for v in d["origins_arena_enu_m"][0])
+    assert f.arena_to_map([2, 4, 1]) == pytest.approx([1.0, 2.0, 1.0])      # x, y / 2; the height kept
+    np.testing.assert_allclose(f.arena_to_map(np.array([[6, -8, 3]])), [[3.0, -4.0, 3.0]])
+
+
+def test_the_record_gives_headings_in_degrees_to_a_thousandth_and_says_what_it_means():
+    d = ArenaFrame(1.0, [[0.0, 0.0, 0.0]], [math.radians(12.34567)]).to_dict()
+    assert d["headings_deg"] == [12.346]
+    assert d["meaning"] == ("arena ENU = origin + R(heading) * ENU(local NED); "
+                            "map (x, y) = arena (x, y) / scale")

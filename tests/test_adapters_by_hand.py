@@ -621,3 +621,65 @@ def test_observation_space_is_built_without_warnings():
         sp = observation_space(max_nodes=5, n_agents=2, utility_scale=7.0)
     assert sp["features"].low.dtype == np.float32 and sp["features"].high.dtype == np.float32
     assert sp["features"].low[0, 2] == np.float32(-1 / 7)
+
+
+def test_parallel_env_construction_seed_decides_the_episodes_reset_draws_without_a_seed():
+    maps = [open_room(10, 10), open_room(13, 16)]
+    cfg = WorldConfig(n_agents=2, node_spacing=1.2, sensor_range=1.0, max_steps=4)
+    runs = []
+    for _ in range(2):
+        env = ViperParallelEnv(maps, cfg, seed=13)
+        runs.append([(env.world.map.shape, env.reset()[0]) for _ in range(6)])
+    for (shape_a, obs_a), (shape_b, obs_b) in zip(*runs):
+        assert shape_a == shape_b
+        for agent in obs_a:
+            for key in obs_a[agent]:
+                np.testing.assert_array_equal(obs_a[agent][key], obs_b[agent][key])
+
+
+def test_parallel_env_map_factory_max_nodes_and_utility_scale():
+    def run():
+        draws = []
+
+        def factory(rng):
+            draws.append(float(rng.random()))
+            return open_room(10, 10) if len(draws) == 1 else open_room(13, 16)
+
+        return draws, ViperParallelEnv(factory, WorldConfig(n_agents=2, node_spacing=1.2, utility_scale=4.0), seed=5)
+
+    (draws_a, env), (draws_b, _) = run(), run()
+    assert draws_a == draws_b and len(draws_a) == 1          # the first map drawn from the seed
+    assert env.max_nodes == 4 * 4 and env.world.map.shape == (10, 10)
+    assert env.observation_space("agent_0")["features"].low[0, 2] == pytest.approx(-1 / 4)
+    given = ViperParallelEnv(open_room(10, 10), WorldConfig(n_agents=2), seed=0, max_nodes=50)
+    assert given.max_nodes == 50 and given.observation_space("agent_1")["features"].shape == (50, 8)
+
+
+def test_parallel_env_slot_zero_is_a_valid_action():
+    # as for the Gymnasium env: node 15 (lattice (3, 3)) of the 12 x 12 room has slot 0, offset (-2, -2)
+    env = ViperParallelEnv(open_room(12, 12), WorldConfig(n_agents=2, node_spacing=1.2, sensor_range=20.0), seed=0)
+    env.reset(seed=1)
+    obs = env.world.reset(start_nodes=[15, 0])
+    assert obs[0].action_mask[0]
+    x0, y0 = obs[0].node_xy[obs[0].current]
+    obs2, _, _, _, infos = env.step({"agent_0": 0})
+    assert infos["agent_0"]["invalid_action"] is False and int(env.world.agent_nodes[0]) == 5
+    a0 = obs2["agent_0"]
+    assert a0["node_xy"][a0["current"]] == pytest.approx([x0 - 2.4, y0 - 2.4], abs=1e-5)
+
+
+def test_parallel_env_episode_seeds_span_63_bits():
+    # as for the Gymnasium env: ten world seeds from [0, 2**63 - 1), all below 2**32 with probability 2**-310
+    env = ViperParallelEnv(open_room(10, 10), WorldConfig(n_agents=2, node_spacing=1.2), seed=0)
+    seeds = []
+    reset = env.world.reset
+
+    def spy(*args, seed=None, **kw):
+        seeds.append(seed)
+        return reset(*args, seed=seed, **kw)
+
+    env.world.reset = spy
+    for _ in range(10):
+        env.reset()
+    assert all(isinstance(s, int) and 0 <= s < 2**63 - 1 for s in seeds) and len(seeds) == 10
+    assert max(seeds) >= 2**32

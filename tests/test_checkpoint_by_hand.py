@@ -138,3 +138,41 @@ def test_random_states_round_trip_through_a_checkpoint(tmp_path):
     random.seed(101)
     restore_rng_states(load_training_checkpoint(tmp_path / "ck.pt")["rng"], other)
     assert (other.random(3).tolist(), torch.rand(3).tolist(), [random.random() for _ in range(3)]) == want
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+
+
+def test_the_previous_checkpoint_is_copied_where_hard_links_fail(tmp_path, monkeypatch):
+    """A filesystem without hard links (os.link raises OSError): NAME.prev.pt is a copy, the same bytes."""
+    import viper_sim.learning.checkpoint as ck
+
+    def no_links(*args, **kwargs):
+        raise OSError(1, "Operation not permitted")
+
+    p = tmp_path / "checkpoint.pt"
+    save_training_checkpoint(p, {"x": 1})
+    before = p.read_bytes()
+    monkeypatch.setattr(ck.os, "link", no_links)
+    save_training_checkpoint(p, {"x": 2})
+    prev = tmp_path / "checkpoint.prev.pt"
+    assert prev.read_bytes() == before and load_training_checkpoint(prev)["x"] == 1
+    assert load_training_checkpoint(p)["x"] == 2
+    assert os.stat(prev).st_ino != os.stat(p).st_ino
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["checkpoint.prev.pt", "checkpoint.pt"]
+
+
+def test_a_stale_temporary_removed_by_someone_else_first_is_no_error(tmp_path, monkeypatch):
+    """Two trainers cleaning one folder: a temporary that vanishes between the listing and its removal is
+    simply gone (a listing that names it after it went stands in for the race)."""
+    (tmp_path / ".checkpoint.pt.a.tmp").write_bytes(b"x")
+    gone_already = tmp_path / ".checkpoint.pt.b.tmp"
+    real_glob = Path.glob
+
+    def racing_glob(self, pattern):
+        return [*real_glob(self, pattern), gone_already]
+
+    monkeypatch.setattr(Path, "glob", racing_glob)
+    removed = remove_stale_temporaries(tmp_path)
+    assert [g.name for g in removed] == [".checkpoint.pt.a.tmp", ".checkpoint.pt.b.tmp"]
+    assert list(tmp_path.iterdir()) == []

@@ -364,3 +364,23 @@ def test_flow_is_body_velocity_over_height_above_the_configured_floor(x500):
     s = HilSensors(x500, 0, None, quiet_sensors())
     s.sample_imu(0.01)
     assert s.hil_optical_flow_fields(10000)[4] == pytest.approx(0.5 / 1.5 * 0.01, rel=1e-6)
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+
+
+def test_spin_reversed_is_a_bool_both_ways():
+    af = load_airframe("x500")
+    flipped = dataclasses.replace(af, yaw_coeff=-np.asarray(af.yaw_coeff, float))
+    assert motor_map(af, "px4").spin_reversed is False
+    assert motor_map(flipped, "ardupilot").spin_reversed is True
+
+
+@pytest.mark.parametrize("expo", [0.0, 1e-9, 1e-6, 0.65, 1.0])
+def test_unit_from_thrust_inverts_the_curve_near_linear_too(expo):
+    """u -> f = F ((1 - e) u + e u^2) -> u again, to 1e-9 of full command, down to e = 1e-9 (where the
+    quadratic formula's cancellation loses about 1e-8 and the linear shortcut is off by e u^2 only)."""
+    m = motor_map("x500", "px4", expo=expo)
+    u = np.array([0.1, 0.5, 0.9, 1.0])
+    f = m.max_thrust * ((1 - expo) * u + expo * u * u)
+    assert m.unit_from_thrust(f) == pytest.approx(u, abs=1e-9)

@@ -350,3 +350,29 @@ def test_a_true_position_inside_a_thick_wall_senses_from_its_far_side_and_nothin
     exact = guaranteed_footprints(inside, [1.0], of_cells, occ, 6.0, nearest_free=c.nearest_free)[0]
     widened = guaranteed_footprints(inside, [1.0], of_cells, occ, 6.0)[0]
     assert len(widened) > 0 and np.isin(widened, exact).all()
+
+
+def test_the_belief_search_plans_with_the_teams_last_margins(occ):
+    """On a known map the belief world is the world: its preview of a move, sensing with the margins of the team's
+    last step, gives what the world's own conservative step with those margins gives; a nominal preview (the
+    planner before 2026-12-18) counts on more. Measured: the demo with a UWB fix and conservative clearing truly
+    cleared 3 of 12 seeds with a planner blind to the margins, 12 of 12 with it (results/campaign_demo_uwb/)."""
+    w = World(occ, WorldConfig(n_agents=2, known_map=True))
+    w.reset(seed=0)
+    w.step_to(w.agent_xy, margins=[2.0, 1.0])
+    view = BeliefView(w)
+    np.testing.assert_array_equal(view.margins, [2.0, 1.0])
+    with pytest.raises(ValueError):
+        view.margins[0] = 0.0  # read-only
+    nb = w.graph.neighbors_lattice
+    targets = np.array([int(next(x for x in nb[w.agent_nodes[i]] if x >= 0)) for i in range(2)])
+    planned = view.belief_world().preview(targets)
+    real = w.fork()
+    real.step_to(w.layout.xy[targets], margins=[2.0, 1.0])
+    assert planned["cleared_rate"] == pytest.approx(real.metrics["cleared_rate"])
+    blind = view.belief_world()
+    blind.plan_margins = None
+    assert blind.preview(targets)["cleared_rate"] > planned["cleared_rate"]
+    # after a nominal step the margins are zeros and the copy senses nominally
+    w.step_to(w.agent_xy)
+    assert not BeliefView(w).margins.any()

@@ -108,7 +108,8 @@ class BeliefView:
         ``footprints``: (k, 2) cells -> flat footprints on that sight (known free cells, diagonal gaps
         sealed), e.g. ``belief_sight.BeliefSight.certain``, a cache kept across decisions. ``belief``: a
         planning copy of the team's belief to build it on instead (e.g. with ``search.UnseenWalls``' walls),
-        which may only turn unknown cells into occupied ones."""
+        which may only turn unknown cells into occupied ones. With conservative clearing the copy senses with
+        the team's last margins (:attr:`margins`)."""
         w = self._world
         occ = w.map
         own = np.asarray(w.belief)
@@ -121,8 +122,19 @@ class BeliefView:
                 raise ConfigError("BeliefView.belief_world(belief): expected the team's belief with at most "
                                   "unknown cells turned occupied.")
         blocked = (belief == BELIEF_OCCUPIED).astype(np.uint8)
-        return w.fork(OccupancyMap(blocked, occ.cell_size, occ.origin, None, f"belief of {occ.name}", occ.sensor_range),
-                      sight_free=belief == BELIEF_FREE, footprints=footprints, observations=False)
+        bw = w.fork(OccupancyMap(blocked, occ.cell_size, occ.origin, None, f"belief of {occ.name}", occ.sensor_range),
+                    sight_free=belief == BELIEF_FREE, footprints=footprints, observations=False)
+        # conservative clearing: the copy senses (steps and previews) with the margins of the team's last step, the
+        # best guess of the next step's, so a plan never counts on a gap held by a footprint the team cannot vouch for
+        bw.plan_margins = self.margins
+        return bw
+
+    @property
+    def margins(self) -> np.ndarray | None:
+        """(n,) metres each agent's footprint was shrunk by in its last step (conservative clearing; zeros after a
+        nominal step or none), read-only."""
+        m = getattr(self._world, "_arrival_margins", None)
+        return None if m is None else _read_only(m)
 
     def node_cells(self, node_ids) -> np.ndarray:
         """(k, 2) (row, col) of the given node ids (the cell an agent at that node senses from)."""

@@ -379,6 +379,9 @@ class World:
             cells = sense_cells(c.map, c.nearest_free, pts)
             fps = c.footprint_list(cells)
             margins = getattr(self, "_sense_margins", None)
+            if margins is None:
+                # a planner's copy may sense every step and preview as the team will (BeliefView.belief_world)
+                margins = getattr(self, "plan_margins", None)
             start = getattr(self, "_arrival_margins", np.zeros(n))
             if margins is not None and ((margins > 0).any() or (start > 0).any()):
                 # an en-route point of the believed path matches the true path at the same fraction, which runs

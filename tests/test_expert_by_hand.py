@@ -138,3 +138,42 @@ def test_the_teacher_planner_reads_the_true_world_and_rebinds_to_a_new_one():
     assert p.plan(obs2, BeliefView(w2)).tolist() == [10]
     w3, obs3 = corridor_world(start_col=7)
     assert p.plan(obs3, BeliefView(w3)).tolist() == [10]  # a new world without a reset: bound to it too
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+
+
+def pocket_world() -> World:
+    """A 12 x 12 room (free cells 1..10) whose north-east corner, cells (9..10, 9..10), is walled off by the
+    cells (8, 8..10) and (8..10, 8). At spacing 1.2 m (3 cells) the lattice is 4 x 4 on cells 1, 4, 7, 10:
+    node 15, the last, sits in the pocket with no edge out of it. One agent at node 0 with a 20 m range sees
+    all of the big room (the 3 x 3 wall block only shadows the pocket) and never the pocket."""
+    free = np.zeros((12, 12), dtype=bool)
+    free[1:11, 1:11] = True
+    free[8, 8:11] = False
+    free[8:11, 8] = False
+    w = World(OccupancyMap.from_free(free, cell_size=0.4), WorldConfig(n_agents=1, node_spacing=1.2,
+                                                                           sensor_range=20.0), seed=0)
+    w.reset(start_nodes=[0])
+    return w
+
+
+def test_with_no_contamination_reachable_each_slot_scores_only_its_length():
+    """All the contamination (the pocket) is out of the ground-truth graph's reach: no pull, nothing to clear
+    or lose, so every slot scores -reward_per_metre x its length and the expert stays (score 0)."""
+    w = pocket_world()
+    assert int(w.cleared.sum()) == 95 - 4 and not w.cleared[9:11, 9:11].any()
+    slots, table = LookaheadExpert(w).plan_with_scores(w.observe())
+    assert slots.tolist() == [12]
+    per_metre = w.config.reward_per_metre
+    for k in range(25):
+        dr, dc = k // 5 - 2, k % 5 - 2
+        if dr >= 0 and dc >= 0:                         # node 0 is the lattice's south-west corner
+            assert table[0, k] == pytest.approx(-per_metre * 1.2 * np.hypot(dr, dc), abs=1e-12)
+        else:
+            assert table[0, k] == -np.inf
+    assert table[0, 12] == 0.0
+
+
+def test_the_expert_does_one_pass_by_default():
+    assert LookaheadExpert(pocket_world()).passes == 1

@@ -54,17 +54,20 @@ def test_guaranteed_footprint_is_seen_from_every_free_point_of_the_disk(occ):
     assert len(guaranteed_footprints(w.agent_xy[:1], [25.0], of_cells, occ, w.sensor_range)[0]) == 0
 
 
-def _episode(occ, seed, margin, offset_m, clearing, steps=12):
-    """The planner's world steps on the nodes (believed), a truth world on node + a seeded offset
-    of length ``offset_m`` (a hand-made drift); returns the false-clearance cells per step."""
+def _episode(occ, seed, margins, offsets, clearing, steps=12):
+    """The planner's world steps on the nodes (believed), a truth world on node + a seeded offset (a hand-made
+    drift); step k has margin ``margins[k % len]`` and offset length ``offsets[k % len]``. Returns the
+    false-clearance cells per step."""
     cfg = WorldConfig(n_agents=2, max_steps=steps)
     believed, truth = World(occ, cfg), World(occ, cfg)
     believed.reset(seed=seed)
     truth.reset(start_nodes=believed.agent_nodes, seed=seed)
     planner, view, obs = make_planner("greedy"), BeliefView(believed), believed.observe()
     rng = np.random.default_rng(seed)
-    false_clear = []
+    false_clear, k = [], 0
     while not believed.done:
+        margin, offset_m = margins[k % len(margins)], offsets[k % len(offsets)]
+        k += 1
         targets = believed.layout.xy[believed.resolve_actions(planner.plan(obs, view))]
         angle = rng.uniform(0, 2 * np.pi, 2)
         true_xy = targets + offset_m * np.c_[np.cos(angle), np.sin(angle)]
@@ -79,8 +82,8 @@ def _episode(occ, seed, margin, offset_m, clearing, steps=12):
 @pytest.mark.parametrize("seed", [0, 3])
 def test_offset_within_the_margin_false_clears_in_nominal_and_never_in_conservative(occ, seed):
     offset = 1.5  # metres: more than nominal clearing tolerates (its margin is 0), less than 2 m
-    nominal, _ = _episode(occ, seed, 2.0, offset, "nominal")
-    conservative, world = _episode(occ, seed, 2.0, offset, "conservative")
+    nominal, _ = _episode(occ, seed, (2.0,), (offset,), "nominal")
+    conservative, world = _episode(occ, seed, (2.0,), (offset,), "conservative")
     assert max(nominal) > 0
     assert conservative == [0] * len(conservative) and world.metrics["cleared_rate"] > 0.3
 
@@ -276,31 +279,6 @@ def test_a_margin_reaching_across_a_wall_vouches_only_for_what_both_sides_see():
                 assert np.isin(near, of_cells(np.array([r * 13 + c]))[0]).all()
 
 
-def _varying_margin_episode(occ, seed, margins_by_step, clearing, steps=20):
-    """As ``_episode``, but each step has its own margin (a drone's sigma shrinks as well as grows: the scale
-    term of ``ekf+scale`` falls when it flies back toward its take-off point), and the true position of each
-    arrival lies just inside that step's margin."""
-    cfg = WorldConfig(n_agents=2, max_steps=steps)
-    believed, truth = World(occ, cfg), World(occ, cfg)
-    believed.reset(seed=seed)
-    truth.reset(start_nodes=believed.agent_nodes, seed=seed)
-    planner, view, obs = make_planner("greedy"), BeliefView(believed), believed.observe()
-    rng = np.random.default_rng(seed)
-    false_clear, k = [], 0
-    while not believed.done:
-        m = margins_by_step[k % len(margins_by_step)]
-        k += 1
-        targets = believed.layout.xy[believed.resolve_actions(planner.plan(obs, view))]
-        angle = rng.uniform(0, 2 * np.pi, 2)
-        true_xy = targets + 0.95 * m * np.c_[np.cos(angle), np.sin(angle)]
-        true_xy = np.where(occ.is_free_world(true_xy)[:, None], true_xy, targets)
-        obs = believed.step_to(targets, margins=[m, m] if clearing == "conservative" else None).observations
-        if not truth.done:
-            truth.step_to(true_xy)
-        false_clear.append(int(np.count_nonzero(believed.cleared & ~truth.cleared)))
-    return false_clear, believed
-
-
 @pytest.mark.parametrize("seed", [0, 3, 5])
 def test_a_margin_that_shrinks_between_steps_still_never_false_clears(occ, seed):
     """The straight true path of a move runs from within the last arrival's margin to within this one's, so
@@ -308,9 +286,12 @@ def test_a_margin_that_shrinks_between_steps_still_never_false_clears(occ, seed)
     seeds 2, 23 and 27 false-cleared with conservative clearing while the 3-sigma bound held at every
     arrival, where a drone's sigma had just fallen; before the fix this test false-cleared 3 to 14 cells on
     each of these seeds)."""
+    # a drone's sigma falls as well as grows (the scale term of ekf+scale shrinks as it flies back toward its
+    # take-off point); each true arrival lies just inside its step's margin
     margins = (3.0, 0.0)
-    nominal, _ = _varying_margin_episode(occ, seed, margins, "nominal")
-    conservative, world = _varying_margin_episode(occ, seed, margins, "conservative")
+    offsets = tuple(0.95 * m for m in margins)
+    nominal, _ = _episode(occ, seed, margins, offsets, "nominal", steps=20)
+    conservative, world = _episode(occ, seed, margins, offsets, "conservative", steps=20)
     assert max(nominal) > 0
     assert conservative == [0] * len(conservative)
 

@@ -180,3 +180,30 @@ def test_memory_equals_fresh_footprints_after_a_change_that_unseals_a_chain():
     kept.optimistic(cells)
     kept.update(after, 2.0, F, OCC)
     _compare(kept, after, 2.0, cells)
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+
+
+def test_sight_for_a_planning_copy_of_the_belief_uses_that_copy():
+    """The same open known 9 x 9 room (radius 2 cells): a planning copy with column 5 proven a wall hides
+    (4, 6) from (4, 4), which the view's own belief shows; the memory then follows whichever it is given."""
+    free = np.ones((9, 9), bool)
+    w = World(OccupancyMap.from_free(free, cell_size=0.5, name="open", sensor_range=1.0),
+              WorldConfig(n_agents=1, known_map=True, node_spacing=0.5, sense_spacing=0.5), seed=0)
+    w.reset(seed=0)
+    view = BeliefView(w)
+    walled = np.asarray(view.belief).copy()
+    walled[:, 5] = BELIEF_OCCUPIED
+    seen = {divmod(int(i), 9) for i in sight_for(view, belief=walled).certain([(4, 4)])[0]}
+    assert (4, 6) not in seen and (4, 3) in seen and (4, 2) in seen
+    assert (4, 6) in {divmod(int(i), 9) for i in sight_for(view).certain([(4, 4)])[0]}
+
+
+def test_a_belief_that_changes_in_every_cell_is_seen_afresh():
+    """One row, range 3 cells: all unknown, certain sight from column 0 sees 0 and the unknown 1 (the first
+    opaque cell); once every cell is known free it sees 0..3. The memory must not keep the first answer."""
+    s = sight([[U] * 6], 3.0)
+    assert cols(s.certain([(0, 0)])[0], 6) == [0, 1]
+    s.update(np.full((1, 6), F, np.uint8), 3.0, F, OCC)
+    assert cols(s.certain([(0, 0)])[0], 6) == [0, 1, 2, 3]

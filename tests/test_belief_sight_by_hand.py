@@ -207,3 +207,11 @@ def test_a_belief_that_changes_in_every_cell_is_seen_afresh():
     assert cols(s.certain([(0, 0)])[0], 6) == [0, 1]
     s.update(np.full((1, 6), F, np.uint8), 3.0, F, OCC)
     assert cols(s.certain([(0, 0)])[0], 6) == [0, 1, 2, 3]
+
+
+def test_cells_given_as_whole_floats_are_the_same_cells():
+    """(4.0, 4.0) is the cell (4, 4): the same footprint as the integer request."""
+    s = sight([[F] * 9], 2.0)
+    assert cols(s.optimistic(np.array([[0.0, 4.0]]))[0], 9) == [2, 3, 4, 5, 6]
+    fresh = sight([[F] * 9], 2.0)
+    assert cols(fresh.certain([(0.0, 8.0), (0.0, 0.0)])[1], 9) == [0, 1, 2]

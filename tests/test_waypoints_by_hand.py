@@ -228,3 +228,32 @@ def test_bad_settings_are_refused_by_name(kwargs, words):
 def test_bad_waypoint_arrays_are_refused_naming_the_drone(wps):
     with pytest.raises(ConfigError, match=r"waypoints of drone 1 must be an \(m, 3\) array with m >= 1"):
         WaypointFollower([[[1.0, 0.0, 1.0]], wps])
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+
+
+def test_a_segment_just_long_enough_to_cruise_cruises_at_the_speed_limit():
+    """v = 0.5, a = 1: 0.125 m to reach v and as much to stop. A 0.3 m side (between 2 and 3 times that)
+    cruises 0.05 m at 0.5 m/s: 0.5 + 0.1 + 0.5 = 1.1 s, never faster than 0.5 m/s."""
+    taus = np.array([0.25, 0.5, 0.55, 0.6, 0.85, 1.1])
+    s, sd, sdd, T = trapezoid(np.full(6, 0.3), taus, 0.5, 1.0)
+    assert T == pytest.approx([1.1] * 6, abs=1e-12)
+    assert sd == pytest.approx([0.25, 0.5, 0.5, 0.5, 0.25, 0.0], abs=1e-12)
+    assert s == pytest.approx([0.03125, 0.125, 0.15, 0.175, 0.3 - 0.03125, 0.3], abs=1e-12)
+
+
+def test_the_acceleration_phase_scales_with_the_acceleration():
+    """a = 2, v = 1 on 3 m: after 0.1 s the reference is 0.5 a t^2 = 0.01 m along at a t = 0.2 m/s."""
+    s, sd, sdd, _ = trapezoid(np.array([3.0]), np.array([0.1]), 1.0, 2.0)
+    assert (float(s[0]), float(sd[0]), float(sdd[0])) == pytest.approx((0.01, 0.2, 2.0), abs=1e-12)
+
+
+def test_a_team_pads_a_list_of_two_with_its_last_waypoint():
+    f = WaypointFollower([[[1.0, 0.0, 1.0], [2.0, 0.0, 1.0], [3.0, 0.0, 1.0]], [[0.0, 1.0, 1.0], [0.0, 2.0, 1.0]]])
+    assert list(f.count) == [3, 2]
+    f.update(0.0, states([0.0, 0.0, 1.0], [0.0, 0.0, 1.0]))
+    f.update(2.5, states([1.0, 0.0, 1.0], [0.0, 1.0, 1.0]))             # both at their first waypoint
+    sp = f.update(5.0, states([2.0, 0.0, 1.0], [0.0, 2.0, 1.0]))         # and at their second
+    assert list(f.idx) == [2, 1] and list(f.done) == [False, True]
+    assert sp.position[1] == pytest.approx([0.0, 2.0, 1.0], abs=1e-12)

@@ -112,3 +112,48 @@ def test_nothing_contaminated_at_the_start_places_no_evader_and_steering_is_chec
         ev.steer(0, (9.0, 0.0), w)                             # off the map
     with pytest.raises(ConfigError):
         ev.steer(0, (-0.3, 0.0), w)
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+
+
+def test_placing_again_with_nothing_contaminated_leaves_every_evader_unplaced():
+    occ = corridor()
+    ev = SimulatedEvaders([SimulatedEvader("random_walk", 2, 0.4), SimulatedEvader("worst_case", 1)], occ, seed=0)
+    ev.place(world(occ, [], [[0.0, 0.0]]))
+    assert all(e.cell is not None for e in ev.evaders)
+    ev.place(world(occ, range(8), [[0.0, 0.0]]))          # a new start whose first view cleared everything
+    assert [e.cell for e in ev.evaders] == [None, None, None]
+
+
+def test_steering_onto_the_first_and_just_past_the_last_row_and_column():
+    occ = corridor()                                        # 1 x 8, cell centres x = 0, 0.4, ..., 2.8; y = 0
+    w = world(occ, [3], [[0.0, 0.0]])
+    ev = SimulatedEvaders([SimulatedEvader("random_walk", 1, 0.4)], occ, seed=0)
+    ev.place(w)
+    ev.steer(0, (0.0, 0.0), w)                             # column 0 is contaminated
+    assert ev.evaders[0].cell == (0, 0)
+    for xy in [(3.2, 0.0), (0.0, 0.4)]:                    # column 8 and row 1: one cell past the map
+        with pytest.raises(ConfigError, match="is not contaminated space"):
+            ev.steer(0, xy, w)
+
+
+def test_a_one_move_walk_goes_to_its_only_contaminated_neighbour_on_the_first_row_and_column():
+    occ = corridor()
+    w = world(occ, range(2, 8), [[2.8, 0.0]])              # only columns 0 and 1 contaminated
+    ev = SimulatedEvaders([SimulatedEvader("random_walk", 1, 0.4)], occ, seed=0)
+    ev.place(w)
+    ev.steer(0, (0.4, 0.0), w)
+    ev.update(w, 1)
+    assert ev.evaders[0].cell == (0, 0)                     # column 0, its one way on
+    room = OccupancyMap(np.zeros((5, 5), np.uint8), cell_size=0.4, name="room")
+    cleared = np.ones((5, 5), bool)
+    cleared[[0, 1, 4], 2] = False                           # contaminated: (0, 2), (1, 2) and (4, 2)
+    w = SimpleNamespace(free=room.cells == 0, cleared=cleared, agent_xy=np.array([[0.0, 0.0]]))
+    ev = SimulatedEvaders([SimulatedEvader("random_walk", 1, 0.4)], room, seed=0)
+    ev.place(w)
+    ev.steer(0, room.cell_to_world(np.array([1, 2])), w)
+    ev.update(w, 1)
+    assert ev.evaders[0].cell == (0, 2)                     # up to row 0, its one contaminated neighbour
+    ev.update(w, 2)
+    assert ev.evaders[0].cell == (1, 2)                     # and back: (4, 2) is not a neighbour of row 0

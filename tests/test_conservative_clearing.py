@@ -357,3 +357,29 @@ def test_the_belief_search_plans_with_the_teams_last_margins(occ):
     # after a nominal step the margins are zeros and the copy senses nominally
     w.step_to(w.agent_xy)
     assert not BeliefView(w).margins.any()
+
+
+def test_the_guaranteed_footprint_is_the_intersection_over_the_disk_as_documented(occ):
+    """On random points and margins of a dungeon (0.5-9 m: near walls, corners and across them)
+    ``guaranteed_footprints`` returns exactly the intersection of the footprints of every cell the disk may
+    sense from, within sensor range - margin - one cell of the point, as its docstring states (a reference
+    written from the docstring)."""
+    w = World(occ, WorldConfig(n_agents=2))
+    w.reset(seed=0)
+    c = w._cache
+    rng = np.random.default_rng(4)
+    free_xy = occ.cell_to_world(np.argwhere(occ.free))
+    for _ in range(12):
+        p = free_xy[rng.integers(len(free_xy))] + rng.uniform(-0.2, 0.2, 2)
+        m = float(rng.uniform(0.5, 9.0))
+        got = guaranteed_footprints(p[None, :], [m], c.footprint_list, occ, w.sensor_range,
+                                    nearest_free=c.nearest_free)[0]
+        from viper_sim.pursuit.clearing import disk_cells
+        cells = disk_cells(occ, p, m, c.nearest_free)
+        fps = c.footprint_list(cells)
+        plain = np.flatnonzero(np.bincount(np.concatenate(fps), minlength=occ.rows * occ.cols) == len(fps))
+        rc = np.stack(np.divmod(plain, occ.cols), axis=1)
+        plain = plain[np.linalg.norm(occ.cell_to_world(rc) - p, axis=1) <= w.sensor_range - m - occ.cell_size]
+        if m >= w.sensor_range - occ.cell_size:
+            plain = plain[:0]
+        np.testing.assert_array_equal(np.sort(got), np.sort(plain))

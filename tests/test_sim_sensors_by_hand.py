@@ -411,3 +411,54 @@ def test_no_offscreen_context_is_refused_with_the_remedy(scene, monkeypatch):
     assert str(e.value) == ("cannot open an offscreen OpenGL context for camera 'down_cam1' (gladLoadGL error); "
                             "without a display set MUJOCO_GL=egl (or import viper_sim before mujoco).")
     assert isinstance(e.value.__cause__, mujoco.FatalError)
+
+
+# ---------------------------------------------------------------- IMU survivors of the mutation run (fourth session)
+_ONE_IMU = """<mujoco><worldbody><body name="b" pos="0 0 1"><geom size="0.05"/>
+  <site name="s"/></body></worldbody>
+  <sensor><gyro name="g" site="s"/><accelerometer name="a" site="s"/></sensor></mujoco>"""
+
+
+def test_each_axis_draws_its_own_switch_on_bias():
+    """Biases at switch-on are drawn per axis: three independent normals are all equal with probability 0."""
+    for seed in range(3):
+        m = ImuNoiseModel(ImuNoise(0.0, 0.0, 0.01, 0.0, 0.0, 0.05), rng=seed)
+        g, a = m.sample(np.zeros(3), np.zeros(3), 0.001)
+        assert g.shape == a.shape == (3,)
+        assert len(set(g.tolist())) == 3 and len(set(a.tolist())) == 3
+
+
+def test_the_reading_carries_the_bias_it_reports_and_continues_it_when_dt_changes():
+    """Without white noise a reading is the true value plus the model's bias, with its sign; a change of the
+    sample period continues the walk from the bias reached (a first period of exactly 1 s included)."""
+    m = ImuNoiseModel(ImuNoise(0.0, 1.0, 0.0, 0.0, 1.0, 0.3), rng=4)
+    g, a = m.sample(np.array([0.1, 0.2, 0.3]), np.array([0.0, 0.0, 9.81]), 1.0)
+    assert g == pytest.approx(np.array([0.1, 0.2, 0.3]) + m.gyro_bias, abs=1e-12)
+    assert a == pytest.approx(np.array([0.0, 0.0, 9.81]) + m.accel_bias, abs=1e-12)
+    g1, a1 = m.gyro_bias, m.accel_bias
+    assert np.abs(g1).min() > 1e-3                             # one 1 s step of a 1 rad/s^2/sqrt(Hz) walk
+    g2, a2 = m.sample(np.zeros(3), np.zeros(3), 1e-16)         # a walk step of 1e-8 from where it was
+    assert g2 == pytest.approx(g1, abs=1e-6) and a2 == pytest.approx(a1, abs=1e-6)
+
+
+def test_the_imu_noise_follows_the_seed_it_is_given():
+    sc = build_scene(None, 1, starts=[[0.0, 0.0, 1.0]])
+    m, d = sc.model, sc.data
+    mujoco.mj_forward(m, d)
+    read = [Imu.for_drone(m, d, 0, ImuNoise(), rng=seed).read(0.001) for seed in (5, 5, 6)]
+    np.testing.assert_array_equal(read[0][0], read[1][0])
+    assert not np.allclose(read[0][0], read[2][0])
+    direct = [Imu(m, d, "gyro0", "accel0", "imu0", ImuNoise(), rng=seed).read(0.001) for seed in (5, 6)]
+    np.testing.assert_array_equal(direct[0][1], read[0][1])
+    assert not np.allclose(direct[0][1], direct[1][1])
+
+
+def test_an_imu_on_the_models_first_site():
+    """Site id 0 is a site: an IMU on a model whose only site is its IMU site, on a body held still (reads +g)."""
+    m = mujoco.MjModel.from_xml_string(_ONE_IMU)
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "s") == 0
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    imu = Imu(m, d, "g", "a", "s", ImuNoise.off())
+    g, a = imu.read(0.001)
+    assert g == pytest.approx([0.0, 0.0, 0.0], abs=1e-9) and a == pytest.approx([0.0, 0.0, 9.81], abs=1e-6)

@@ -191,3 +191,9 @@ def test_sampling_is_uniform_over_the_stored_items():
     buf.extend([{"i": i} for i in range(30)])
     counts = np.bincount(buf.sample_indices(30000, np.random.default_rng(11)), minlength=30)
     assert len(counts) == 30 and np.all(np.abs(counts - 1000) < 150), counts
+
+
+def test_policy_kwargs_reads_the_observation_by_default():
+    # fourth session: a survivor of the mutation run (the default prefix)
+    b = collate_transitions([_transition(2, 3, [0], 12), _transition(3, 2, [1], 13)])
+    assert policy_kwargs(b)["graph_of"] is b["obs_graph_of"]

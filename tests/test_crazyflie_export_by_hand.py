@@ -142,3 +142,32 @@ def test_refusals(tmp_path):
         read_trajectory(bad_csv)
     assert HEADER.split(",")[:3] == ["Duration", "x^0", "x^1"] and HEADER.split(",")[-1] == "yaw^7"
     assert len(HEADER.split(",")) == 33
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (fourth session)
+
+
+def test_defaults_start_below_the_first_waypoint_and_limit_acceleration_to_one(tmp_path):
+    """No starts and no limits given: the drone starts on the ground below its first waypoint (x 3, y 1 map,
+    so arena (1.5, 0.5, 0)) and a 0.1 m lift is acceleration-limited at 1 m/s^2 (the default)."""
+    frame = ArenaFrame(0.5, np.zeros((1, 3)))
+    plan = [np.array([[3.0, 1.0, 0.1], [3.0, 2.0, 0.1]])]
+    export_plan(plan, frame, tmp_path)
+    (T0, c0), *_ = read_trajectory(tmp_path / "cf1.csv")
+    assert evaluate(c0, [0.0])[0, :3] == pytest.approx([1.5, 0.5, 0.0], abs=1e-7)
+    assert evaluate(c0, [T0])[0, :3] == pytest.approx([1.5, 0.5, 0.1], abs=1e-7)
+    # (the module finds its peak acceleration on a sampled grid: 1e-7 below 84 sqrt(5) / 25)
+    assert T0 == pytest.approx(max(PEAK_SPEED * 0.1 / 0.5, math.sqrt(PEAK_ACCEL * 0.1 / 1.0), 0.5), rel=1e-6)
+    first_line = (tmp_path / "crazyflies.yaml").read_text().splitlines()[0]
+    assert first_line == "# Crazyswarm2 crazyflies.yaml fragment written by viper-sim: one robot per agent of the plan"
+
+
+def test_a_header_with_spaces_is_read_and_a_wrong_one_named(tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text(HEADER.replace(",", ", ") + "\n" + ",".join(["1.0"] + ["0"] * 32) + "\n")
+    ((T, c),) = read_trajectory(p)
+    assert T == 1.0 and c.shape == (4, 8)
+    p.write_text("Duration,x^0\n1,0\n")
+    with pytest.raises(ConfigError) as e:
+        read_trajectory(p)
+    assert str(e.value) == f"{p}: not a uav_trajectories CSV (expected the header {HEADER[:40]}...)."

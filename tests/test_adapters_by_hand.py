@@ -579,10 +579,11 @@ def test_gym_env_with_a_map_factory_draws_its_first_map_from_the_seed():
     assert env_a.world.map.shape == (10, 10)
 
 
-def test_gym_env_episode_seeds_span_63_bits():
+@pytest.mark.parametrize("env_class, n", [(ViperGymEnv, 1), (ViperParallelEnv, 2)], ids=["gym", "parallel"])
+def test_episode_seeds_span_63_bits(env_class, n):
     # reset draws each episode's world seed from [0, 2**63 - 1): ten draws all below 2**32 would have
     # probability 2**-310; a narrower range means few distinct episodes
-    env = ViperGymEnv(open_room(10, 10), WorldConfig(n_agents=1, node_spacing=1.2), seed=0)
+    env = env_class(open_room(10, 10), WorldConfig(n_agents=n, node_spacing=1.2), seed=0)
     seeds = []
     reset = env.world.reset
 
@@ -666,20 +667,3 @@ def test_parallel_env_slot_zero_is_a_valid_action():
     assert infos["agent_0"]["invalid_action"] is False and int(env.world.agent_nodes[0]) == 5
     a0 = obs2["agent_0"]
     assert a0["node_xy"][a0["current"]] == pytest.approx([x0 - 2.4, y0 - 2.4], abs=1e-5)
-
-
-def test_parallel_env_episode_seeds_span_63_bits():
-    # as for the Gymnasium env: ten world seeds from [0, 2**63 - 1), all below 2**32 with probability 2**-310
-    env = ViperParallelEnv(open_room(10, 10), WorldConfig(n_agents=2, node_spacing=1.2), seed=0)
-    seeds = []
-    reset = env.world.reset
-
-    def spy(*args, seed=None, **kw):
-        seeds.append(seed)
-        return reset(*args, seed=seed, **kw)
-
-    env.world.reset = spy
-    for _ in range(10):
-        env.reset()
-    assert all(isinstance(s, int) and 0 <= s < 2**63 - 1 for s in seeds) and len(seeds) == 10
-    assert max(seeds) >= 2**32

@@ -284,7 +284,7 @@ def test_a_margin_that_shrinks_between_steps_still_never_false_clears(occ, seed)
     """The straight true path of a move runs from within the last arrival's margin to within this one's, so
     the points sensed on the way are only as sure as the larger of the two (found on the demo's campaign:
     seeds 2, 23 and 27 false-cleared with conservative clearing while the 3-sigma bound held at every
-    arrival, where a drone's sigma had just fallen; before the fix this test false-cleared 3 to 14 cells on
+    arrival, where a drone's sigma had just fallen; before the fix this test false-cleared 7 to 14 cells on
     each of these seeds)."""
     # a drone's sigma falls as well as grows (the scale term of ekf+scale shrinks as it flies back toward its
     # take-off point); each true arrival lies just inside its step's margin

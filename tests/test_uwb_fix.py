@@ -70,6 +70,7 @@ def test_an_outlier_is_always_longer_by_the_set_amount():
 @pytest.mark.parametrize("anchors, phrase", [
     (ANCHORS[:3], "at least 4 anchors, got 3"),
     (ANCHORS[:4], "all lie in one plane"),  # the four low corners
+    (ANCHORS * [1, 1, 600], "within 1000 m of the arena's origin on every axis, got a coordinate of 1200 m"),
     ([[0, 0, 0], [1, 1, 1], [2, 2, 2], [3, 3, 3]], "all lie in one plane"),
     ([[0, 0], [1, 0], [0, 1], [1, 1]], "must be a list of \\[x, y, z\\] points"),
     ([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, float("nan")]], "must be a list of \\[x, y, z\\] points"),
@@ -147,10 +148,11 @@ def _errors(log):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_with_the_fix_the_error_stays_small_and_mostly_within_three_sigma(square, seed):
-    """The full drift model and the complementary attitude, flying a 10 m square and a diagonal (about 45 m):
-    flow alone ends 0.2-0.3 m off (the drift), with the fix the error stays under 0.15 m, and beyond 3 sigma at
-    no more than 5 % of the samples (measured 0.2 / 3.1 / 0.4 % for seeds 0-2; a 2D Gaussian with this sigma on
-    its worst axis: at most 1.1 %; the flow's drift is a bias, which no white-noise weight makes exact)."""
+    """The full drift model and the complementary attitude, flying a 7 m square and half a diagonal (34 m):
+    flow alone ends 0.15-0.22 m off (the drift), with the fix the error stays under 0.15 m (measured at most
+    0.096 m), and beyond 3 sigma at no more than 5 % of the samples (measured 0.2 / 3.9 / 0.6 % for seeds 0-2;
+    a 2D Gaussian with this sigma on its worst axis: at most 1.1 %; the flow's drift is a bias, which no
+    white-noise weight makes exact)."""
     fixed = SensorSuite.preset("full", attitude="complementary", position_fix="uwb")
     odo, log = run_kinematic(square, fixed, seed, anchors=ANCHORS)
     err, sigma = _errors(log)

@@ -63,7 +63,7 @@ class GateStats:
     range_rejected: int = 0
     uwb_accepted: int = 0
     uwb_rejected: int = 0
-    uwb_reacquired: int = 0  # times every recent fix was refused and the covariance was widened (EkfConfig)
+    uwb_reacquired: int = 0  # times most recent fixes were refused and the covariance was widened (EkfConfig)
     nis_flow: list[float] = field(default_factory=list)  # accepted normalised innovations squared
 
 

@@ -34,9 +34,10 @@ from viper_sim.typed_config import Checked, bounds
 # to smooth the flow's noise out of the velocity's differences, short next to a move's acceleration phase
 ACCEL_TAU_S = 0.1
 # beside a position fix, the flow's unmodelled drift (scale and heading errors) is fused as white noise this many
-# times its 1-sigma size: the error is a bias, not white, and at 1x the filter stayed overconfident (a 45 m
-# square flown in tests/test_uwb_fix.py: up to 18 % of samples beyond 3 sigma; at 3x at most 3 %; without the
-# flow, none, but the controller then flies on the fixes' noisier velocity)
+# times its 1-sigma size: the error is a bias, not white, and at 1x the filter stayed overconfident (the 34 m
+# path of tests/test_uwb_fix.py, seeds 0-2: 16.3 / 0.6 / 2.3 % of samples beyond 3 sigma; at 3x 0.2 / 3.9 /
+# 0.6 %; with the flow's weight near 0, none, but in flown missions the drones then flew away on the fixes'
+# noisier velocity)
 FLOW_DRIFT_WEIGHT = 3.0
 
 
@@ -92,9 +93,10 @@ def sensor_suite(sensors) -> SensorSuite:
     fix = getattr(sensors, "position_fix", "none")
     suite = SensorSuite.preset(sensors.noise, flow_mode=sensors.flow, attitude=sensors.attitude, position_fix=fix)
     if fix != "none":
-        uwb = UwbNoise(sigma_m=0.0 if sensors.noise == "off" else getattr(sensors, "uwb_sigma_m", UwbNoise.sigma_m),
-                       rate_hz=getattr(sensors, "uwb_rate_hz", UwbNoise.rate_hz),
-                       ekf_sigma_m=getattr(sensors, "uwb_ekf_sigma_m", UwbNoise.ekf_sigma_m))
+        uwb = replace(suite.uwb, rate_hz=getattr(sensors, "uwb_rate_hz", UwbNoise.rate_hz),
+                      ekf_sigma_m=getattr(sensors, "uwb_ekf_sigma_m", UwbNoise.ekf_sigma_m))
+        if sensors.noise != "off":  # the "off" preset's ranges are exact
+            uwb = replace(uwb, sigma_m=getattr(sensors, "uwb_sigma_m", UwbNoise.sigma_m))
         suite = replace(suite, uwb=uwb)
     if not sensors.drift:
         suite = replace(suite, flow=replace(suite.flow, scale_sigma=0.0, scale_error=0.0),
@@ -205,11 +207,15 @@ class DroneOdometry:
     def drift_rate_sigma(self) -> float:
         """1-sigma relative error of the flow's velocity that the EKF has no state for (dimensionless): the
         per-flight scale error and, with an estimated attitude, the heading error (see ``horizontal_sigma``)."""
-        var = self.suite.flow.scale_sigma ** 2
-        if self.attitude is not None:
-            imu, t = self.suite.imu, self.t
-            var += (imu.gyro_bias_sigma * t) ** 2 + imu.gyro_bias_walk ** 2 * t ** 3 / 3.0
-        return math.sqrt(var)
+        return math.sqrt(self.suite.flow.scale_sigma ** 2 + self._heading_var())
+
+    def _heading_var(self) -> float:
+        """Variance (rad^2) of an estimated attitude's heading error after ``t``: the z gyro bias integrates, its
+        switch-on sigma b times t plus its random walk w, b^2 t^2 + w^2 t^3 / 3; 0 with the true attitude."""
+        if self.attitude is None:
+            return 0.0
+        imu, t = self.suite.imu, self.t
+        return (imu.gyro_bias_sigma * t) ** 2 + imu.gyro_bias_walk ** 2 * t ** 3 / 3.0
 
     def _flow_update_sigma(self, flow: np.ndarray) -> float:
         """A flow sample's std in the update. Flow alone: its white noise (the drifts are added to the sigma
@@ -244,10 +250,8 @@ class DroneOdometry:
             return math.sqrt(max(var, 0.0))
         moved = float(np.linalg.norm(self.ekf.position[:2] - self.ekf.takeoff[:2]))
         var += (self.suite.flow.scale_sigma * moved) ** 2
-        if mode == "ekf+drift" and self.attitude is not None:
-            imu, t = self.suite.imu, self.t
-            heading_var = (imu.gyro_bias_sigma * t) ** 2 + imu.gyro_bias_walk ** 2 * t ** 3 / 3.0
-            var += heading_var * moved ** 2
+        if mode == "ekf+drift":
+            var += self._heading_var() * moved ** 2
         return math.sqrt(max(var, 0.0))
 
 

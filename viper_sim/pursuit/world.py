@@ -143,6 +143,9 @@ class World:
                               else spread_steps(self.config.evader_speed, occ_map.cell_size))
         self._ready = False
         self._lazy_observations = False  # see fork(observations=False)
+        self._sense_margins = None  # step_to's margins, for that step only
+        # a planner's copy senses every step and preview with these (BeliefView.belief_world); None: as given
+        self.plan_margins = None
 
     # ------------------------------------------------------------------ state
     @property
@@ -378,11 +381,8 @@ class World:
             owners = np.concatenate(owner)
             cells = sense_cells(c.map, c.nearest_free, pts)
             fps = c.footprint_list(cells)
-            margins = getattr(self, "_sense_margins", None)
-            if margins is None:
-                # a planner's copy may sense every step and preview as the team will (BeliefView.belief_world)
-                margins = getattr(self, "plan_margins", None)
-            start = getattr(self, "_arrival_margins", np.zeros(n))
+            margins = self._sense_margins if self._sense_margins is not None else self.plan_margins
+            start = self._arrival_margins
             if margins is not None and ((margins > 0).any() or (start > 0).any()):
                 # an en-route point of the believed path matches the true path at the same fraction, which runs
                 # from within the last arrival's margin to within this one's: it is as sure as the larger of the

@@ -54,12 +54,18 @@ def box_anchors(lo_xy, hi_xy, z_low: float = 0.1, z_high: float = 2.0) -> np.nda
     return np.array([(x, y, z) for z in (z_low, z_high) for x, y in corners], float)
 
 
+ANCHOR_REACH_M = 1000.0  # anchors lie within this many metres of the arena's origin on every axis
+
+
 def check_anchors(anchors, what: str = "UWB anchors") -> np.ndarray:
-    """The anchors as a finite (n, 3) array of at least 4 points not all in one plane (a fix in 3D needs
-    that), or one sentence naming what is wrong."""
+    """The anchors as a finite (n, 3) array within ``ANCHOR_REACH_M`` of the origin, of at least 4 points not
+    all in one plane (a fix in 3D needs that), or one sentence naming what is wrong."""
     a = np.asarray(anchors, float) if len(anchors) else np.zeros((0, 3))
     if a.ndim != 2 or a.shape[1] != 3 or not np.isfinite(a).all():
         raise ConfigError(f"{what} must be a list of [x, y, z] points in metres, got shape {a.shape}.")
+    if len(a) and np.abs(a).max() > ANCHOR_REACH_M:
+        raise ConfigError(f"{what} must lie within {ANCHOR_REACH_M:g} m of the arena's origin on every axis, "
+                          f"got a coordinate of {float(np.abs(a).max()):g} m.")
     if len(a) < 4:
         raise ConfigError(f"{what}: a position fix needs at least 4 anchors, got {len(a)}.")
     if np.linalg.matrix_rank(a[1:] - a[0], tol=1e-6) < 3:

@@ -243,7 +243,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         prepare(scratch, sources, tests)
         cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *names]
-        run = subprocess.run(cmd, cwd=scratch, env={**os.environ, "HYPOTHESIS_PROFILE": "mutation"})
+        # LP_NUM_THREADS=0: Mesa's llvmpipe renders in the calling thread. Its worker threads do not survive
+        # mutmut's fork, so a child that renders after the parent did waits on them for ever (measured: every
+        # camera test "timed out", none was a kill).
+        env = {**os.environ, "HYPOTHESIS_PROFILE": "mutation", "LP_NUM_THREADS": "0"}
+        run = subprocess.run(cmd, cwd=scratch, env=env)
         res = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=scratch,
                              capture_output=True, text=True)
         statuses: dict[str, int] = {}

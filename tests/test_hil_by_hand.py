@@ -384,3 +384,15 @@ def test_unit_from_thrust_inverts_the_curve_near_linear_too(expo):
     u = np.array([0.1, 0.5, 0.9, 1.0])
     f = m.max_thrust * ((1 - expo) * u + expo * u * u)
     assert m.unit_from_thrust(f) == pytest.approx(u, abs=1e-9)
+
+
+def test_a_rotor_with_a_zero_yaw_coefficient_is_refused_for_both_spin_directions():
+    # A zero reaction torque names no spin direction: refused when the airframe is made, whichever rotor and
+    # whichever way the others turn (before, a zero on a clockwise rotor was accepted and on a counter-clockwise
+    # one refused by motor_map).
+    af = load_airframe("crazyflie2")
+    for k in range(4):
+        coeff = np.asarray(af.yaw_coeff, float).copy()
+        coeff[k] = 0.0
+        with pytest.raises(ConfigError, match=rf"motor {k + 1}'s yaw torque per newton is 0"):
+            dataclasses.replace(af, yaw_coeff=coeff)

@@ -222,6 +222,9 @@ def test_the_mission_refuses_bad_anchors_naming_the_field():
     with pytest.raises(ConfigError, match="sensors.position_fix"):
         from_dict(MissionSpec, {"sensors": {"position_fix": "gps"}})
     check_mission(_mission(uwb_anchors=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 2]]))
+    # anchors without the fix that uses them are refused, not ignored
+    with pytest.raises(ConfigError, match=r"sensors\.uwb_anchors are given but sensors\.position_fix is 'none'"):
+        check_mission(_mission(position_fix="none", uwb_anchors=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 2]]))
 
 
 def test_the_estimator_ranges_the_maps_box_corners_in_mujoco():

@@ -292,6 +292,9 @@ def check_mission(spec: MissionSpec, base_dir: str | Path = ".", where: str = "m
             if gains.airframe != spec.team.airframe or gains.controller != fl.controller:
                 raise ConfigError(f"{where}: flight.gains {fl.gains!r} is for {gains.airframe}/{gains.controller}, "
                                   f"not team.airframe {spec.team.airframe} with flight.controller {fl.controller}.")
+    if spec.sensors.uwb_anchors and spec.sensors.position_fix != "uwb":
+        raise ConfigError(f"{where}: sensors.uwb_anchors are given but sensors.position_fix is "
+                          f"{spec.sensors.position_fix!r}; set position_fix: uwb to use them, or drop the anchors.")
     if spec.sensors.uwb_anchors:
         try:
             check_anchors(spec.sensors.uwb_anchors, "sensors.uwb_anchors")

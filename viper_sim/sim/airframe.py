@@ -35,6 +35,14 @@ class Airframe:
     motor_tau: float             # s, first-order motor lag
     hull_half_height: float      # m, for resting on the floor
 
+    def __post_init__(self) -> None:
+        # The sign of a rotor's reaction torque is its spin direction (mixers, HIL motor maps read it):
+        # a zero would be taken silently for one of the two.
+        for k, c in enumerate(np.asarray(self.yaw_coeff, dtype=float).ravel()):
+            if not c:
+                raise ConfigError(f"airframe {self.name!r} ({self.path}): motor {k + 1}'s yaw torque per newton "
+                                  "is 0; each rotor needs a signed, non-zero coefficient (its spin direction).")
+
     @property
     def hover_thrust(self) -> float:
         """Total thrust (N) that balances the weight."""

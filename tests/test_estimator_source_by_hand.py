@@ -256,3 +256,193 @@ def test_rendered_mode_renders_the_drone_camera_and_measures_its_motion(scene):
         np.testing.assert_allclose(second.flow, np.array([0.5, 0.3]) / (1.0 - OFFSET), rtol=0.05, atol=0.02)
     finally:
         est.close()
+
+
+# ----------------------------------------------------------------------------- fifth session (issue 27's mutation run)
+# Each test below was written for survivors of the run of 18 December 14:55 (b67a669) and checked against its
+# mutants in the kept copy.
+
+def _fix_suite(noise="off", **kw):
+    return SensorSuite.preset(noise, position_fix="uwb", **kw)
+
+
+ANCHORS = np.array([[0.0, 0.0, 0.1], [4.0, 0.0, 0.1], [4.0, 3.0, 0.1], [0.0, 3.0, 0.1], [0.0, 0.0, 2.0]])
+
+
+def test_mission_anchors_are_the_given_ones_or_the_maps_box_corners():
+    from types import SimpleNamespace
+
+    from viper_sim.estimation.estimator_source import mission_anchors
+    given = SimpleNamespace(position_fix="uwb", uwb_anchors=((1, 2, 3), (4, 5, 6)))
+    got = mission_anchors(given, None, 0.1)
+    assert got.dtype == float
+    np.testing.assert_array_equal(got, [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])  # as given: arena metres, not scaled
+    # no anchors given (or none at all): the 8 corners of the map's box, 40 x 30 map metres at 1:10 -> 4 x 3 m,
+    # four at 0.1 m, four at 2.0 m
+    box = [[0, 0, 0.1], [4, 0, 0.1], [4, 3, 0.1], [0, 3, 0.1], [0, 0, 2.0], [4, 0, 2.0], [4, 3, 2.0], [0, 3, 2.0]]
+    occ = SimpleNamespace(size_m=(40, 30))
+    for sensors in (SimpleNamespace(position_fix="uwb", uwb_anchors=()), SimpleNamespace(position_fix="uwb")):
+        np.testing.assert_allclose(mission_anchors(sensors, occ, 0.1), box, atol=1e-12)
+    np.testing.assert_allclose(mission_anchors(SimpleNamespace(position_fix="uwb"), occ, 0.5)[6], [20, 15, 2.0])
+    assert mission_anchors(SimpleNamespace(position_fix="none", uwb_anchors=((1, 2, 3),)), occ, 0.1) is None
+    assert mission_anchors(SimpleNamespace(), occ, 0.1) is None  # a block without the field: no fix
+
+
+def test_a_suite_with_the_fix_needs_anchors_in_one_sentence(sim):
+    with pytest.raises(ConfigError, match=r"^the sensor suite has position_fix 'uwb': give the UWB anchors "
+                                          r"\(world metres\)\.$"):
+        EstimatorSource(sim, [0], _fix_suite())
+    assert EstimatorSource(sim, [0], SensorSuite.preset("off")).sensors[0].uwb is None  # no fix: no ranger
+
+
+def test_the_fix_ranges_the_given_anchors_in_turn_from_the_body_origin(sim):
+    est = EstimatorSource(sim, [0, 1], _fix_suite(), anchors=ANCHORS)
+    s = est.sensors[1]
+    np.testing.assert_array_equal(s.uwb.anchors, ANCHORS)
+    assert s.uwb.noise.sigma_m == 0.0 and s.uwb.noise.ekf_sigma_m == 0.25  # the off preset: exact, told 0.25 m
+    _place(sim, 1, (1.0, 2.0, 1.0))
+    for k in range(6):
+        u = s.read_uwb()
+        a = ANCHORS[k % 5]
+        np.testing.assert_array_equal(u.anchor, a)
+        assert u.distance == pytest.approx(math.dist((1.0, 2.0, 1.0), a), abs=1e-12)
+
+
+def test_each_step_fuses_the_due_ranges(sim):
+    # 100 readings a second: five 2 ms steps make one 100 Hz prediction, with one range fused after it
+    est = EstimatorSource(sim, [0], _fix_suite(), anchors=ANCHORS)
+    for _ in range(5):
+        sim.step()
+        est.step(sim)
+    assert est.sensors[0].uwb._next == 1
+    assert est.odometry(0).ekf.stats.uwb_accepted == 1
+
+
+def test_the_ranges_noise_is_a_seeded_stream_of_its_own_per_drone(sim):
+    # drone i's ranges draw from SeedSequence([seed, 1]).spawn(n)[i]: sigma_m x its first normal on the first
+    # reading; the other sensors' streams are SeedSequence(seed)'s children, untouched by the fix
+    suite = _fix_suite("full")
+    est = EstimatorSource(sim, [0, 1], suite, seed=4, anchors=ANCHORS)
+    _place(sim, 1, (1.0, 2.0, 1.0))
+    u = est.sensors[1].read_uwb()
+    z = np.random.default_rng(np.random.SeedSequence([4, 1]).spawn(2)[1]).normal(0.0, suite.uwb.sigma_m)
+    assert u.distance == pytest.approx(math.dist((1.0, 2.0, 1.0), ANCHORS[0]) + z, abs=1e-12)
+    without = EstimatorSource(sim, [0, 1], SensorSuite.preset("full"), seed=4)
+    assert without.sensors[1].flow.model.scale_error == est.sensors[1].flow.model.scale_error
+
+
+def test_the_rangefinder_reads_the_suites_noise_from_the_drones_stream(sim):
+    # off: exact, the deck 13 mm below the IMU at 1 m
+    off = EstimatorSource(sim, [0], SensorSuite.preset("off"))
+    r = off.sensors[0].range.read()
+    assert r.valid and r.distance == pytest.approx(1.0 - OFFSET, abs=1e-9)
+    # full: each drone and each seed its own draws (same height, so the same true distance and sigma)
+    full = SensorSuite.preset("full")
+    a, b = EstimatorSource(sim, [0, 1, 2], full, seed=4), EstimatorSource(sim, [0, 1, 2], full, seed=5)
+    ra = [a.sensors[i].range.read().distance for i in range(3)]
+    rb = [b.sensors[i].range.read().distance for i in range(3)]
+    assert len(set(ra)) == 3 and not set(ra) & set(rb)
+    assert all(abs(d - (1.0 - OFFSET)) < 0.05 for d in ra + rb)  # 2.6 mm sigma at 1 m
+
+
+def test_the_log_holds_the_true_velocity_and_no_consistency_figures(sim):
+    est = EstimatorSource(sim, [0], SensorSuite.preset("off"))
+    _place(sim, 0, (0.0, 0.0, 1.0), vel=(0.3, -0.2, 0.0))
+    for _ in range(5):
+        sim.step()
+        est.step(sim)
+    log = est.log(0)
+    assert len(log.t) == 1
+    np.testing.assert_array_equal(log.true_velocity[0], sim.truth().velocity[0])
+    np.testing.assert_array_equal(log.true_position[0], sim.truth().position[0])
+    assert log.nees_pv == []  # a source logs no NEES (the drift report's consistency figure): it is not a test run
+
+
+def test_the_default_texture_quality_is_perfect(sim):
+    est = EstimatorSource(sim, [0], SensorSuite.preset("off"))
+    est.sensors[0]._omega_true = np.zeros(3)
+    assert est.sensors[0].read_flow(np.zeros(3), 0.01).quality == 1.0
+
+
+def test_the_first_step_after_a_restart_is_never_skipped(sim):
+    est = EstimatorSource(sim, [0], SensorSuite.preset("off"))
+    sim.data.time = 1.0  # whatever the time of the first step after (re)starting
+    est.step(sim)
+    assert est.odometry(0).t == pytest.approx(sim.dt)
+    est.restart(sim)
+    est.step(sim)
+    assert est.odometry(0).t == pytest.approx(sim.dt)
+
+
+def test_a_reset_at_the_start_time_keeps_what_was_estimated(sim):
+    sim.step(50)
+    est = EstimatorSource(sim, [0], SensorSuite.preset("off"))
+    est.step(sim)  # a source stepped once at its start time, before the physics moved
+    est.reset(sim)
+    assert est.odometry(0).t == pytest.approx(sim.dt)
+
+
+_ONE_DRONE = """<mujoco><worldbody><body pos="0 0 1"><freejoint/><geom size="0.02" mass="0.03"/>
+  <site name="{site}" pos="0 0 -0.013" zaxis="0 0 -1"/><site name="imu0"/></body></worldbody>
+  <sensor><gyro name="gyro0" site="imu0"/><accelerometer name="accel0" site="imu0"/>
+  <rangefinder name="range0" site="{site}"/></sensor></mujoco>"""
+
+
+def _one_drone(site):
+    from types import SimpleNamespace
+    m = mujoco.MjModel.from_xml_string(_ONE_DRONE.format(site=site))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    return SimpleNamespace(model=m, data=d, scene=SimpleNamespace(qpos_adr=[0], qvel_adr=[0]))
+
+
+def test_the_range_site_is_found_by_name_even_as_site_0_and_refused_when_missing():
+    from viper_sim.estimation.estimator_source import _DroneSensors
+    sim = _one_drone("range_site0")  # the model's first site: id 0
+    assert mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_SITE, "range_site0") == 0
+    s = _DroneSensors(sim, 0, SensorSuite.preset("off"), np.random.default_rng(0), 64)
+    assert s.range_site == 0 and s.sensor_offset() == pytest.approx(0.013, abs=1e-12)
+    with pytest.raises(ConfigError, match=r"^the scene has no rangefinder site range_site0\.$"):
+        _DroneSensors(_one_drone("deck0"), 0, SensorSuite.preset("off"), np.random.default_rng(0), 64)
+
+
+# rendered mode: the camera's size and rate and the flow's noise stream, and the distance the flow is scaled by
+
+def test_rendered_mode_takes_the_default_size_the_suites_rate_and_the_drones_stream(scene):
+    sim = MultiDroneSim(scene)
+    sim.reset()
+    est = EstimatorSource(sim, [0], SensorSuite.preset("off", flow_mode="rendered", flow_rate=50.0))
+    try:
+        cam = est.sensors[0].camera
+        assert (cam.width, cam.height, cam.rate_hz) == (64, 64, 50.0)
+    finally:
+        est.close()
+    suite = SensorSuite.preset("full", flow_mode="rendered")
+    est = EstimatorSource(sim, [0, 1], suite, seed=4, camera_size=16)
+    try:
+        rng = np.random.default_rng(np.random.SeedSequence(4).spawn(2)[1])
+        from viper_sim.sim.imu import ImuNoiseModel
+        ImuNoiseModel(suite.imu, rng)  # the IMU draws first, as in the analytic mode
+        assert est.sensors[1].flow.model.scale_error == rng.normal(0.0, suite.flow.scale_sigma)
+    finally:
+        est.close()
+
+
+def test_rendered_flow_is_scaled_by_the_distance_along_the_tilted_optical_axis(scene):
+    sim = MultiDroneSim(scene)
+    sim.reset()
+    est = EstimatorSource(sim, [0], SensorSuite.preset("off", flow_mode="rendered"), camera_size=16, floor_z=0.2)
+    try:
+        s = est.sensors[0]
+        tilt = Rotation.from_euler("y", 20, degrees=True)
+        _place(sim, 0, (0.0, 0.0, 1.0), quat=_wxyz(tilt))
+        frame = np.zeros((16, 16), np.uint8)
+        s.camera.render_gray = lambda: frame  # no rendering: only the arguments are checked
+        seen = []
+        s.flow.measure = lambda img, gyro, dt, distance: seen.append((img, distance))
+        s.read_flow(np.zeros(3), 0.01)
+        c = math.cos(math.radians(20))
+        assert seen[0][0] is frame
+        assert seen[0][1] == pytest.approx((1.0 - OFFSET * c - 0.2) / c, abs=1e-9)
+    finally:
+        est.close()

@@ -451,3 +451,123 @@ def test_the_filter_is_built_at_the_take_off_point_above_the_floor_given():
     assert default.ekf.h0 == 0.0 and not default.ekf.keep_nis
     np.testing.assert_array_equal(default.rot, np.eye(3))
     assert (default.flow_samples, default.flow_invalid, default.flow_outliers, default.last_flow) == (0, 0, 0, None)
+
+
+# ---------------------------------------------------------------- fifth session: the UWB position fix's plumbing
+# Written for survivors of the mutation run of 18 December 14:59 (3dd7757), each checked against its mutant in
+# the kept copy: the position fix's path (sensor_suite's uwb_* fields, the readings' timing, the flow's sigma
+# beside a fix, run_kinematic's ranger) was exercised only by test_uwb_fix.py, not one of odometry's own files.
+
+class RangingEkf(RecordingEkf):
+    def __init__(self):
+        super().__init__()
+        self.anchor_ranges = []
+        self.stats = SimpleNamespace(uwb_accepted=0)
+
+    def update_anchor_range(self, distance, anchor, sigma):
+        self.anchor_ranges.append((float(distance), np.array(anchor, float), float(sigma)))
+        return True
+
+
+def _block(**kw):
+    return SimpleNamespace(**{"noise": "full", "flow": "analytic", "attitude": "true", "drift": True, **kw})
+
+
+def test_sensor_suite_takes_the_fix_and_its_uwb_figures_from_the_block():
+    from viper_sim.sim.uwb import UwbNoise
+    s = sensor_suite(_block(position_fix="uwb", uwb_rate_hz=50.0, uwb_ekf_sigma_m=0.3, uwb_sigma_m=0.2))
+    assert s.position_fix == "uwb"
+    assert s.uwb == UwbNoise(sigma_m=0.2, ekf_sigma_m=0.3, rate_hz=50.0)
+    # a block without the uwb_* figures: UwbNoise's own (0.10 m, told 0.25 m, 100 Hz)
+    bare = sensor_suite(_block(position_fix="uwb"))
+    assert bare.position_fix == "uwb" and bare.uwb == UwbNoise(sigma_m=0.1, ekf_sigma_m=0.25, rate_hz=100.0)
+    # the off preset keeps its exact ranges whatever sigma the block names; the rest of the figures still apply
+    off = sensor_suite(_block(noise="off", position_fix="uwb", uwb_rate_hz=50.0, uwb_ekf_sigma_m=0.3,
+                              uwb_sigma_m=0.2))
+    assert off.uwb == UwbNoise(sigma_m=0.0, ekf_sigma_m=0.3, rate_hz=50.0)
+    assert sensor_suite(_block()).position_fix == "none"  # a block from before the fix
+
+
+def test_the_body_rates_are_zero_before_the_first_sample():
+    np.testing.assert_array_equal(_odo().gyro, np.zeros(3))
+
+
+def _ranging(rate_hz, n=500, read_uwb="ok"):
+    from viper_sim.sim.uwb import UwbNoise, UwbSample
+    odo = _odo(_suite(position_fix="uwb", uwb=UwbNoise(sigma_m=0.0, rate_hz=rate_hz)))
+    odo.ekf = RangingEkf()
+    anchor = np.array([1.0, 2.0, 3.0])
+    reads = []
+
+    def read():
+        reads.append(odo.t)
+        return UwbSample(anchor, 4.5, 0.25)
+
+    for _ in range(n):
+        odo.tick(0.002, np.zeros(3), np.array([0.0, 0.0, G]), np.eye(3), lambda g, dt: _flow(),
+                 lambda: RangeSample(0.5, True, 0.002), read if read_uwb == "ok" else None)
+    return odo, reads
+
+
+def test_uwb_readings_fall_due_at_their_rate_after_each_prediction():
+    odo, reads = _ranging(100.0)  # 1 s of 500 Hz IMU: 100 readings, one after each prediction
+    assert len(reads) == 100 and reads[0] == pytest.approx(0.01)
+    d, anchor, sigma = odo.ekf.anchor_ranges[0]
+    assert (d, sigma) == (4.5, 0.25)
+    np.testing.assert_array_equal(anchor, [1.0, 2.0, 3.0])
+    odo, reads = _ranging(250.0)  # faster than the 100 Hz prediction: due at 4, 8 ms -> two at the first
+    assert len(reads) == 250 and reads[:2] == [pytest.approx(0.01)] * 2
+    odo, reads = _ranging(40.0)  # slower: due at 25 ms, read at the 30 ms prediction
+    assert len(reads) == 40 and reads[0] == pytest.approx(0.03)
+
+
+def test_a_due_reading_without_a_reader_is_refused_in_one_sentence():
+    with pytest.raises(ConfigError, match=r"^the sensor suite has position_fix 'uwb' but no UWB reading was "
+                                          r"given\.$"):
+        _ranging(100.0, n=5, read_uwb=None)
+
+
+def test_beside_a_fix_the_flow_sigma_carries_the_scale_drift():
+    # true attitude: drift_rate_sigma is the flow's scale sigma alone; |flow| = 0.5 rad/s
+    suite = _suite(position_fix="uwb", flow=replace(FlowNoise.off(), scale_sigma=0.05))
+    odo = _odo(suite, flow_sigma=0.3)
+    from viper_sim.estimation.odometry import FLOW_DRIFT_WEIGHT
+    assert FLOW_DRIFT_WEIGHT == 3.0
+    assert odo._flow_update_sigma(np.array([0.3, 0.4])) == pytest.approx(math.hypot(0.3, 3.0 * 0.05 * 0.5))
+    alone = _odo(replace(suite, position_fix="none"), flow_sigma=0.3)
+    assert alone._flow_update_sigma(np.array([0.3, 0.4])) == pytest.approx(0.3)
+
+
+def _moving_truth(n=101, dt=0.002, speed=0.5):
+    from viper_sim.estimation.kinematic_truth import KinematicTruth
+    t = np.arange(n) * dt
+    pos = np.column_stack([1.0 + speed * t, np.full(n, 2.0), np.full(n, 1.0)])  # along x at 1 m
+    return KinematicTruth(t, pos, np.tile([speed, 0.0, 0.0], (n, 1)), np.tile(np.eye(3), (n, 1, 1)),
+                          np.zeros((n, 3)), np.tile([0.0, 0.0, G], (n, 1)), dt)
+
+
+def test_run_kinematic_starts_at_the_first_sample_and_steps_every_later_one():
+    truth = _moving_truth()
+    odo, log = run_kinematic(truth, SensorSuite.preset("off"), seed=0)
+    np.testing.assert_array_equal(odo.ekf.takeoff, truth.position[0])
+    assert odo.t == pytest.approx(100 * 0.002)  # 100 steps after the first sample
+    assert log.t[0] == pytest.approx(truth.t[5]) and len(log.t) == 20
+    odo, _ = run_kinematic(truth, SensorSuite.preset("off"), seed=0, log_nees=True)
+    assert odo.ekf.keep_nis
+
+
+def test_run_kinematic_with_the_fix_needs_anchors_and_ranges_them_with_the_suites_noise():
+    from viper_sim.sim.uwb import box_anchors
+    anchors = box_anchors((0.0, 0.0), (4.0, 4.0))
+    truth = _moving_truth(speed=0.0)  # a hover at (1, 2, 1): the filter starts at rest, as the truth does
+    with pytest.raises(ConfigError, match=r"^run_kinematic: the suite has position_fix 'uwb'; give the anchors\.$"):
+        run_kinematic(truth, SensorSuite.preset("off", position_fix="uwb"), seed=0)
+    # the off preset's exact ranges agree with the exact flow and range: the estimate stays on the truth
+    odo, log = run_kinematic(truth, SensorSuite.preset("off", position_fix="uwb"), seed=0, anchors=anchors)
+    assert odo.ekf.stats.uwb_accepted == 20
+    np.testing.assert_allclose(log.est_position, log.true_position, atol=1e-6)
+    # noisy ranges: the same seed replays exactly
+    full = SensorSuite.preset("full", position_fix="uwb")
+    a = run_kinematic(truth, full, seed=3, anchors=anchors)[1].est_position
+    b = run_kinematic(truth, full, seed=3, anchors=anchors)[1].est_position
+    np.testing.assert_array_equal(a, b)

@@ -1,0 +1,394 @@
+"""planners/search.py by hand: the settings' types and bounds at their boundaries, the spec parser's values and
+refusals, the slot and neighbour-row helpers on hand-made observations, the exploration value's counting, the pull,
+the graph distance to contamination on a hand-drawn path, the coordinate ascent of ``candidates`` and the beam's
+ranking of first moves on a scripted world whose rewards are a table written here.
+
+Every expected value follows from the module docstring's rules: candidates by coordinate ascent over the agents in
+index order, every neighbour slot of one agent with the others at their best so far (slot 12, stay, is the start),
+a joint move putting two agents on one node skipped, the ``branch`` best distinct joint moves kept, ties in
+generation order; the pull ``-pull_per_metre * mean finite graph distance``; the beam keeps ``beam`` children per
+level over ``depth`` levels and returns the distinct first moves best leaf first.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from viper_sim.errors import ConfigError
+from viper_sim.planners.search import (
+    SHIPPED,
+    ExplorationValue,
+    JointMoveSearch,
+    SearchSettings,
+    neighbor_rows_of,
+    parse_search_options,
+    parse_search_spec,
+    slots_for,
+)
+from viper_sim.pursuit.graph import N_SLOTS, STAY_SLOT
+
+# --- settings ---------------------------------------------------------------------------------------------
+
+
+def test_the_default_settings_are_the_documented_ones():
+    s = SearchSettings()
+    assert (s.depth, s.beam, s.branch, s.pull_per_metre, s.explore, s.unseen_walls) == (3, 3, 3, 0.3, 0.3, 0)
+    assert SHIPPED["search"] == s
+    assert SHIPPED["search-fast"] == SearchSettings(depth=1, beam=1, branch=3, pull_per_metre=0.3, explore=1.0,
+                                                    unseen_walls=1)
+    assert SHIPPED["search-deep"] == SearchSettings(depth=2, beam=3, branch=3, pull_per_metre=0.3, explore=1.0,
+                                                    unseen_walls=1)
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"depth": 1}, {"depth": 16}, {"beam": 1}, {"beam": 16}, {"branch": 1}, {"branch": 16},
+    {"pull_per_metre": 0}, {"pull_per_metre": 999.5}, {"explore": 0.0}, {"explore": 999.0},
+    {"unseen_walls": 0}, {"unseen_walls": 1}, {"pull_per_metre": 2},
+])
+def test_settings_at_their_bounds_are_accepted(kwargs):
+    s = SearchSettings(**kwargs)
+    for k, v in kwargs.items():
+        assert getattr(s, k) == v
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"depth": 0}, "search depth must be in [1, 16], got 0."),
+    ({"depth": 17}, "search depth must be in [1, 16], got 17."),
+    ({"beam": 0}, "search beam must be in [1, 16], got 0."),
+    ({"branch": 17}, "search branch must be in [1, 16], got 17."),
+    ({"pull_per_metre": -0.1}, "search pull_per_metre must be in [0, 1000), got -0.1."),
+    ({"pull_per_metre": 1000}, "search pull_per_metre must be in [0, 1000), got 1000."),
+    ({"explore": 1000.0}, "search explore must be in [0, 1000), got 1000.0."),
+    ({"unseen_walls": 2}, "search unseen_walls must be in [0, 1], got 2."),
+    ({"depth": 2.5}, "search depth must be an integer in [1, 16], got 2.5."),
+    ({"depth": 3.0}, "search depth must be an integer in [1, 16], got 3.0."),
+    ({"beam": True}, "search beam must be an integer in [1, 16], got True."),
+    ({"branch": "3"}, "search branch must be an integer in [1, 16], got '3'."),
+    ({"pull_per_metre": "x"}, "search pull_per_metre must be a number in [0, 1000), got 'x'."),
+    ({"explore": False}, "search explore must be a number in [0, 1000), got False."),
+    ({"unseen_walls": 1.0}, "search unseen_walls must be an integer in [0, 1], got 1.0."),
+])
+def test_settings_out_of_bounds_or_of_the_wrong_type_are_refused_in_one_sentence(kwargs, message):
+    with pytest.raises(ConfigError) as e:
+        SearchSettings(**kwargs)
+    assert str(e.value) == message
+
+
+# --- the spec parser --------------------------------------------------------------------------------------
+
+
+def test_a_bare_prefix_gives_the_base_settings():
+    assert parse_search_spec("search", "search") == SearchSettings()
+    base = SHIPPED["search-fast"]
+    assert parse_search_options("search-fast", "search-fast", base) is base
+
+
+def test_every_option_name_sets_its_field_and_the_others_keep_the_base():
+    s = parse_search_spec("search:depth=5,beam=4,branch=2,pull=0.25,explore=0,walls=1", "search")
+    assert s == SearchSettings(depth=5, beam=4, branch=2, pull_per_metre=0.25, explore=0.0, unseen_walls=1)
+    assert type(s.depth) is int and type(s.pull_per_metre) is float and type(s.explore) is float
+    one = parse_search_spec("search:beam=7", "search")
+    assert one == SearchSettings(beam=7)
+    deep = parse_search_options("search-deep:depth=4", "search-deep", SHIPPED["search-deep"])
+    assert deep == SearchSettings(depth=4, beam=3, branch=3, pull_per_metre=0.3, explore=1.0, unseen_walls=1)
+    # keys and values may carry spaces
+    assert parse_search_spec("search: depth = 2 ,pull= 1", "search") == SearchSettings(depth=2, pull_per_metre=1.0)
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("searchx", "planner 'searchx': expected search or search:depth=D,beam=B,branch=K,pull=P,explore=E,walls=0|1."),
+    ("search-depth=2", "planner 'search-depth=2': expected search or "
+                       "search:depth=D,beam=B,branch=K,pull=P,explore=E,walls=0|1."),
+    ("search:width=3", "planner 'search:width=3': 'width=3' is not one of depth=, beam=, branch=, pull=, explore=, "
+                       "walls= with a value."),
+    ("search:depth=", "planner 'search:depth=': 'depth=' is not one of depth=, beam=, branch=, pull=, explore=, "
+                      "walls= with a value."),
+    ("search:depth= ", "planner 'search:depth= ': 'depth= ' is not one of depth=, beam=, branch=, pull=, explore=, "
+                       "walls= with a value."),
+    ("search:pull_per_metre=1", "planner 'search:pull_per_metre=1': 'pull_per_metre=1' is not one of depth=, beam=, "
+                                "branch=, pull=, explore=, walls= with a value."),
+    ("search:depth=x", "planner 'search:depth=x': depth='x' is not a number."),
+    ("search:depth=2.5", "planner 'search:depth=2.5': depth='2.5' is not a number."),
+    ("search:pull=a", "planner 'search:pull=a': pull='a' is not a number."),
+    ("search:depth=0", "search depth must be in [1, 16], got 0."),
+])
+def test_bad_specs_are_refused_in_one_sentence(spec, message):
+    with pytest.raises(ConfigError) as e:
+        parse_search_spec(spec, "search")
+    assert str(e.value) == message
+
+
+# --- slots and neighbour rows on hand-made observations ----------------------------------------------------
+
+
+def obs(node_ids, neighbors, current):
+    return SimpleNamespace(node_ids=np.asarray(node_ids, np.int64), neighbors=np.asarray(neighbors, np.int64),
+                           current=current)
+
+
+def two_agent_observations():
+    # node indices 0..3 hold lattice ids 10, 11, 20, 21; agent 0 at index 0, agent 1 at index 3
+    nb = -np.ones((4, N_SLOTS), np.int64)
+    nb[0, STAY_SLOT], nb[0, 13], nb[0, 17], nb[0, 18] = 0, 1, 2, 3
+    nb[3, STAY_SLOT], nb[3, 11], nb[3, 7], nb[3, 6] = 3, 2, 1, 0
+    ids = [10, 11, 20, 21]
+    return [obs(ids, nb, 0), obs(ids, nb, 3)]
+
+
+def test_neighbor_rows_are_lattice_ids_and_minus_one_without_an_edge():
+    rows = neighbor_rows_of(two_agent_observations())
+    assert rows.shape == (2, N_SLOTS) and rows.dtype == np.int64
+    expected = -np.ones((2, N_SLOTS), np.int64)
+    expected[0, [12, 13, 17, 18]] = [10, 11, 20, 21]
+    expected[1, [12, 11, 7, 6]] = [21, 20, 11, 10]
+    assert np.array_equal(rows, expected)
+
+
+def test_slots_for_finds_each_agents_slot_to_its_target_and_stays_otherwise():
+    o = two_agent_observations()
+    assert slots_for(o, np.array([21, 10])).tolist() == [18, 6]
+    assert slots_for(o, np.array([11, 20])).tolist() == [13, 11]
+    assert slots_for(o, np.array([10, 21])).tolist() == [12, 12]  # their own nodes: stay
+    assert slots_for(o, np.array([99, 11])).tolist() == [12, 7]  # no slot leads to 99: stay
+    out = slots_for(o, np.array([20, 99]))
+    assert out.tolist() == [17, 12] and out.dtype == np.int64
+    # a slot holding index 0 (lattice id 10) is a real edge; -1 slots are never matched, even when the target is
+    # the lattice id that index 0 would give
+    nb = -np.ones((2, N_SLOTS), np.int64)
+    nb[1, STAY_SLOT], nb[1, 0] = 1, 0
+    assert slots_for([obs([10, 11], nb, 1)], np.array([10])).tolist() == [0]
+    nb[1, 0] = -1
+    assert slots_for([obs([10, 11], nb, 1)], np.array([10])).tolist() == [12]
+
+
+# --- exploration value and pull ------------------------------------------------------------------------------
+
+
+def fake_layout(cells):
+    """A layout whose node k sits at cell (0, cells[k]) of a one-row map."""
+    cells = np.asarray(cells, np.int64)
+    return SimpleNamespace(cell_flat=cells, cell_rc=np.stack([np.zeros_like(cells), cells], axis=1),
+                           n_lattice=len(cells))
+
+
+def test_exploration_value_counts_each_unknown_cell_once_along_a_path():
+    # a one-row map of 10 cells, cells 4..9 unknown; the footprint of cell c is c-2..c+2 inside the map
+    unknown = np.zeros(10, bool)
+    unknown[4:] = True
+    calls = []
+
+    def footprints(rc):
+        calls.append(rc.tolist())
+        return [np.arange(max(0, int(c) - 2), min(10, int(c) + 3)) for _, c in rc]
+
+    ev = ExplorationValue(unknown.reshape(1, 10), footprints, 0.5)
+    world = SimpleNamespace(layout=fake_layout([1, 3, 5, 8]))
+    value, new = ev.gain(world, np.array([0]), None)  # node 0 at cell 1: footprint 0..3, nothing unknown
+    assert value == 0.0 and new.tolist() == []
+    value, new = ev.gain(world, np.array([2]), None)  # node 2 at cell 5: 3..7, unknown 4..7
+    assert value == 0.5 * 4 and sorted(new.tolist()) == [4, 5, 6, 7]
+    value, new = ev.gain(world, np.array([2, 3]), None)  # cells 5 and 8: 4..7 and 6..9, together 4..9
+    assert value == 0.5 * 6 and new.tolist() == [4, 5, 6, 7, 8, 9]
+    explored = ev.counted(None, np.array([4, 5, 6, 7]))
+    assert explored.tolist() == [False] * 4 + [True] * 4 + [False] * 2
+    value, new = ev.gain(world, np.array([3]), explored)  # 6..9 less the counted 6, 7
+    assert value == 0.5 * 2 and new.tolist() == [8, 9]
+    more = ev.counted(explored, np.array([8]))
+    assert more.tolist() == [False] * 4 + [True] * 5 + [False]
+    assert explored.tolist() == [False] * 4 + [True] * 4 + [False] * 2  # the path's own copy is not changed
+    # each origin cell's footprint is computed once
+    assert sorted(map(tuple, (c[0] for c in calls))) == [(0, 1), (0, 5), (0, 8)]
+
+
+def test_the_pull_is_minus_pull_per_metre_times_the_mean_finite_distance():
+    s = JointMoveSearch(SearchSettings(pull_per_metre=0.5))
+    dist = np.array([1.0, 3.0, np.inf, 6.0])
+    assert s._pull(dist, np.array([0, 1])) == -0.5 * 2.0
+    assert s._pull(dist, np.array([0, 2, 3])) == -0.5 * 3.5  # the unreachable node is left out of the mean
+    assert s._pull(dist, np.array([2])) == 0.0
+
+
+class PathGraph:
+    """A graph of existing node ids with undirected edges (a, b, length) given in node indices."""
+
+    def __init__(self, ids, edges):
+        self.node_ids = np.asarray(ids, np.int64)
+        self._edges = edges
+
+    def edge_list(self):
+        a, b, d = zip(*self._edges) if self._edges else ((), (), ())
+        return np.array(a, np.int64), np.array(b, np.int64), np.array(d, float)
+
+
+def test_the_distance_to_contamination_is_the_graph_distance_over_the_searched_worlds_graph():
+    # lattice of 6 points, nodes at lattice ids 0, 1, 3, 4 (indices 0..3) in a path 0 -1 m- 1 -2 m- 3 -3 m- 4;
+    # lattice ids 2 and 5 hold no node: infinite. Node k sits at map cell k.
+    g = PathGraph([0, 1, 3, 4], [(0, 1, 1.0), (1, 2, 2.0), (2, 3, 3.0)])
+    cleared = np.array([True, True, True, True, False, True])
+    world = SimpleNamespace(truth_graph=g, cleared=cleared.reshape(1, 6), layout=fake_layout(range(6)))
+    s = JointMoveSearch()
+    d = s._distance_to_contamination(world)
+    assert d.tolist() == [6.0, 5.0, np.inf, 3.0, 0.0, np.inf]
+    # two contaminated nodes: the nearest counts; the edges are undirected
+    world.cleared = np.array([False, True, True, True, False, True]).reshape(1, 6)
+    assert s._distance_to_contamination(world).tolist() == [0.0, 1.0, np.inf, 3.0, 0.0, np.inf]
+    # a graph node whose cell is cleared everywhere: every node 0, the others infinite
+    world.cleared = np.ones((1, 6), bool)
+    assert s._distance_to_contamination(world).tolist() == [0.0, 0.0, np.inf, 0.0, 0.0, np.inf]
+    # a new graph (another map) gets its own distance matrix, the same graph reuses it
+    g2 = PathGraph([0, 1, 3, 4], [(0, 1, 2.0), (1, 2, 2.0), (2, 3, 2.0)])
+    world.truth_graph, world.cleared = g2, cleared.reshape(1, 6)
+    assert s._distance_to_contamination(world).tolist() == [6.0, 4.0, np.inf, 2.0, 0.0, np.inf]
+    assert s._edges_of[0] is g2
+
+
+# --- candidates and the beam on a scripted world --------------------------------------------------------------
+
+
+class ScriptedWorld:
+    """A world whose preview reward of a joint move (tuple of node ids) is a table; node k sits at x = k.
+
+    ``fork`` + ``step_to`` give a world at the stepped nodes with the same tables; ``nbrs`` maps a node to its
+    (slot, node) edges; distances to contamination are all 0 (no contaminated node: no pull)."""
+
+    def __init__(self, nodes, rewards, nbrs, n_lattice=10, failed=None, done=False):
+        self.agent_nodes = np.asarray(nodes, np.int64)
+        self.rewards = rewards
+        self.nbrs = nbrs
+        self.failed_agents = np.zeros(len(nodes), bool) if failed is None else np.asarray(failed, bool)
+        self.done = done
+        self.config = SimpleNamespace(reward_per_cell=1e-3)
+        ids = np.arange(n_lattice)
+        self.layout = SimpleNamespace(n_lattice=n_lattice, cell_flat=ids,
+                                      cell_rc=np.stack([np.zeros_like(ids), ids], axis=1),
+                                      xy=np.stack([ids.astype(float), np.zeros(n_lattice)], axis=1))
+        self.truth_graph = PathGraph(ids, [])
+        self.cleared = np.ones((1, n_lattice), bool)
+        nb = -np.ones((n_lattice, N_SLOTS), np.int64)
+        for node, edges in nbrs.items():
+            nb[node, STAY_SLOT] = node
+            for slot, other in edges:
+                nb[node, slot] = other
+        self.graph = SimpleNamespace(neighbors_lattice=nb)
+        self.previewed = []
+
+    def preview(self, t):
+        key = tuple(int(x) for x in t)
+        self.previewed.append(key)
+        return {"reward": self.rewards.get(key, 0.0)}
+
+    def fork(self, observations=True):
+        assert observations is False
+        return ScriptedWorld(self.agent_nodes, self.rewards, self.nbrs, self.layout.n_lattice, self.failed_agents,
+                             self.done)
+
+    def step_to(self, xy):
+        self.agent_nodes = np.asarray(np.round(np.asarray(xy)[:, 0]), np.int64)
+
+
+def rows(world):
+    return world.graph.neighbors_lattice[world.agent_nodes]
+
+
+def test_candidates_are_found_by_coordinate_ascent_in_agent_and_slot_order():
+    # agent 0 at node 0 (slots 13 -> 1, 17 -> 2), agent 1 at node 5 (slots 11 -> 4, 13 -> 6, 7 -> 1)
+    nbrs = {0: [(13, 1), (17, 2)], 5: [(11, 4), (13, 6), (7, 1)]}
+    rewards = {(0, 5): 0.1, (1, 5): 0.3, (2, 5): 0.2, (1, 4): 0.25, (1, 6): 0.5, (1, 1): 9.0}
+    w = ScriptedWorld([0, 5], rewards, nbrs)
+    search = JointMoveSearch(SearchSettings(branch=16, pull_per_metre=0.0))
+    out = search.candidates(w, rows(w))
+    # agent 0: (1, 5) 0.3 beats (0, 5) 0.1, then (2, 5) 0.2 does not; agent 1 with agent 0 at 1: slot 7 -> (1, 1)
+    # puts both on node 1 (skipped, never previewed), slot 11 -> (1, 4) 0.25, slot 13 -> (1, 6) 0.5
+    assert w.previewed == [(0, 5), (1, 5), (2, 5), (1, 4), (1, 6)] and search.previews == 5
+    assert [tuple(t.tolist()) for _, _, t, _ in out] == [(1, 6), (1, 5), (1, 4), (2, 5), (0, 5)]
+    assert [v for v, _, _, _ in out] == [0.5, 0.3, 0.25, 0.2, 0.1]
+    assert [r for _, r, _, _ in out] == [0.5, 0.3, 0.25, 0.2, 0.1]
+    assert all(n is None for _, _, _, n in out)
+    # branch keeps the best few
+    assert [tuple(t.tolist()) for _, _, t, _ in JointMoveSearch(SearchSettings(branch=2, pull_per_metre=0.0))
+            .candidates(w, rows(w))] == [(1, 6), (1, 5)]
+
+
+def test_candidates_need_a_gain_above_a_nanounit_and_keep_ties_in_generation_order():
+    nbrs = {0: [(13, 1), (17, 2)], 5: [(13, 6)]}
+    # (1, 5) beats the start by exactly 1e-9: not taken as better, so agent 1 moves from (0, 5); (2, 5) ties
+    # (0, 5) and comes later
+    w = ScriptedWorld([0, 5], {(0, 5): 0.1, (1, 5): 0.1 + 1e-9, (2, 5): 0.1}, nbrs)
+    out = JointMoveSearch(SearchSettings(branch=3, pull_per_metre=0.0)).candidates(w, rows(w))
+    assert w.previewed == [(0, 5), (1, 5), (2, 5), (0, 6)]
+    assert [tuple(t.tolist()) for _, _, t, _ in out] == [(1, 5), (0, 5), (2, 5)]
+    # with a clear gain, agent 1's moves start from agent 0's better node
+    nbrs = {0: [(13, 1)], 5: [(13, 6)]}
+    w = ScriptedWorld([0, 5], {(1, 5): 0.2, (0, 6): 5.0, (1, 6): 0.3}, nbrs)
+    out = JointMoveSearch(SearchSettings(branch=5, pull_per_metre=0.0)).candidates(w, rows(w))
+    assert w.previewed == [(0, 5), (1, 5), (1, 6)]  # (0, 6) is never tried: agent 0 moved first
+    assert [tuple(t.tolist()) for _, _, t, _ in out] == [(1, 6), (1, 5), (0, 5)]
+
+
+def test_a_failed_agent_never_moves_and_the_explorer_adds_its_value_to_the_reward():
+    nbrs = {0: [(13, 1)], 5: [(13, 6)]}
+    w = ScriptedWorld([0, 5], {(1, 5): 0.2, (0, 6): 0.3}, nbrs, failed=[True, False])
+    out = JointMoveSearch(SearchSettings(branch=5, pull_per_metre=0.0)).candidates(w, rows(w))
+    assert w.previewed == [(0, 5), (0, 6)]
+    assert [tuple(t.tolist()) for _, _, t, _ in out] == [(0, 6), (0, 5)]
+    # explorer: node 6's footprint holds 3 unknown cells, each worth per_cell = 2 shares of reward_per_cell 1e-3
+    unknown = np.zeros(10, bool)
+    unknown[7:10] = True
+    ev = ExplorationValue(unknown, lambda rc: [np.arange(max(0, int(c) - 1), min(10, int(c) + 4)) for _, c in rc], 2.0)
+    w = ScriptedWorld([0, 5], {(0, 6): 0.3}, nbrs, failed=[True, False])
+    out = JointMoveSearch(SearchSettings(branch=5, pull_per_metre=0.0)).candidates(w, rows(w), ev, None)
+    # (0, 5): footprints 0..3 and 4..8 -> unknown 7, 8; (0, 6): 0..3 and 5..9 -> 7, 8, 9
+    (v1, r1, t1, n1), (v2, r2, t2, n2) = out
+    assert tuple(t1.tolist()) == (0, 6) and r1 == pytest.approx(0.3 + 1e-3 * 2.0 * 3) and v1 == r1
+    assert n1.tolist() == [7, 8, 9]
+    assert tuple(t2.tolist()) == (0, 5) and r2 == pytest.approx(1e-3 * 2.0 * 2) and n2.tolist() == [7, 8]
+
+
+def test_the_pull_enters_the_value_but_not_the_reward():
+    # node 1 is 2 m from the contaminated node 3 along 1 -2 m- 3, node 0 is 1 m from it along 0 -1 m- 3
+    nbrs = {0: [(13, 1)]}
+    w = ScriptedWorld([0], {(0,): 0.0, (1,): 0.2}, nbrs, n_lattice=4)
+    w.truth_graph = PathGraph([0, 1, 2, 3], [(0, 3, 1.0), (1, 3, 2.0)])
+    w.cleared = np.array([[True, True, True, False]])
+    out = JointMoveSearch(SearchSettings(branch=5, pull_per_metre=0.25)).candidates(w, rows(w))
+    # staying: 0 - 0.25 * 1; to 1: 0.2 - 0.25 * 2, lower, so staying ranks first
+    assert [(tuple(t.tolist()), v, r) for v, r, t, _ in out] == [((0,), -0.25, 0.0), ((1,), 0.2 - 0.5, 0.2)]
+
+
+def test_depth_one_ranks_the_first_moves_by_their_one_step_value():
+    nbrs = {0: [(13, 1), (17, 2)]}
+    w = ScriptedWorld([0], {(1,): 0.3, (2,): 0.2}, nbrs)
+    search = JointMoveSearch(SearchSettings(depth=1, branch=3, pull_per_metre=0.0))
+    ranked = search.ranked_first_moves(w)
+    assert [r.tolist() for r in ranked] == [[1], [2], [0]]
+    assert search.plan_nodes(w).tolist() == [1]
+    # the root neighbours passed in replace the world's own at the first level
+    allowed = -np.ones((1, N_SLOTS), np.int64)
+    allowed[0, 17] = 2
+    assert [r.tolist() for r in search.ranked_first_moves(w, root_neighbors=allowed)] == [[2], [0]]
+    # a finished world: no move, stay put
+    done = ScriptedWorld([4], {}, {4: [(13, 5)]}, done=True)
+    assert [r.tolist() for r in search.ranked_first_moves(done)] == [[4]]
+
+
+def test_a_deeper_search_prefers_the_first_move_whose_future_is_worth_more():
+    # from 0: to 1 pays 0.3 now, and 1 leads nowhere; to 2 pays 0.1, and from 2 the move to 3 pays 1.0
+    nbrs = {0: [(13, 1), (17, 2)], 1: [], 2: [(13, 3)], 3: []}
+    rewards = {(1,): 0.3, (2,): 0.1, (3,): 1.0}
+    w = ScriptedWorld([0], rewards, nbrs)
+    one = JointMoveSearch(SearchSettings(depth=1, branch=3, pull_per_metre=0.0))
+    assert one.plan_nodes(w).tolist() == [1]
+    two = JointMoveSearch(SearchSettings(depth=2, beam=3, branch=3, pull_per_metre=0.0))
+    # (the table pays by the end node, staying included) leaves: 0 -> 2 -> 3: 0.1 + 1.0; 0 -> 1 -> 1: 0.3 + 0.3;
+    # 0 -> 0 -> 1: 0 + 0.3; 0 -> 2 -> 2: 0.1 + 0.1; ...: the distinct first moves 2, 1, 0
+    assert [r.tolist() for r in two.ranked_first_moves(w)] == [[2], [1], [0]]
+    assert w.agent_nodes.tolist() == [0]  # the searched world itself is never stepped
+    # a beam of one keeps only the best child after level 1 (to 1, 0.3): its leaf only
+    narrow = JointMoveSearch(SearchSettings(depth=2, beam=1, branch=3, pull_per_metre=0.0))
+    assert [r.tolist() for r in narrow.ranked_first_moves(w)] == [[1]]
+    # three levels: 0 -> 2 -> 3 -> 3 is worth 0.1 + 1.0 + 1.0, 0 -> 1 -> 1 -> 1 only 0.9
+    three = JointMoveSearch(SearchSettings(depth=3, beam=3, branch=3, pull_per_metre=0.0))
+    assert three.plan_nodes(w).tolist() == [2]

@@ -19,3 +19,4 @@ campaign:
     - {flight.fidelity: mujoco+flow, sensing.clearing: conservative}
   set:
     sensing.k_sigma: 3.0
+    sensors.position_fix: none   # flow alone: the demo's own UWB fix is missions/campaign_demo_uwb.yaml

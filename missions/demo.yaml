@@ -4,8 +4,12 @@ name: demo
 description: >
   Generated 100 m x 100 m dungeon (ViPER family, one loop), unknown map, arbitrarily fast evader,
   3 Crazyflies in a 10 m x 10 m arena (4 m of map = 0.4 m of arena) flying on their own
-  flow/IMU/range EKF estimates (the full drift model); a worst-case and two random-walk simulated
-  evaders. The paper's 4 m x 4 m hardware arena is missions/hardware_arena.yaml.
+  flow/IMU/range EKF estimates (the full drift model) with the Loco deck's UWB position fix, and
+  conservative clearing (a cell counts as cleared only where the 3-sigma bound of each drone's own
+  estimate vouches for it); a worst-case and two random-walk simulated evaders. On flow alone the
+  drift defeats clearing at this scale (README, "demo": 3.3 % truly cleared over 30 seeds):
+  --set sensors.position_fix=none to see it. The paper's 4 m x 4 m hardware arena is
+  missions/hardware_arena.yaml.
 seed: 0
 map:
   seed: 9
@@ -34,6 +38,10 @@ sensors:
   noise: full
   drift: true
   flow: analytic
+  position_fix: uwb             # two-way ranging to the 8 corners of the arena's box (sim/uwb.py)
+sensing:
+  clearing: conservative        # footprints shrunk by k_sigma x each drone's EKF sigma
+  k_sigma: 3.0
 limits:
   max_steps: 128
 outputs:

@@ -399,3 +399,172 @@ def test_a_track_test_flies_the_path_from_its_start_and_scores_the_error(monkeyp
     assert (m["rmse_x_m"], m["rmse_y_m"], m["rmse_z_m"]) == pytest.approx((0.03, 0.04, 0.0))
     assert m["rmse_m"] == pytest.approx(0.05) and m["max_error_m"] == pytest.approx(0.05)
     assert m["crashed"] is False and r.position == pytest.approx(r.reference + made["err"])
+
+
+# ---------------------------------------------------------------- fifth session (issue 27's mutation run)
+# Written for survivors and "no tests" mutants of the run of 18 December 15:04 (80a5ea0), each checked against
+# its mutants in the kept copy: the defaults the tests fly with, the grid file test, a bad candidate's name,
+# one-row tables, the real flight builder, and both plots (drawn into a figure captured on its way to the file).
+
+def _recording_flight(monkeypatch, make_log, start=(0.0, 0.0, 1.0)):
+    asked = {}
+
+    def fake_flight(airframe, controller, gains, dt, height, physics=None):
+        asked.update(airframe=airframe, controller=controller, gains=gains, dt=dt, height=height)
+        return FakeSim(start), FakeFlight(start, make_log)
+
+    monkeypatch.setattr(tuning, "_flight", fake_flight)
+    return asked
+
+
+def test_a_step_test_flies_the_documented_defaults(monkeypatch):
+    t = np.arange(9) * DT
+
+    def make_log(i, duration, target):
+        return SimpleNamespace(t=t, position=np.tile([0.0, 0.0, 1.0], (9, 1, 1)), crashed=np.zeros((9, 1), bool))
+
+    asked = _recording_flight(monkeypatch, make_log)
+    tuning.step_test()
+    assert asked == {"airframe": "crazyflie2", "controller": "pid", "gains": None, "dt": 0.002, "height": 1.0}
+
+
+def test_a_track_test_flies_the_documented_defaults(monkeypatch):
+    def make_log(i, duration, target):
+        if i == 1:
+            return None
+        t = np.arange(0.0, duration, 0.5)
+        sp = np.array([target(x).position[0] for x in t])[:, None, :]
+        return SimpleNamespace(t=t, position=sp, setpoint=sp, crashed=np.zeros((len(t), 1), bool))
+
+    asked = _recording_flight(monkeypatch, make_log)
+    r = tuning.track_test()
+    assert asked == {"airframe": "crazyflie2", "controller": "pid", "gains": None, "dt": 0.002, "height": 1.0}
+    assert (r.path, r.airframe, r.controller) == ("square", "crazyflie2", "pid")
+    assert type(r.speed) is float and r.speed == 0.5
+    tuning.track_test("x500", "lee", speed=1)
+    assert (asked["airframe"], asked["controller"]) == ("x500", "lee")
+
+
+def test_a_grid_file_that_does_not_exist_is_named_whatever_its_yaml_suffix(tmp_path):
+    for name in ("g.yaml", "g.yml"):
+        with pytest.raises(ConfigError, match=r"^sweep grid file .*g\.ya?ml does not exist\.$"):
+            parse_grid(str(tmp_path / name))
+
+
+def test_a_bad_sweep_candidate_is_named_by_its_number_from_one(monkeypatch):
+    monkeypatch.setattr(tuning, "step_test", fake_step({}, []))
+    with pytest.raises(ConfigError, match=r"sweep candidate 1\b"):
+        sweep("crazyflie2", "pid", {"attitude.kp.x": [-1.0]}, progress=None)
+
+
+def test_a_track_sweep_flies_the_controller_it_is_given(monkeypatch):
+    seen = []
+
+    def track_test(airframe, controller, gains=None, **kw):
+        seen.append((airframe, controller))
+        return SimpleNamespace(metrics={"rmse_m": 0.02, "crashed": False})
+
+    monkeypatch.setattr(tuning, "track_test", track_test)
+    sweep("crazyflie2", "lee", {"position.kx.xyz": [12]}, test="track", progress=None)
+    assert seen == [("crazyflie2", "lee")]
+
+
+def test_a_one_row_sweep_table(tmp_path):
+    p = write_table([{"a": 1.5, "rank": 1}], tmp_path / "t.csv")
+    assert p.read_text() == "rank,a\n1,1.5\n"
+
+
+def test_the_flight_is_built_as_asked():
+    from viper_sim.sim.multirotor import PhysicsOptions
+    phys = PhysicsOptions(drag_per_kg=(0.1, 0.2, 0.3))
+    sim, flight = tuning._flight("crazyflie2", "pid", None, 0.001, 1.5, phys)
+    assert sim.dt == 0.001 and sim.model.opt.timestep == 0.001
+    np.testing.assert_allclose(sim.truth().position, [[0.0, 0.0, 1.5]], atol=1e-9)  # one drone over the origin
+    assert sim.physics == phys
+
+
+def _png_size(path):
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR"
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def _captured(monkeypatch):
+    figs = []
+    real = tuning._save_fig
+
+    def save(fig, path):
+        figs.append(fig)
+        return real(fig, path)
+
+    monkeypatch.setattr(tuning, "_save_fig", save)
+    return figs
+
+
+def _rgba(c):
+    from matplotlib.colors import to_rgba
+    return to_rgba(c)
+
+
+def test_the_step_plot(monkeypatch, tmp_path):
+    figs = _captured(monkeypatch)
+    t = np.arange(5) * 0.5
+    y = np.array([0.0, 0.3, 0.55, 0.5, 0.5])
+    m = {"rise_time_s": 0.4, "overshoot_pct": 10.0, "settling_time_s": 1.5, "settling_band_pct": 4.0}
+    r = tuning.StepResult("crazyflie2", "pid", "y", 0.5, t, y, m)
+    out = tuning.plot_step(r, tmp_path / "step.png")
+    assert out == tmp_path / "step.png" and _png_size(out) == (7 * 110, 4 * 110)  # 7 x 4 in at 110 dpi
+    ax, = figs[0].axes
+    resp, target, settle = ax.lines
+    np.testing.assert_array_equal(resp.get_xdata(), t)
+    np.testing.assert_array_equal(resp.get_ydata(), y)
+    assert list(target.get_ydata()) == [0.5, 0.5] and target.get_linestyle() == "--"
+    assert _rgba(target.get_color()) == _rgba("k") and target.get_linewidth() == 0.8
+    assert list(settle.get_xdata()) == [1.5, 1.5] and _rgba(settle.get_color()) == _rgba("g")
+    band, = ax.patches  # +-4 % of 0.5 m around the target: 0.48 .. 0.52
+    ys = band.get_path().transformed(band.get_patch_transform()).vertices[:, 1]
+    assert min(ys) == pytest.approx(0.48) and max(ys) == pytest.approx(0.52)
+    assert [x.get_text() for x in ax.get_legend().get_texts()] == ["y response", "target", "+-4 % band"]
+    assert ax.get_legend()._loc == 4  # lower right
+    assert ax.get_xlabel() == "time since step (s)" and ax.get_ylabel() == "y (m)"
+    assert ax.get_title() == ("crazyflie2 / pid: 0.5 m step in y  rise 0.40 s, overshoot 10.0 %, settle 1.50 s")
+    assert ax.title.get_fontsize() == 9
+
+
+def test_the_step_plot_of_an_unsettled_response_has_no_settling_line(monkeypatch, tmp_path):
+    figs = _captured(monkeypatch)
+    m = {"rise_time_s": float("nan"), "overshoot_pct": 0.0, "settling_time_s": float("nan"),
+         "settling_band_pct": 5.0}
+    tuning.plot_step(tuning.StepResult("x500", "lee", "z", -1.0, np.arange(3.0), np.zeros(3), m), tmp_path / "s.png")
+    assert len(figs[0].axes[0].lines) == 2
+
+
+def test_the_track_plot(monkeypatch, tmp_path):
+    figs = _captured(monkeypatch)
+    t = np.array([0.0, 1.0, 2.0])
+    ref = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.0]])
+    pos = ref + np.array([[0.01, -0.02, 0.0], [0.0, 0.01, 0.03], [-0.01, 0.0, 0.0]])
+    m = {"rmse_x_m": 0.0123, "rmse_y_m": 0.0456, "rmse_z_m": 0.0789, "rmse_m": 0.1}
+    out = tuning.plot_track(tuning.TrackResult("crazyflie2", "pid", "square", 0.5, t, ref, pos, m),
+                            tmp_path / "track.png")
+    assert out == tmp_path / "track.png" and _png_size(out) == (1100, 462)  # 10 x 4.2 in at 110 dpi
+    a1, a2 = figs[0].axes
+    assert a1.get_position().x1 < a2.get_position().x0  # side by side
+    r_line, flown = a1.lines
+    np.testing.assert_array_equal(r_line.get_xdata(), ref[:, 0])
+    np.testing.assert_array_equal(r_line.get_ydata(), ref[:, 1])
+    assert r_line.get_linestyle() == "--" and _rgba(r_line.get_color()) == _rgba("k")
+    assert r_line.get_linewidth() == 1.0 and flown.get_linewidth() == 1.2
+    np.testing.assert_array_equal(flown.get_xdata(), pos[:, 0])
+    np.testing.assert_array_equal(flown.get_ydata(), pos[:, 1])
+    assert [x.get_text() for x in a1.get_legend().get_texts()] == ["reference", "flown"]
+    assert (a1.get_xlabel(), a1.get_ylabel(), a1.get_title()) == ("x (m)", "y (m)", "square at 0.5 m/s")
+    assert a1.get_aspect() == 1.0
+    for k, line in enumerate(a2.lines):  # the error in cm, per axis
+        np.testing.assert_allclose(line.get_ydata(), (pos - ref)[:, k] * 100, atol=1e-12)
+        np.testing.assert_array_equal(line.get_xdata(), t)
+    assert [x.get_text() for x in a2.get_legend().get_texts()] == ["x: rmse 1.23 cm", "y: rmse 4.56 cm",
+                                                                   "z: rmse 7.89 cm"]
+    assert (a2.get_xlabel(), a2.get_ylabel()) == ("time (s)", "error (cm)")
+    assert a2.get_title() == "crazyflie2 / pid: rmse 10.00 cm"
+    assert a2.xaxis.get_gridlines()[0].get_alpha() == 0.3

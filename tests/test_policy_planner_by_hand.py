@@ -194,3 +194,135 @@ def test_a_team_encoder_shares_its_pass_only_when_the_agents_see_one_graph():
     for i, o in enumerate(obs):
         alone = PolicyPlanner(policy=net).action_probabilities([o])[0]
         np.testing.assert_allclose(got[i], alone, atol=1e-6)
+
+
+# ---------------------------------------------------------------- fifth session (issue 27's mutation run)
+# Written for survivors of the run of 18 December 15:08 (5083c27), each checked against its mutants in the kept
+# copy: the RECOMMENDED pointer's refusals, the alias in the "no policy file" sentence, the "policy file" and
+# torch's own first line in the load sentences, rows that do not sum to 1, the last slot, the planner's
+# defaults, its seeded sampling through plan, the log-probabilities, and the loop breaker's memory per observation.
+
+def test_the_recommended_pointer_must_name_one_folder(tmp_path):
+    from viper_sim.planners.policy_planner import recommended_policy_dir
+    for bad in ("a\\b", "a/b", ".", "..", ""):
+        (tmp_path / "RECOMMENDED").write_text(bad + "\n")
+        with pytest.raises(CheckpointError) as e:
+            recommended_policy_dir(tmp_path)
+        assert str(e.value) == (f"{tmp_path / 'RECOMMENDED'}: expected one policy folder name (e.g. cpu_small), "
+                                f"got {bad!r}.")
+    (tmp_path / "RECOMMENDED").write_text(" cpu_small\n")
+    assert recommended_policy_dir(tmp_path) == tmp_path / "cpu_small"
+
+
+def test_the_recommended_alias_names_the_folder_it_stands_for(tmp_path, monkeypatch):
+    from viper_sim.planners import policy_planner
+    monkeypatch.setattr(policy_planner, "recommended_policy_dir", lambda: tmp_path / "gone")
+    with pytest.raises(CheckpointError) as e:
+        resolve_policy_path("recommended")
+    assert str(e.value) == (f"recommended ({tmp_path / 'gone'}): no policy file there (expected a policy.pt or a "
+                            "folder holding one).")
+    (tmp_path / "empty").mkdir()
+    monkeypatch.setattr(policy_planner, "recommended_policy_dir", lambda: tmp_path / "empty")
+    with pytest.raises(CheckpointError) as e:
+        resolve_policy_path("recommended")
+    assert str(e.value).startswith(f"recommended ({tmp_path / 'empty'}): no policy file there")
+    with pytest.raises(CheckpointError) as e:  # any other name is given back as written
+        resolve_policy_path(tmp_path / "empty")
+    assert str(e.value).startswith(f"{tmp_path / 'empty'}: no policy file there")
+
+
+def test_the_load_sentences_name_a_policy_file_and_torchs_first_line(tmp_path):
+    p = tmp_path / "pol" / POLICY_FILE
+    p.parent.mkdir()
+    p.write_bytes(b"not a torch file")
+    with pytest.raises(CheckpointError, match=r"(cannot read|refused to load) the policy file\b"):
+        load_policy_file(p)
+    torch.manual_seed(0)
+    net = PolicyNet(TINY)
+    other = PolicyNetConfig(embed_dim=16, n_layers=1, n_heads=2, ff_dim=8)
+    q = _write(tmp_path / "mismatch" / POLICY_FILE,
+               {"format": POLICY_FORMAT, "network": other.to_dict(), "state_dict": net.state_dict(), "meta": {}})
+    with pytest.raises(RuntimeError) as torch_says:
+        PolicyNet(other).load_state_dict(net.state_dict())
+    first = str(torch_says.value).splitlines()[0]
+    with pytest.raises(CheckpointError) as e:
+        load_policy_file(q)
+    assert str(e.value) == f"{q}: the weights do not match the network config it declares ({first})."
+
+
+def test_sampling_scales_the_uniform_by_the_rows_total():
+    """A row summing to 2: 0.4 (slot 3), 1.0 (slot 7), 0.6 (slot 12): u x 2 against 0.4, 1.4, 2.0."""
+    p = _row(s3=0.4, s7=1.0, s12=0.6)
+    assert sample_slots(np.stack([p] * 3), FixedU(0.1, 0.25, 0.75)).tolist() == [3, 7, 12]
+
+
+def test_the_last_slot_can_be_drawn():
+    p = _row(s23=0.5, s24=0.5)
+    assert sample_slots(np.stack([p] * 2), FixedU(0.25, 0.9)).tolist() == [23, 24]
+
+
+def _net():
+    torch.manual_seed(3)
+    net = PolicyNet(PolicyNetConfig(embed_dim=8, n_layers=1, n_heads=2, ff_dim=8, agent_features="decoder")).eval()
+    with torch.no_grad():
+        net.encoder.slot_bias.normal_(0.0, 1.0)
+    return net
+
+
+def _obs(seed=7, current=2):
+    f, nb, _ = lattice_graph(4, 5, seed=seed, keep=0.7)
+    return [FakeObservation(f, nb, current, 0, [current])]
+
+
+def test_a_planner_built_from_a_network(monkeypatch):
+    torch.set_num_threads(2)
+    planner = PolicyPlanner(policy=_net())
+    assert torch.get_num_threads() == 1  # one intra-op thread by default
+    assert planner.meta == {} and planner.path is None and not planner.sample and planner.loops_broken == 0
+    assert PolicyPlanner(policy=_net(), sample=True).sample is True
+    torch.set_num_threads(2)
+    PolicyPlanner(policy=_net(), threads=None)
+    assert torch.get_num_threads() == 2  # None: torch's setting left alone
+    torch.set_num_threads(1)
+
+
+def test_a_sampling_planner_draws_from_its_seeded_generator():
+    net, obs = _net(), _obs()
+    probs = PolicyPlanner(policy=net).action_probabilities(obs * 6)
+    expect = sample_slots(probs, np.random.default_rng(11))
+    planner = PolicyPlanner(policy=net, sample=True, seed=11)
+    assert planner.plan(obs * 6).tolist() == expect.tolist()
+    planner.reset(11)
+    assert planner.plan(obs * 6).tolist() == expect.tolist()
+    assert len(set(PolicyPlanner(policy=net, sample=True, seed=11).plan(obs * 40).tolist())) > 1  # really drawn
+
+
+def test_plan_with_scores_gives_the_log_probabilities_and_minus_infinity_off_the_moves():
+    net, obs = _net(), _obs()
+    planner = PolicyPlanner(policy=net)
+    probs = planner.action_probabilities(obs)
+    slots, scores = PolicyPlanner(policy=net).plan_with_scores(obs)
+    mask = obs[0].action_mask
+    assert (~mask).any() and (probs[0, ~mask] == 0).all()
+    assert np.isneginf(scores[0, ~mask]).all()
+    np.testing.assert_allclose(scores[0, mask], np.log(probs[0, mask]), rtol=1e-6)
+    assert slots.tolist() == [int(np.argmax(probs[0]))]
+
+
+def test_the_loop_breaker_remembers_each_observation_on_its_own():
+    net = _net()
+    a, b = _obs(seed=7), _obs(seed=9, current=3)
+    planner = PolicyPlanner(policy=net)
+    first_a, first_b = planner.plan(a), planner.plan(b)  # two different observations: no loop yet
+    assert planner.loops_broken == 0
+    assert first_a.tolist() == [int(np.argmax(planner.action_probabilities(a)[0]))]
+    assert first_b.tolist() == [int(np.argmax(planner.action_probabilities(b)[0]))]
+    assert planner.plan(a).tolist() != first_a.tolist() and planner.loops_broken == 1  # a seen again
+
+
+def test_load_policy_planner_builds_the_planner_of_a_file(tmp_path):
+    from viper_sim.planners.policy_planner import load_policy_planner
+    save_policy_file(tmp_path / "pol" / POLICY_FILE, _net(), meta={"episodes": 2})
+    planner = load_policy_planner(tmp_path / "pol", sample=True, seed=4)
+    assert isinstance(planner, PolicyPlanner) and planner.sample and planner.meta == {"episodes": 2}
+    assert planner.path == str(tmp_path / "pol")

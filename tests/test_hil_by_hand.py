@@ -396,3 +396,76 @@ def test_a_rotor_with_a_zero_yaw_coefficient_is_refused_for_both_spin_directions
         coeff[k] = 0.0
         with pytest.raises(ConfigError, match=rf"motor {k + 1}'s yaw torque per newton is 0"):
             dataclasses.replace(af, yaw_coeff=coeff)
+
+
+# --- fifth session (issue 27's mutation run) -------------------------------------------------------------------------
+# Written for survivors of the run of 18 December 15:05 (80a5ea0), each checked against its mutants in the kept copy.
+
+def test_the_sensor_period_is_one_over_the_rate(x500):
+    assert HilSensors(x500, 0, None, quiet_sensors(sensor_rate_hz=200.0)).dt == pytest.approx(0.005)
+
+
+def test_magnetometer_in_frd_for_a_general_attitude(x500):
+    from scipy.spatial.transform import Rotation
+    n, e, d = 0.2, 0.05, 0.4
+    s = HilSensors(x500, 0, None, quiet_sensors(mag_field_ned=(n, e, d)))
+    rot = Rotation.from_euler("zyx", [37.0, -21.0, 48.0], degrees=True)  # body FLU -> world ENU, no zero entry
+    place_drone(x500, (0, 0, 1.0), quat=tuple(np.roll(rot.as_quat(), 1)))
+    flu = rot.as_matrix().T @ np.array([e, n, -d])  # the field in ENU is (east, north, up)
+    assert s.hil_sensor_fields(0)[7:10] == pytest.approx([flu[0], -flu[1], -flu[2]], abs=1e-9)
+
+
+def test_each_accelerometer_axis_reaches_its_own_field(x500):
+    s = HilSensors(x500, 0, None, quiet_sensors())
+    s.imu.read = lambda dt: (np.array([0.1, 0.2, 0.3]), np.array([1.0, 2.0, 3.0]))  # FLU gyro, accel
+    s.sample_imu(0.004)
+    f = s.hil_sensor_fields(0)
+    assert f[1:4] == pytest.approx([1.0, -2.0, -3.0]) and f[4:7] == pytest.approx([0.1, -0.2, -0.3])
+    st = s.hil_state_fields(0)
+    assert st[13:16] == (round(1.0 / hs.G_MG), round(-2.0 / hs.G_MG), round(-3.0 / hs.G_MG))  # mG, FRD
+
+
+def test_the_ground_speed_field_clamps_at_its_uint16_top(x500):
+    s = HilSensors(x500, 0, None, quiet_sensors())
+    place_drone(x500, (0, 0, 1.0), vel=(700.0, 0.0, 0.0))
+    assert s.hil_state_fields(0)[11:13] == (65535, 65535)
+    place_drone(x500, (0, 0, 1.0), vel=(3.0, 4.0, 0.0))
+    assert s.hil_state_fields(0)[11:13] == (500, 500)
+
+
+def test_baro_noise_is_added_to_the_altitude(x500):
+    home = GeodeticHome(lat_deg=10.0, lon_deg=20.0, alt_m=1000.0)
+    place_drone(x500, (0.5, 0.5, 2.0))
+    for seed in range(5):
+        alt = HilSensors(x500, 0, home, HilSensorConfig(noise="off", baro_noise_m=0.5, gps_noise_m=(0.0, 0.0),
+                                                        seed=seed)).hil_sensor_fields(0)[12]
+        assert alt != 1002.0 and abs(alt - 1002.0) < 2.5  # within 5 sigma of the true 1002 m
+
+
+def test_gps_noise_with_only_a_vertical_sigma(x500):
+    home = GeodeticHome(lat_deg=10.0, lon_deg=20.0, alt_m=1000.0)
+    place_drone(x500, (0.0, 0.0, 2.0))
+    exact = HilSensors(x500, 0, home, quiet_sensors()).hil_gps_fields(0)
+    vert = HilSensors(x500, 0, home, HilSensorConfig(noise="off", baro_noise_m=0.0, gps_noise_m=(0.0, 0.5)))
+    vert = vert.hil_gps_fields(0)
+    assert vert[2:4] == exact[2:4]  # latitude and longitude exact
+    assert vert[4] != exact[4] and abs(vert[4] - exact[4]) < 2500  # altitude (mm) moved, within 5 sigma
+
+
+def test_the_range_and_flow_noise_follow_the_seed(x500):
+    place_drone(x500, (0.0, 0.0, 1.0))
+
+    def draws(seed):
+        s = HilSensors(x500, 0, None, HilSensorConfig(noise="full", seed=seed))
+        return s.read_range(), s.flow.model.scale_error
+
+    assert draws(3) == draws(3)
+    a, b = draws(3), draws(4)
+    assert a[0] != b[0] and a[1] != b[1]
+
+
+def test_the_distance_sensor_quaternion_is_unknown_zeros(x500):
+    s = HilSensors(x500, 0, None, quiet_sensors())
+    place_drone(x500, (0, 0, 1.0))
+    s.read_range()
+    assert s.distance_sensor_fields(0)[10] == [0.0, 0.0, 0.0, 0.0]

@@ -235,3 +235,106 @@ def test_a_serial_device_that_is_not_there_is_one_sentence():
     assert str(err.value).startswith("MAVLink connection 'serial:/dev/nonexistent_viper_tty:57600' could not be "
                                      "opened: ")
     assert "/dev/nonexistent_viper_tty" in str(err.value)[60:] and str(err.value).endswith(".")
+
+
+# ---------------------------------------------------------------- fifth session (issue 27's mutation run)
+# Written for survivors of the run of 18 December 15:03 (3dd7757), each checked against its mutants in the kept
+# copy. The serial path and a failing open are driven through a recording stand-in for pymavlink's
+# mavlink_connection (no serial device here).
+
+KEY = bytes(range(32))
+
+
+def test_a_baud_rate_of_1_is_the_lowest_accepted():
+    assert parse_endpoint("/dev/ttyACM0:1").baud == 1
+    with pytest.raises(ConfigError, match="names no serial device or a bad baud rate"):
+        parse_endpoint("/dev/ttyACM0:0")
+
+
+class _Recorder:
+    def __init__(self, fail=None):
+        self.calls, self.fail = [], fail
+
+    def __call__(self, device, **kw):
+        self.calls.append((device, kw))
+        if self.fail is not None:
+            raise self.fail
+        return type("FakeLink", (), {"close": lambda self: None})()
+
+
+def test_a_serial_link_is_opened_with_its_baud_and_ids(monkeypatch):
+    rec = _Recorder()
+    monkeypatch.setattr(L.mavutil, "mavlink_connection", rec)
+    link = open_link("serial:/dev/ttyX:115200", source_system=4, source_component=7)
+    assert rec.calls == [("/dev/ttyX", {"baud": 115200, "source_system": 4, "source_component": 7})]
+    assert link.endpoint == Endpoint("serial", device="/dev/ttyX", baud=115200) and link.tlog is None
+    open_link("/dev/ttyY", source_system=9)  # the default component is 1, the default baud 57600
+    assert rec.calls[1] == ("/dev/ttyY", {"baud": DEFAULT_BAUD, "source_system": 9, "source_component": 1})
+    open_link(f"udpout:{HOST}:14550", source_system=2)
+    assert rec.calls[2] == (f"udpout:{HOST}:14550", {"source_system": 2, "source_component": 1})
+
+
+def test_a_failed_open_gives_the_reason_not_the_exception(monkeypatch):
+    monkeypatch.setattr(L.mavutil, "mavlink_connection", _Recorder(OSError(16, "Device or resource busy")))
+    with pytest.raises(ConfigError) as err:
+        open_link("/dev/ttyZ:57600", source_system=1)
+    assert str(err.value) == "MAVLink connection '/dev/ttyZ:57600' could not be opened: Device or resource busy."
+
+
+def test_signing_hands_pymavlink_the_link_id():
+    seen = []
+    conn = type("C", (), {"setup_signing": lambda self, key, **kw: seen.append((key, kw))})()
+    L.setup_signing(conn, KEY)
+    L.setup_signing(conn, KEY, link_id=3)
+    L.setup_signing(conn, None)  # no key: nothing set up
+    assert [kw["link_id"] for _, kw in seen] == [0, 3] and seen[0][0] == KEY
+    assert seen[0][1]["sign_outgoing"] is True and seen[0][1]["allow_unsigned_callback"] is L._allow_unsigned
+
+
+def test_a_signed_link_keeps_the_link_id_it_is_given():
+    port = free_udp_ports(1)
+    for kw, want in (({}, 0), ({"link_id": 5}, 5)):
+        conn = open_link(f"udpout:{HOST}:{port}", source_system=1, signing_key=KEY, **kw)
+        try:
+            s = conn.mav.signing
+            assert s.link_id == want and s.sign_outgoing and s.secret_key == KEY
+        finally:
+            conn.close()
+
+
+def test_the_tlog_leaves_out_bad_data(tmp_path):
+    hooks, sent = [], []
+    mav = type("M", (), {"set_send_callback": lambda self, f: sent.append(f)})()
+    conn = type("C", (), {"message_hooks": hooks, "mav": mav})()
+    w = L.attach_tlog(conn, tmp_path / "x.tlog")
+    frame = _heartbeat_bytes(7)
+    good = L.mavutil.mavlink.MAVLink(None).parse_buffer(frame)[0]
+    bad = L.mavutil.mavlink.MAVLink_bad_data(bytearray(b"\xfd\x01"), "torn")
+    hooks[0](conn, bad)
+    hooks[0](conn, good)
+    w.close()
+    data = (tmp_path / "x.tlog").read_bytes()
+    assert len(data) == 8 + len(frame) and data[8:] == frame  # one record: the heartbeat's
+
+
+def test_an_unfinished_frame_says_so():
+    port = free_udp_ports(1)
+    rx = open_link(f"udpin:{HOST}:{port}", source_system=1)
+    out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        out.sendto(_heartbeat_bytes(7)[:10], (HOST, port))
+        deadline, msgs = time.monotonic() + 2.0, None
+        while msgs is None and time.monotonic() < deadline:
+            msgs = recv_datagram(rx)
+            time.sleep(0.01)
+        assert [m.reason for m in msgs] == ["frame unfinished at the end of its datagram"]
+    finally:
+        out.close()
+        rx.close()
+
+
+def test_a_stream_link_gives_one_message_at_a_time():
+    queue = ["m1", None]
+    conn = type("C", (), {"recv_msg": lambda self: queue.pop(0)})()  # not a UDP link: a byte stream
+    assert recv_next(conn) == ["m1"]
+    assert recv_next(conn) is None

@@ -322,3 +322,72 @@ def test_truth_config_lifts_the_limits_and_failures_only():
     assert (t.n_agents, t.sensor_range) == (3, 8.0)
     assert cfg.max_steps == 20 and len(cfg.failures) == 1   # the planner's config untouched
 
+
+
+# ---------------------------------------------------------------- fifth session (issue 27's mutation run)
+# Written for survivors of the run of 18 December 15:13 (cdee935), each checked against its mutants in the kept
+# copy: the step's four timings on a fake clock, on_decision's world, a world done at reset, the default detail,
+# the teleporting refusal's sentence, and the ideal mover's float copies and timings.
+
+class FakeClock:
+    def __init__(self, wall, cpu):
+        self.wall, self.cpu = list(wall), list(cpu)
+
+    def perf_counter(self):
+        return self.wall.pop(0)
+
+    def process_time(self):
+        return self.cpu.pop(0)
+
+
+@pytest.mark.parametrize("teleport", [True, False])
+def test_the_step_timings_are_the_differences_of_its_clock_readings(monkeypatch, teleport):
+    import viper_sim.episode.runner as runner_module
+    # decide 0.5 s (10.0 -> 10.5), move 0.25 s (-> 10.75), world 1.0 s (-> 11.75); world cpu 3.0 -> 3.25
+    clock = FakeClock([10.0, 10.5, 10.75, 11.75], [3.0, 3.25])
+    r = EpisodeRunner(FakeWorld(), lambda obs: np.array([1, 0]), IdealMover()) if teleport else _runner()
+    r.reset()
+    monkeypatch.setattr(runner_module, "time", clock)
+    out = r.step()
+    assert (out.plan_s, out.move_s, out.world_s, out.world_cpu_s) == (0.5, 0.25, 1.0, 0.25)
+    assert clock.wall == [] and clock.cpu == []
+
+
+def test_on_decision_is_handed_the_planner_world():
+    seen = []
+    world = FakeWorld(done_at=1)
+    r = _runner(world, FakeWorld(), on_decision=lambda w, obs, a: seen.append(w))
+    r.reset()
+    r.run()
+    assert len(seen) == 2 and all(w is world for w in seen)
+
+
+def test_a_world_done_at_reset_ends_by_its_own_reason_without_a_step():
+    world = FakeWorld()
+    r = _runner(world, FakeWorld())
+    r.reset()
+    world.done, world.success = True, True
+    assert r.run() == "success" and not _step_to_calls(world)
+
+
+def test_a_stop_without_a_detail_has_an_empty_one():
+    r = _runner(FakeWorld(), FakeWorld())
+    r.reset()
+    r.stop("interrupted")
+    assert (r.end, r.end_detail) == ("interrupted", "")
+
+
+def test_the_teleporting_refusal_is_one_sentence():
+    r = EpisodeRunner(FakeWorld(), lambda obs: np.array([0, 0]), IdealMover(), FakeWorld())
+    with pytest.raises(ValueError) as e:
+        r.reset()
+    assert str(e.value) == "a teleporting mover needs no truth world (true and believed states are the same)"
+
+
+def test_the_ideal_mover_gives_float_copies_for_both_positions_and_no_timings():
+    m = IdealMover()
+    assert m.timings == {}
+    ints = np.array([[1, 2], [3, 4]])
+    for a in (m.start(ints), m.move(ints, np.zeros(2, bool))):
+        assert a.true_xy.dtype == float and a.believed_xy.dtype == float
+        assert a.believed_xy.tolist() == [[1.0, 2.0], [3.0, 4.0]] and a.believed_xy is not a.true_xy

@@ -66,7 +66,7 @@ MODULES: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
     "scenarios": own("pursuit/scenarios.py", "test_adapters_by_hand.py", "test_world_scenarios.py"),
     # planners
     "greedy": own("planners/greedy.py", "test_greedy_by_hand.py", "test_planners.py"),
-    "search": own("planners/search.py", "test_search_belief.py"),
+    "search": own("planners/search.py", "test_search_by_hand.py", "test_search_belief.py"),
     "policy_planner": own("planners/policy_planner.py", "test_policy_planner_by_hand.py", "test_policy_loop_breaker.py",
                           "test_policy_recommended.py"),
     "policy_net": own("planners/policy_net.py", "test_policy_net_by_hand.py", "test_policy_net.py"),

@@ -326,3 +326,9 @@ def test_load_policy_planner_builds_the_planner_of_a_file(tmp_path):
     planner = load_policy_planner(tmp_path / "pol", sample=True, seed=4)
     assert isinstance(planner, PolicyPlanner) and planner.sample and planner.meta == {"episodes": 2}
     assert planner.path == str(tmp_path / "pol")
+
+
+def test_a_planner_without_a_path_or_a_network_is_one_sentence():
+    with pytest.raises(CheckpointError) as e:
+        PolicyPlanner()
+    assert str(e.value) == "PolicyPlanner needs a policy path (policies/NAME) or a policy network."

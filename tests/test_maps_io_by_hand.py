@@ -356,3 +356,42 @@ def test_other_picture_modes_are_converted(tmp_path):
     la = Image.fromarray(np.where(np.pad(np.ones((4, 4), bool), 1), 255, 0).astype(np.uint8)).convert("LA")
     la.save(tmp_path / "la.png")
     assert load_map(tmp_path / "la.png").free.sum() == 16
+
+
+# --- fifth session (issue 27's mutation run) ------------------------------------------------------------------------
+# Written for survivors of the run of 18 December 15:04 (80a5ea0), each checked against its mutant in the kept copy.
+
+def test_grey_208_with_a_chroma_of_exactly_2_is_a_marker(tmp_path):
+    px = _rgb_room()
+    px[4:8, 6:8] = (207, 208, 209)  # mean 208, chroma 2: the grey marker's tolerance, inclusive
+    m = load_map(rgb_png(tmp_path / "c.png", px))
+    assert m.start == (6 - 1 - 3, 3)
+
+
+def test_an_rgba_picture_keeps_its_colour_marker(tmp_path):
+    px = np.concatenate([_rgb_room(), np.full((12, 12, 1), 255, np.uint8)], axis=2)
+    px[4:8, 6:8, :3] = (255, 0, 0)
+    Image.fromarray(px, mode="RGBA").save(tmp_path / "a.png")
+    assert load_map(tmp_path / "a.png").start == (6 - 1 - 3, 3)
+
+
+def test_a_float_picture_is_refused(tmp_path):
+    Image.fromarray(np.full((6, 6), 200.0, np.float32), mode="F").save(tmp_path / "f.tif")
+    (tmp_path / "f.png").write_bytes((tmp_path / "f.tif").read_bytes())  # a TIFF under a .png name
+    assert refusal(tmp_path / "f.png").endswith("F images are not supported; expected an 8-bit grey or RGB PNG.")
+
+
+def test_a_one_pixel_marker_is_in_the_cell_holding_its_centre(tmp_path):
+    px = np.full((12, 12), 127, dtype=np.uint8)
+    px[2:10, 2:10] = 195
+    px[5, 5] = 208  # centre (5.5, 5.5) px -> (2.75, 2.75) cells: image cell (2, 2), map row 6 - 1 - 2
+    assert load_map(grey_png(tmp_path / "o.png", px)).start == (3, 2)
+
+
+def test_the_marker_square_may_touch_column_and_row_0():
+    free = np.ones((9, 9), dtype=bool)
+    for start, square in (((4, 1), (slice(3, 6), slice(0, 3))), ((1, 4), (slice(0, 3), slice(3, 6)))):
+        cells = viper_image(OccupancyMap.from_free(free, start=start))[::2, ::2][::-1]
+        expected = np.full((9, 9), 195)
+        expected[square] = 208  # k = 1: the 3 x 3 square from row or column 0
+        assert np.array_equal(cells, expected)

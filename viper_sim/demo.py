@@ -1,7 +1,8 @@
 """``viper-sim demo``: the whole pipeline on one command, ``missions/demo.yaml``.
 
 A generated dungeon, the recommended planner's decisions, three Crazyflies flying the
-plan in MuJoCo on their own optical-flow odometry, simulated evaders, and a report
+plan in MuJoCo on their own optical-flow odometry with a UWB position fix (conservative clearing),
+simulated evaders, and a report
 folder (``--out``, default ``out/demo``) with ``summary.json`` written last.
 """
 
@@ -18,7 +19,7 @@ DEMO_MISSION = Path(__file__).resolve().parents[1] / "missions" / "demo.yaml"
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("demo", help="the demo mission: generated map, recommended planner, 3 Crazyflies on "
-                              "flow odometry in MuJoCo, report into out/demo")
+                              "flow odometry and a UWB fix in MuJoCo, report into out/demo")
     p.add_argument("--out", type=output_dir, default="out/demo", help="report folder (default out/demo)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a field of missions/demo.yaml, e.g. --set flight.fidelity=ideal (repeatable)")

@@ -296,3 +296,130 @@ def test_start_builds_the_flight_over_the_start_nodes_at_each_altitude(monkeypat
         assert got["estimator"]("sim") == "est"
         # every drone on its own estimator, seeded by the mission; a low-texture floor degrades the flow
         assert made[-1] == ("sim", [0, 1], 9, quality)
+
+
+# --- the MAVLink rules, the clock label and the path lines (fifth session, issue 27 mutation survivors) -----
+
+
+def _mavlink_spec(vehicles=None, **flight):
+    return from_dict(MissionSpec, {"team": {"size": 2}, "flight": {"fidelity": "mavlink", **flight},
+                                   "vehicles": vehicles or {}}, "m")
+
+
+def test_mavlink_is_available_in_this_install_only_with_all_four_modules(monkeypatch):
+    import importlib.util
+
+    assert mv.mavlink_available() is True  # vehicle, handoff, arena and safety are all in viper_sim/mavlink
+    real = importlib.util.find_spec
+    for missing in ("vehicle", "handoff", "arena", "safety"):
+        monkeypatch.setattr(importlib.util, "find_spec",
+                            lambda name, *a, _m=missing: None if name == f"viper_sim.mavlink.{_m}" else real(name, *a))
+        assert mv.mavlink_available() is False, missing
+    monkeypatch.setattr(importlib.util, "find_spec", real)
+    assert mv.mavlink_available() is True
+
+
+def test_check_mavlink_refuses_each_rule_in_one_sentence(monkeypatch):
+    mv.check_mavlink(_mavlink_spec(), "m")  # simulated vehicles, 0.3 m inside the default band [0.1, 2]
+    mv.check_mavlink(_mavlink_spec({"kind": "real", "endpoints": ["udpin:0.0.0.0:14550", "udpin:0.0.0.0:14551"]}),
+                     "m")  # one endpoint per agent
+    with pytest.raises(ConfigError) as e:
+        mv.check_mavlink(_mavlink_spec({"kind": "real", "endpoints": ["udpin:0.0.0.0:14550"]}), "m")
+    assert str(e.value) == ("m: vehicles.endpoints lists 1 endpoints but team.size is 2; real vehicles need one "
+                            "endpoint per agent.")
+    with pytest.raises(ConfigError) as e:
+        mv.check_mavlink(_mavlink_spec({"kind": "real", "endpoints": ["a", "b", "c"]}), "here")
+    assert str(e.value).startswith("here: vehicles.endpoints lists 3 endpoints but team.size is 2;")
+    # the band's ends belong to it
+    mv.check_mavlink(_mavlink_spec({"alt_min_m": 0.5, "alt_max_m": 1.5}, altitude_m=0.5), "m")
+    mv.check_mavlink(_mavlink_spec({"alt_min_m": 0.5, "alt_max_m": 1.5}, altitude_m=1.5), "m")
+    for alt in (0.49, 1.51):
+        with pytest.raises(ConfigError) as e:
+            mv.check_mavlink(_mavlink_spec({"alt_min_m": 0.5, "alt_max_m": 1.5}, altitude_m=alt), "m")
+        assert str(e.value) == f"m: flight.altitude_m = {alt:g} lies outside the vehicles' safety band [0.5, 1.5] m."
+    with pytest.raises(ConfigError) as e:
+        mv.check_mavlink(_mavlink_spec({"align": "origin"}), "m")
+    assert str(e.value) == ("m: vehicles.align: origin needs vehicles.origin_xy, the motion-capture frame's origin as "
+                            "[x, y] map metres.")
+    mv.check_mavlink(_mavlink_spec({"align": "origin", "origin_xy": [0.0, 0.0]}), "m")
+    mv.check_mavlink(_mavlink_spec({"align": "vehicles"}), "m")  # only the origin alignment needs the origin
+    monkeypatch.setattr(mv, "mavlink_available", lambda: False)
+    with pytest.raises(ConfigError) as e:
+        mv.check_mavlink(_mavlink_spec(), "m")
+    assert str(e.value) == ("m: flight.fidelity mavlink needs viper_sim.mavlink (vehicle, handoff, arena, safety), "
+                            "not available in this install.")
+
+
+def test_the_clock_label_is_black_text_on_a_white_box_in_the_top_left_corner():
+    from PIL import Image, ImageDraw, ImageFont
+
+    frame = np.full((64, 160, 3), 40, np.uint8)
+    out = mv.FlightMover._clock(frame, 12.34)
+    assert out.shape == frame.shape and out.dtype == np.uint8
+    assert (frame == 40).all()  # the frame given is not drawn on
+    # the label as documented, drawn here independently: "t = " then the time in 6 characters with one decimal
+    text = "t =   12.3 s (simulated)"
+    font = ImageFont.load_default(size=10)  # max(10, 64 // 16)
+    pic = Image.fromarray(np.full((64, 160, 3), 40, np.uint8))
+    d = ImageDraw.Draw(pic)
+    right = int(d.textlength(text, font=font)) + 8
+    d.rectangle([0, 0, right, 16], fill=(255, 255, 255))
+    d.text((4, 2), text, fill=(0, 0, 0), font=font)
+    assert np.array_equal(out, np.asarray(pic))
+    assert out[0, 0].tolist() == [255, 255, 255] and out[16, 0].tolist() == [255, 255, 255]
+    assert right < 160 and (out[17:] == 40).all() and (out[:, right + 1:] == 40).all()  # untouched outside the box
+    assert (out[:17, 4:right] < 64).sum() > 100  # the text is black (anti-aliased)
+    # a taller frame gets a larger font: a 320-row frame, 20 px (320 // 16)
+    big = mv.FlightMover._clock(np.zeros((320, 400, 3), np.uint8), 0.0)
+    assert (big[26, 0] == 255).all() and (big[27, 0] == 0).all()  # the box is font size + 6 = 26 rows tall
+
+
+def _paths_mover(times, points):
+    m = mv.FlightMover(SimpleNamespace(spec=_spec(), occ=None, gains=None), seed=0, on_estimate=False)
+    m.traj_t = list(times)
+    m.traj_true = [np.asarray(p, float) for p in points]
+    return m
+
+
+def test_each_drones_path_up_to_the_frame_time_is_drawn_as_capsules_in_its_colour():
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+    # two drones, five samples 0.1 s apart: drone 0 along x, drone 1 along y
+    times = [0.0, 0.1, 0.2, 0.3, 0.4]
+    points = [[[k, 0.0, 1.0], [0.0, 2 * k, 0.5]] for k in range(5)]
+    colours = [np.array([1.0, 0.0, 0.0, 1.0], np.float32), np.array([0.0, 0.0, 1.0, 1.0], np.float32)]
+    m = _paths_mover(times, points)
+    scn = mujoco.MjvScene(model, maxgeom=50)
+    m._draw_paths(scn, 0.25, colours, 0.05)  # samples 0, 1, 2 (t <= 0.25): two segments per drone
+    assert scn.ngeom == 4
+    segments = [((0, 0, 1), (1, 0, 1)), ((1, 0, 1), (2, 0, 1)), ((0, 0, 0.5), (0, 2, 0.5)), ((0, 2, 0.5), (0, 4, 0.5))]
+    for g, (a, b), colour in zip(scn.geoms, segments, [colours[0]] * 2 + [colours[1]] * 2):
+        a, b = np.array(a, float), np.array(b, float)
+        assert g.type == mujoco.mjtGeom.mjGEOM_CAPSULE
+        assert np.allclose(g.pos, (a + b) / 2)  # a capsule from a to b: centred between them,
+        assert g.size[0] == pytest.approx(0.05) and g.size[2] == pytest.approx(np.linalg.norm(b - a) / 2)  # half long
+        assert np.allclose(g.rgba, colour) and g.emission == 1.0 and g.specular == 0.0
+    # a frame time exactly on a sample includes it
+    scn = mujoco.MjvScene(model, maxgeom=50)
+    m._draw_paths(scn, 0.4, colours, 0.05)
+    assert scn.ngeom == 8
+    # at most max_points samples per drone, spread evenly over the path so far: 0 and 4 with two
+    scn = mujoco.MjvScene(model, maxgeom=50)
+    m._draw_paths(scn, 0.4, colours, 0.05, max_points=2)
+    assert scn.ngeom == 2 and np.allclose(scn.geoms[0].pos, [2.0, 0.0, 1.0]) and scn.geoms[0].size[2] == 2.0
+    scn = mujoco.MjvScene(model, maxgeom=50)
+    m._draw_paths(scn, 0.4, colours, 0.05, max_points=3)  # 0, 2, 4
+    assert scn.ngeom == 4 and np.allclose(scn.geoms[1].pos, [3.0, 0.0, 1.0])
+    # fewer than two samples so far: no line
+    for t in (0.05, -1.0):
+        scn = mujoco.MjvScene(model, maxgeom=50)
+        m._draw_paths(scn, t, colours, 0.05)
+        assert scn.ngeom == 0
+    scn = mujoco.MjvScene(model, maxgeom=50)
+    m._draw_paths(scn, 0.1, colours, 0.05)  # samples 0 and 1: one segment each
+    assert scn.ngeom == 2
+    # a full scene takes no more geoms
+    scn = mujoco.MjvScene(model, maxgeom=3)
+    m._draw_paths(scn, 0.4, colours, 0.05)
+    assert scn.ngeom == 3

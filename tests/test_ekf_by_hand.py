@@ -169,3 +169,53 @@ def test_an_outlier_among_good_samples_is_rejected_and_does_not_shrink_the_covar
     # the next good sample is fused from exactly that state
     assert ekf.update_flow(np.zeros(2), rot, 0.05)
     assert ekf.covariance[3, 3] < p0[3, 3]
+
+
+# --- the gyro-only attitude (fifth session, issue 27: these were "no tests" outside test_estimation.py) -----
+
+
+def test_the_so3_exponential_is_the_rotation_by_the_rotation_vector():
+    from viper_sim.estimation.ekf import _expm_so3
+
+    rng = np.random.default_rng(27)
+    # Rodrigues: exp([w]x) rotates by |w| about w / |w|; scipy's rotation vector is an independent reference
+    for w in [np.array([0.3, 0.0, 0.0]), np.array([0.0, -1.2, 0.0]), np.array([0.0, 0.0, 2.5]),
+              *rng.normal(0.0, 1.0, (20, 3)), np.array([0.0, 0.0, np.pi])]:
+        np.testing.assert_allclose(_expm_so3(w), Rotation.from_rotvec(w).as_matrix(), atol=1e-12)
+    # a quarter turn about z takes x to y: exp(w) x = R x with the skew matrix [w]x of w, not its transpose
+    np.testing.assert_allclose(_expm_so3(np.array([0.0, 0.0, np.pi / 2])) @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0],
+                               atol=1e-15)
+    # below 1e-9 rad: the first-order form I + [w]x (the second-order term is under 1e-18)
+    w = np.array([3e-10, -2e-10, 5e-10])
+    skew = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    assert np.array_equal(_expm_so3(w), np.eye(3) + skew)
+    assert np.array_equal(_expm_so3(np.zeros(3)), np.eye(3))
+    # just above it the closed form is used, and agrees with the first-order one to rounding
+    w = np.array([0.0, 0.0, 2e-9])
+    np.testing.assert_allclose(_expm_so3(w), np.eye(3) + np.array([[0, -2e-9, 0], [2e-9, 0, 0], [0, 0, 0]]),
+                               atol=1e-17)
+
+
+def test_the_gyro_integrator_turns_the_attitude_about_body_axes_and_stays_a_rotation():
+    from viper_sim.estimation.ekf import AttitudeIntegrator
+
+    rot0 = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    a = AttitudeIntegrator(rot0)
+    rot0[0, 0] = 5.0  # the integrator keeps its own copy
+    assert a.rot[0, 0] == pytest.approx(0.0, abs=1e-15)
+    # a body-x rate of 0.5 rad/s for 0.2 s: R = Rz(90 deg) Rx(0.1) (body axes: multiplied on the right)
+    out = a.step(np.array([0.5, 0.0, 0.0]), 0.2, accel=np.array([100.0, 0.0, 0.0]))  # accel is ignored
+    expected = Rotation.from_euler("z", 90, degrees=True).as_matrix() @ Rotation.from_rotvec([0.1, 0, 0]).as_matrix()
+    np.testing.assert_allclose(out, expected, atol=1e-12)
+    assert out is a.rot
+    # body x is world y after the yaw: the turn is about world y, so world z tilts toward world x, not y
+    assert (out @ [0.0, 0.0, 1.0])[0] == pytest.approx(np.sin(0.1), abs=1e-12)
+    # a matrix that is not quite a rotation is projected back onto the nearest rotation (SVD: U V^T)
+    b = AttitudeIntegrator(np.diag([1.01, 0.99, 1.0]))
+    np.testing.assert_allclose(b.step(np.zeros(3), 0.01), np.eye(3), atol=1e-15)
+    skewed = np.eye(3) + np.array([[0.0, 0.02, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    r = AttitudeIntegrator(skewed).step(np.zeros(3), 0.01)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-14)
+    assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-14)
+    u, _, vt = np.linalg.svd(skewed)
+    np.testing.assert_allclose(r, u @ vt, atol=1e-15)

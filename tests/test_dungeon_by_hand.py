@@ -183,6 +183,7 @@ def test_parameters_at_their_limits_are_accepted(monkeypatch, kwargs):
      "1 islands do not fit a 5 x 5 tile grid (at most 0)."),
 ])
 def test_impossible_parameters_are_refused_in_one_sentence(kwargs, message):
+    kwargs = dict(kwargs)  # a copy: popping from the parameter's own dict would change it for a second run
     seed = kwargs.pop("seed", 0)
     with pytest.raises(ConfigError) as e:
         generate_dungeon(seed, **kwargs)

@@ -359,3 +359,21 @@ def test_nearest_node_is_the_closest_existing_node():
     g2.update(known.ravel())
     assert g2.node_ids.tolist() == [0, 11]
     assert g2.nearest_node((2.3, 2.45)) == 0
+
+
+# --- fifth session (issue 27 mutation survivors) -----------------------------------------------------------
+
+def test_a_single_kept_node_may_be_given_as_a_scalar_id_and_one_cell():
+    # kept ids are flattened: a scalar id with its one (row, col) cell, or ids given as a (1, k) row, work alike
+    occ = open_map()
+    lay = NodeLayout(occ, 2.0, kept=(3, (1, 1)))
+    assert lay.cell_rc[3].tolist() == [1, 1] and lay.valid[3]
+    lay = NodeLayout(occ, 2.0, kept=([[3, 12]], [[1, 1], [13, 14]]))
+    assert lay.cell_rc[3].tolist() == [1, 1] and lay.cell_rc[12].tolist() == [13, 14]
+
+
+def test_nearest_node_on_a_graph_without_nodes_says_so():
+    g = ViewpointGraph(NodeLayout(open_map(), 2.0))
+    with pytest.raises(ValueError) as e:
+        g.nearest_node((0.0, 0.0))
+    assert str(e.value) == "the graph has no nodes yet"

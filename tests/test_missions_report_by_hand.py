@@ -719,3 +719,152 @@ def test_the_map_s_false_clearance_legend_counts_cells_and_map_square_metres(sav
     assert dashed[0].get_xdata() == pytest.approx([1.1, 3.1])
     # the image covers the cells: centres at origin + index x cell, so edges half a cell out
     assert ax.images[0].get_extent() == pytest.approx([-0.25, 9.75, -0.25, 4.75])
+
+
+# --------------------------------------------------------------------------- fifth session (issue 27's mutation run)
+# Written for survivors of the run of 18 December 15:37 (d103116), each checked against its mutants in the kept copy:
+# both plots' styles, labels and sizes, the real _save (its resolution, the legend kept, the figure closed), the
+# detections table's header, the writer's and the clean-up's one-sentence errors, and format_summary's edges.
+
+from viper_sim.errors import OutputError  # noqa: E402
+
+
+def _rgba(c):
+    from matplotlib.colors import to_rgba
+    return to_rgba(c)
+
+
+def _rows():
+    return [{"trajectory_length_m": 4.0, "true_trajectory_length_m": 4.5, "believed_cleared_rate": 0.2,
+             "true_cleared_rate": 0.15, "false_clear_cells": 0},
+            {"trajectory_length_m": 9.0, "true_trajectory_length_m": 8.0, "believed_cleared_rate": 0.5,
+             "true_cleared_rate": 0.4, "false_clear_cells": 3}]
+
+
+def test_the_cleared_plot_s_style_and_labels(saved, tmp_path):
+    rep.plot_cleared(_rows(), (0.05, 0.04), tmp_path / "p.png", "the title")
+    fig = saved[0]
+    assert tuple(fig.get_size_inches()) == (6.0, 4.0)
+    ax = fig.axes[0]
+    believed, true, marks = ax.lines
+    assert (believed.get_linestyle(), believed.get_marker(), believed.get_markersize()) == ("-", "o", 2.5)
+    assert _rgba(believed.get_color()) == _rgba("C0") and _rgba(true.get_color()) == _rgba("C3")
+    assert true.get_linestyle() == "--"
+    assert marks.get_marker() == "x" and _rgba(marks.get_color()) == _rgba("k")
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "believed (estimated positions)", "true (true positions)", "false clearance at this step"]
+    assert ax.get_legend()._loc == 4 and ax.get_legend().get_texts()[0].get_fontsize() == 8
+    assert ax.get_xlabel() == "trajectory length (m, sum of the longest move per step)"
+    assert ax.get_ylabel() == "cleared (% of free space)"
+    assert ax.get_ylim() == (0.0, 102.0)
+    assert ax.get_title() == "the title" and ax.title.get_fontsize() == 10
+
+
+def _map_case():
+    from viper_sim.maps.occupancy import OccupancyMap
+    free = np.ones((10, 20), bool)
+    free[0, :] = False
+    occ = OccupancyMap.from_free(free, cell_size=0.5)  # 10 x 5 m
+    anyf = np.zeros((10, 20), bool)
+    anyf[2:4, 3:8] = True
+    last = np.zeros((10, 20), bool)
+    last[2, 3:5] = True
+    pt = np.array([[1.0, 1.0], [3.0, 2.0], [4.0, 3.5]])
+    evaders = [{"x": 2.5, "y": 1.5}, {"x": 6.0, "y": 4.0}]
+    return occ, pt, anyf, last, evaders
+
+
+def test_the_map_plot_s_layers_paths_markers_and_keys(saved):
+    from viper_sim.missions.report import agent_colour
+    occ, pt, anyf, last, evaders = _map_case()
+    rep.plot_map(occ, [pt], [pt + 0.1], anyf, None, "t", evaders=evaders, false_last=last, arena_scale=0.1)
+    fig = saved[0]
+    assert tuple(fig.get_size_inches()) == pytest.approx((6.2, 6.2 * 5.0 / 10.0 + 0.4))
+    ax = fig.axes[0]
+    walls, any_layer, last_layer = ax.images
+    assert walls.origin == "lower" and any_layer.origin == "lower"
+    assert any_layer.get_interpolation() == "nearest" and last_layer.get_interpolation() == "nearest"
+    np.testing.assert_allclose(last_layer.get_array()[2, 3], (0.85, 0.0, 0.85, 0.9))
+    np.testing.assert_allclose(any_layer.get_array()[3, 3], (1.0, 0.55, 1.0, 0.6))
+    col = _rgba(tuple(np.asarray(agent_colour(0)) / 255.0))
+    solid, dashed, start, end, *stars = ax.lines
+    assert solid.get_linestyle() == "-" and _rgba(solid.get_color()) == col and solid.get_linewidth() == 1.5
+    assert dashed.get_linestyle() == "--" and _rgba(dashed.get_color()) == col and dashed.get_linewidth() == 1.0
+    assert (start.get_marker(), start.get_markersize(), _rgba(start.get_color())) == ("o", 6.0, col)
+    assert _rgba(start.get_markeredgecolor()) == _rgba("k")
+    assert (list(start.get_xdata()), list(start.get_ydata())) == ([1.0], [1.0])
+    assert (end.get_marker(), end.get_markersize(), _rgba(end.get_color())) == ("s", 6.0, col)
+    assert (list(end.get_xdata()), list(end.get_ydata())) == ([4.0], [3.5])
+    assert len(stars) == 2
+    for star, d in zip(stars, evaders):
+        assert (list(star.get_xdata()), list(star.get_ydata())) == ([d["x"]], [d["y"]])
+        assert star.get_marker() == "*" and star.get_markersize() == 13 and _rgba(star.get_color()) == _rgba("gold")
+        assert _rgba(star.get_markeredgecolor()) == _rgba("k")
+    leg = ax.get_legend()
+    handles = {t.get_text(): h for t, h in zip(leg.get_texts(), leg.legend_handles)}
+    assert list(handles)[:3] == ["wall", "false clearance (believed cleared, truly not) at any step: 10 cells, "
+                                 "2 m\u00b2 (map)", "false clearance at the last step: 2 cells, 0 m\u00b2 (map)"]
+    assert _rgba(handles["wall"].get_facecolor()) == _rgba("0.25")
+    assert handles["false clearance at the last step: 2 cells, 0 m\u00b2 (map)"].get_facecolor() == \
+        pytest.approx((0.85, 0.0, 0.85, 0.9))
+    assert handles["estimated path"].get_linestyle() == "--"
+    assert handles["start"].get_marker() == "o" and _rgba(handles["start"].get_markerfacecolor()) == _rgba("0.6")
+    assert handles["end"].get_marker() == "s" and _rgba(handles["end"].get_markerfacecolor()) == _rgba("0.6")
+    ev = handles["evader, where it was detected"]
+    assert (ev.get_marker(), ev.get_markersize()) == ("*", 12) and _rgba(ev.get_markeredgecolor()) == _rgba("k")
+    assert leg.get_texts()[0].get_fontsize() == 7 and leg._loc == 9  # upper center, below the axes
+    anchor = leg.get_bbox_to_anchor().transformed(ax.transAxes.inverted())
+    assert (anchor.x0, anchor.y0) == pytest.approx((0.5, -0.1))
+    assert ax.get_xlabel() == "x (m, map); arena m = map m x 0.1" and ax.get_ylabel() == "y (m, map)"
+
+
+def test_a_saved_plot_is_100_dpi_keeps_its_legend_and_is_closed(tmp_path):
+    import matplotlib.pyplot as plt
+    occ, pt, anyf, last, evaders = _map_case()
+    before = plt.get_fignums()
+    out = rep.plot_map(occ, [pt], [pt + 0.1], anyf, tmp_path / "map.png", "t", evaders=evaders, false_last=last)
+    data = out.read_bytes()
+    at = data.index(b"pHYs")
+    assert int.from_bytes(data[at + 4:at + 8], "big") == round(100 / 0.0254)  # pixels per metre at 100 dpi
+    height = int.from_bytes(data[20:24], "big")
+    assert height > (6.2 * 5.0 / 10.0 + 0.4) * 100  # the legend below the axes is inside the picture: tight box
+    assert plt.get_fignums() == before  # the plot's own figure closed
+
+
+def test_the_detections_table_header(tmp_path):
+    w = rep.ReportWriter(tmp_path / "out", {"name": "m"})
+    p = w.write_detections([{"evader": 0, "kind": "random_walk", "step": 4, "x": 1.5, "y": 2.0, "nearest_agent": 1}])
+    assert p.read_text().splitlines()[0] == "evader,kind,step,x,y,nearest_agent"
+
+
+def test_a_report_folder_that_cannot_be_made_is_one_sentence(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(OutputError) as e:
+        rep.ReportWriter(tmp_path / "file" / "out", {"name": "m"})
+    assert str(e.value).startswith(f"{tmp_path / 'file' / 'out'}: cannot write there (")
+
+
+def test_a_stale_report_file_that_cannot_be_removed_is_named(tmp_path, monkeypatch):
+    (tmp_path / rep.SUMMARY).write_text("{}")
+    real = type(tmp_path).unlink
+
+    def refuse(self, *a, **k):
+        if self.name == rep.SUMMARY:
+            raise PermissionError(13, "Permission denied")
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(type(tmp_path), "unlink", refuse)
+    with pytest.raises(OutputError) as e:
+        rep.remove_stale_report(tmp_path)
+    assert str(e.value).startswith(f"{tmp_path / rep.SUMMARY}: cannot write there (")
+
+
+def test_format_summary_of_a_complete_summary_and_its_lists():
+    assert rep.format_summary(_full()).startswith("mission m:")  # no "complete" key: complete
+    s = _full(evaders=3, detections=[{"evader": 0, "kind": "random_walk", "step": 4, "nearest_agent": 1},
+                                     {"evader": 2, "kind": "static", "step": 7, "nearest_agent": 0}],
+              timing_s={"planning": 1.25})
+    text = rep.format_summary(s)
+    assert ("  evaders: 2 of 3 detected; #0 (random_walk) at step 4 near agent 1; #2 (static) at step 7 near "
+            "agent 0") in text
+    assert text.splitlines()[-1] == "  wall time 0.0 s: planning 1.2"  # no total recorded: 0

@@ -355,3 +355,22 @@ def test_a_map_file_is_loaded_beside_the_mission_and_a_broken_one_is_one_sentenc
     with pytest.raises(ConfigError, match=r"^m\.yaml: map\.file 'bad\.png': ") as e:
         check_mission(_spec(map__file="bad.png"), tmp_path, "m.yaml")
     assert "\n" not in str(e.value)
+
+
+# ---------------------------------------------------------------- fifth session (issue 27's mutation run)
+# Written for survivors of the run of 18 December 15:37 (b1acd47), each checked against its mutant in the kept copy.
+
+ANCHORS = [[0.0, 0.0, 0.1], [4.0, 0.0, 0.1], [4.0, 3.0, 0.1], [0.0, 3.0, 2.0]]
+
+
+def test_a_bad_start_is_refused_naming_the_mission_file(occ):
+    layout, valid_xy = _free_xy(occ)
+    with pytest.raises(ConfigError, match=r"^m\.yaml: team\.starts has 1 positions but team\.size is 2\.$"):
+        _check(team__size=2, team__starts=[valid_xy[0].tolist()])
+
+
+def test_anchors_with_the_uwb_fix_are_accepted_and_checked_under_their_field_name():
+    assert _check(sensors__position_fix="uwb", sensors__uwb_anchors=ANCHORS).spec.sensors.position_fix == "uwb"
+    flat = [[0.0, 0.0, 1.0], [4.0, 0.0, 1.0], [4.0, 3.0, 1.0], [0.0, 3.0, 1.0]]
+    with pytest.raises(ConfigError, match=r"^m\.yaml: sensors\.uwb_anchors all lie in one plane"):
+        _check(sensors__position_fix="uwb", sensors__uwb_anchors=flat)

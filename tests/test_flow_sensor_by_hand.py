@@ -505,3 +505,33 @@ def test_rendered_blank_and_unrelated_frames_are_rejected():
     _, _, q = s.track(_texture(1), _texture(2), np.zeros(3), DT)
     _, _, q_same = s.track(_texture(1), _texture(1), np.zeros(3), DT)
     assert q < 0.5 and q_same == 1.0
+
+
+# --------------------------------------------------------------------------- fifth session (issue 27's mutation run)
+# Written for survivors of the run of 18 December 15:40 (d103116), each checked against its mutant in the kept copy.
+
+def test_the_analytic_sensor_draws_its_scale_error_from_the_generator_given():
+    for seed in (0, 11):
+        expect = np.random.default_rng(seed).normal(0.0, 0.05)
+        s = AnalyticFlowSensor(noise=FlowNoise(scale_sigma=0.05), rng=np.random.default_rng(seed))
+        assert s.model.scale_error == pytest.approx(expect)
+
+
+def test_rendered_samples_keep_their_dt_and_quality_and_rgb_frames_are_grey():
+    s = RenderedFlowSensor(np.eye(3), fovy_deg=42.0, size=64, noise=FlowNoise.off(), blur_sigma=0.0)
+    assert s.measure(np.full((64, 64), 128, np.uint8), np.zeros(3), DT, 1.0).dt == DT  # the first frame
+    blank = s.measure(np.full((64, 64), 128, np.uint8), np.zeros(3), DT, 1.0)  # nothing to track
+    assert not blank.valid and blank.reason == "low texture" and blank.dt == DT
+    gyro = np.array([0.0, 0.5, 0.0])
+    img = _texture().copy()
+    img[:, :40] = 128  # a floor half without texture: part of the grid finds nothing to track
+    cur = _rotated_view(img, Rotation.from_rotvec(gyro * DT).as_matrix(), s.focal, s.centre)
+    quality = s.track(img, cur, gyro, DT)[2]
+    s.reset()
+    s.measure(img, gyro, DT, 1.0)
+    grey = s.measure(cur, gyro, DT, 1.0)
+    assert grey.valid and grey.quality == pytest.approx(quality) and quality < 1.0
+    s.reset()
+    s.measure(np.repeat(img[..., None], 3, axis=2), gyro, DT, 1.0)
+    rgb = s.measure(np.repeat(cur[..., None], 3, axis=2), gyro, DT, 1.0)
+    np.testing.assert_allclose(rgb.raw, grey.raw, atol=1e-9)

@@ -22,12 +22,15 @@ from viper_sim.planners.search import (
     SHIPPED,
     ExplorationValue,
     JointMoveSearch,
+    SearchPlanner,
     SearchSettings,
+    UnseenWalls,
     neighbor_rows_of,
     parse_search_options,
     parse_search_spec,
     slots_for,
 )
+from viper_sim.pursuit import BELIEF_FREE, BELIEF_OCCUPIED, UNKNOWN
 from viper_sim.pursuit.graph import N_SLOTS, STAY_SLOT
 
 # --- settings ---------------------------------------------------------------------------------------------
@@ -282,8 +285,10 @@ class ScriptedWorld:
 
     def fork(self, observations=True):
         assert observations is False
-        return ScriptedWorld(self.agent_nodes, self.rewards, self.nbrs, self.layout.n_lattice, self.failed_agents,
+        twin = ScriptedWorld(self.agent_nodes, self.rewards, self.nbrs, self.layout.n_lattice, self.failed_agents,
                              self.done)
+        twin.truth_graph, twin.cleared = self.truth_graph, self.cleared
+        return twin
 
     def step_to(self, xy):
         self.agent_nodes = np.asarray(np.round(np.asarray(xy)[:, 0]), np.int64)
@@ -392,3 +397,111 @@ def test_a_deeper_search_prefers_the_first_move_whose_future_is_worth_more():
     # three levels: 0 -> 2 -> 3 -> 3 is worth 0.1 + 1.0 + 1.0, 0 -> 1 -> 1 -> 1 only 0.9
     three = JointMoveSearch(SearchSettings(depth=3, beam=3, branch=3, pull_per_metre=0.0))
     assert three.plan_nodes(w).tolist() == [2]
+
+
+# --- fifth session: the survivors of the first mutation run (issue 27) -----------------------------------------
+
+
+def test_plan_nodes_passes_the_root_neighbours_on():
+    nbrs = {0: [(13, 1), (17, 2)]}
+    w = ScriptedWorld([0], {(1,): 0.3, (2,): 0.2}, nbrs)
+    allowed = -np.ones((1, N_SLOTS), np.int64)
+    allowed[0, 17] = 2
+    search = JointMoveSearch(SearchSettings(depth=1, branch=3, pull_per_metre=0.0))
+    assert search.plan_nodes(w).tolist() == [1]
+    assert search.plan_nodes(w, root_neighbors=allowed).tolist() == [2]
+
+
+def test_a_leaf_is_worth_the_reward_collected_plus_its_pull():
+    # the contaminated node 3 lies 2 m from node 0, 6 m from node 1 and 1 m from node 2; 0.1 per metre:
+    # stay 0 - 0.2; to 1: 0.3 - 0.6 = -0.3; to 2: 0 - 0.1. The pull counts once, the reward once
+    nbrs = {0: [(13, 1), (17, 2)]}
+    w = ScriptedWorld([0], {(1,): 0.3}, nbrs, n_lattice=4)
+    w.truth_graph = PathGraph([0, 1, 2, 3], [(1, 3, 6.0), (2, 3, 1.0), (0, 3, 2.0)])
+    w.cleared = np.array([[True, True, True, False]])
+    one = JointMoveSearch(SearchSettings(depth=1, branch=3, pull_per_metre=0.1))
+    assert [r.tolist() for r in one.ranked_first_moves(w)] == [[2], [0], [1]]
+    # two levels (nodes 1 and 2 have no edge: they stay): to 1 then stay is worth 0.3 + 0.3 - 0.6 = 0 (the table
+    # pays by the end node), to 2 then stay 0 + 0 - 0.1, stay then to 2 also -0.1 but generated after it
+    two = JointMoveSearch(SearchSettings(depth=2, beam=3, branch=3, pull_per_metre=0.1))
+    assert [r.tolist() for r in two.ranked_first_moves(w)] == [[1], [2], [0]]
+
+
+def test_unknown_cells_count_once_along_a_path_of_the_beam():
+    # node 1 looks into the unknown cells 7, 8; node 3 into nothing, node 4 (one move past 3) into 5, 6, 9.
+    # Depth 2: 0 -> 1 -> 1 is worth 2 cells (staying at 1 sees 7, 8 again: counted already), 0 -> 3 -> 4 is
+    # worth 3: the search goes to 3 first. Counting 7, 8 twice would make 0 -> 1 -> 1 worth 4.
+    nbrs = {0: [(13, 1), (17, 3)], 1: [], 3: [(13, 4)], 4: []}
+    w = ScriptedWorld([0], {}, nbrs)
+    sees = {0: [], 1: [7, 8], 3: [], 4: [5, 6, 9]}
+    unknown = np.zeros(10, bool)
+    unknown[5:] = True
+    ev = ExplorationValue(unknown, lambda rc: [np.array(sees[int(c)], np.int64) for _, c in rc], 1.0)
+    search = JointMoveSearch(SearchSettings(depth=2, beam=3, branch=3, pull_per_metre=0.0))
+    assert [r.tolist() for r in search.ranked_first_moves(w, explorer=ev)] == [[3], [1], [0]]
+    one = JointMoveSearch(SearchSettings(depth=1, branch=3, pull_per_metre=0.0))  # one step: 1 is worth the most
+    assert one.ranked_first_moves(w, explorer=ev)[0].tolist() == [1]
+
+
+def test_the_loop_breakers_alternatives_are_the_16_best_then_every_one_agent_change():
+    # agent 0 at 0 (slot 13 -> 1), agent 1 at 5 (slot 11 -> 1, slot 13 -> 6)
+    nbrs = {0: [(13, 1)], 5: [(11, 1), (13, 6)]}
+    w = ScriptedWorld([0, 5], {(1, 5): 0.2, (1, 6): 0.1}, nbrs)
+    allowed = rows(w)
+    planner = SearchPlanner(SearchSettings(depth=1, branch=2, pull_per_metre=0.0))
+    out = planner._alternatives(w, allowed, None, np.array([1, 5]))
+    # the one-step candidates by value, all of them (branch 16, not 2): (1, 5), (1, 6), (0, 5); then from (1, 5)
+    # each agent's every slot in slot order: agent 0 slot 12 (0) and 13 (1); agent 1 slot 11 (1: both on node 1,
+    # skipped), 12 (5), 13 (6)
+    assert [tuple(m.tolist()) for m in out] == [(1, 5), (1, 6), (0, 5), (0, 5), (1, 5), (1, 5), (1, 6)]
+    assert all(m.dtype == np.int64 for m in out)
+    # the exploration value ranks the candidates: node 6 looks into 3 unknown cells worth 100 shares of 1e-3 each
+    unknown = np.zeros(10, bool)
+    unknown[7:] = True
+    ev = ExplorationValue(unknown, lambda rc: [np.arange(7, 10) if int(c) == 6 else np.zeros(0, np.int64)
+                                               for _, c in rc], 100.0)
+    out = planner._alternatives(w, allowed, ev, np.array([1, 5]))
+    assert [tuple(m.tolist()) for m in out[:3]] == [(1, 6), (1, 5), (0, 5)]
+
+
+class WallView:
+    """What UnseenWalls reads of a BeliefView: a 5 x 12 grid, row 2 a cleared corridor of known free cells,
+    rows 1 and 3 unknown, rows 0 and 4 known walls; cells 1 m, cell (r, c) holds x in [c, c + 1), y in [r, r + 1)."""
+
+    def __init__(self, step, x):
+        self.step_count = step
+        self.agent_xy = np.array([[x, 2.5]])
+        self.belief = np.full((5, 12), BELIEF_OCCUPIED, np.uint8)
+        self.belief[2] = BELIEF_FREE
+        self.belief[[1, 3]] = UNKNOWN
+        self.cleared = np.zeros((5, 12), bool)
+        self.cleared[2] = True
+        self.sense_spacing = 2.0
+        self.grid = SimpleNamespace(world_to_cell=lambda p: np.stack([np.floor(p[:, 1]), np.floor(p[:, 0])],
+                                                                     axis=1).astype(np.int64))
+
+
+def only_the_cell(cells):
+    """A stand-in for the certain sight: each sensing point sees its own cell (UnseenWalls widens it by one)."""
+    return [np.array([r * 12 + c], np.int64) for r, c in cells]
+
+
+def test_unseen_walls_take_the_sensing_points_every_sense_spacing_along_the_move():
+    uw = UnseenWalls()
+    assert uw.update(WallView(1, 1.5), only_the_cell) is False  # the first decision: nothing to compare yet
+    # from x = 1.5 to 7.5: 6 m at 2 m spacing, sensing at x = 3.5, 5.5, 7.5 (columns 3, 5, 7), seen widened by one
+    # cell: columns 2..8. The corridor cells kept cleared and unseen, 0, 1, 9, 10, 11, prove their unknown
+    # neighbours in rows 1 and 3 walls
+    assert uw.update(WallView(2, 7.5), only_the_cell) is True
+    cols = [0, 1, 9, 10, 11]
+    expected = np.zeros((5, 12), bool)
+    expected[1, cols] = expected[3, cols] = True
+    assert np.array_equal(uw.walls, expected)
+    # the next step, 7.5 to 9.5 (one sensing point, column 9; seen 8..10): columns 0..7 and 11 prove theirs; the
+    # walls found before stay
+    assert uw.update(WallView(3, 9.5), only_the_cell) is True
+    expected[1, :] = expected[3, :] = True
+    expected[1, 8] = expected[3, 8] = False
+    assert np.array_equal(uw.walls, expected)
+    # the same step again adds nothing
+    assert uw.update(WallView(3, 9.5), only_the_cell) is False

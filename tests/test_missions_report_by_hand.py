@@ -775,9 +775,14 @@ def _map_case():
 
 
 def test_the_map_plot_s_layers_paths_markers_and_keys(saved):
+    import matplotlib as mpl
+    from cycler import cycler
+
     from viper_sim.missions.report import agent_colour
     occ, pt, anyf, last, evaders = _map_case()
-    rep.plot_map(occ, [pt], [pt + 0.1], anyf, None, "t", evaders=evaders, false_last=last, arena_scale=0.1)
+    # a style whose colour cycle is not the agents' (tab10) colours: every agent line must carry its own colour
+    with mpl.rc_context({"axes.prop_cycle": cycler(color=["#123456"])}):
+        rep.plot_map(occ, [pt], [pt + 0.1], anyf, None, "t", evaders=evaders, false_last=last, arena_scale=0.1)
     fig = saved[0]
     assert tuple(fig.get_size_inches()) == pytest.approx((6.2, 6.2 * 5.0 / 10.0 + 0.4))
     ax = fig.axes[0]

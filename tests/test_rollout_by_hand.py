@@ -197,3 +197,23 @@ def test_the_stats_are_the_episode_replayed_in_a_fresh_world():
     assert st["steps"] == int(m["steps"]) and st["success"] == bool(world.success)
     assert st["reward"] == pytest.approx(total)
     assert st["expert_share"] == 0.0 and st["seconds"] >= 0.0
+
+
+# --------------------------------------------------------------------------- fifth session (issue 27's mutation run)
+# Written for survivors of the (partial) run of 18 December 15:18 (4071c09), checked against their mutants in the
+# kept copy.
+
+def test_make_expert_builds_the_search_teacher_for_search_specs():
+    from viper_sim.learning.search_teacher import SearchTeacher
+    from viper_sim.pursuit import World, WorldConfig
+
+    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=2), seed=0)
+    for spec in ("search", "search:depth=2"):
+        teacher = make_expert(spec, world)
+        assert isinstance(teacher, SearchTeacher), spec
+
+
+def test_a_node_missing_from_the_privileged_graph_is_one_sentence():
+    with pytest.raises(ValueError) as e:
+        _index_map(np.array([50, 20]))([60])
+    assert str(e.value) == "an agent node is missing from the privileged graph"

@@ -505,3 +505,80 @@ def test_unseen_walls_take_the_sensing_points_every_sense_spacing_along_the_move
     assert np.array_equal(uw.walls, expected)
     # the same step again adds nothing
     assert uw.update(WallView(3, 9.5), only_the_cell) is False
+
+
+def _belief_planner_setup(monkeypatch):
+    """A real world after three greedy steps, a belief search with walls=1 whose belief world and exploration value
+    are recorded when built."""
+    from viper_sim.maps.dungeon import generate_dungeon
+    from viper_sim.planners import BeliefView, make_planner
+    from viper_sim.planners import search as search_mod
+    from viper_sim.pursuit import World, WorldConfig
+
+    world = World(generate_dungeon(3, tiles=10), WorldConfig(n_agents=2, max_steps=40), seed=3)
+    obs = world.reset(seed=3)
+    view = BeliefView(world)
+    greedy = make_planner("greedy")
+    greedy.reset(0)
+    for _ in range(3):
+        obs = world.step(greedy.plan(obs, view)).observations
+    got = {}
+    real_belief_world = BeliefView.belief_world
+
+    def recording_belief_world(self, footprints=None, belief=None):
+        got["belief"] = None if belief is None else np.array(belief)
+        return real_belief_world(self, footprints=footprints, belief=belief)
+
+    class RecordingValue(search_mod.ExplorationValue):
+        def __init__(self, unknown, footprints, per_cell):
+            got["unknown"], got["optimistic"] = np.array(unknown), footprints
+            super().__init__(unknown, footprints, per_cell)
+
+    monkeypatch.setattr(BeliefView, "belief_world", recording_belief_world)
+    monkeypatch.setattr(search_mod, "ExplorationValue", RecordingValue)
+    planner = SearchPlanner(SearchSettings(depth=1, beam=1, branch=2, explore=1.0, unseen_walls=1), break_loops=False)
+    planner.reset(0)
+    # walls "proven" in the upper half of the map's unknown cells (the test decides them; UnseenWalls' own proofs
+    # are pinned above)
+    unknown = world.belief == UNKNOWN
+    walls = unknown.copy()
+    walls[walls.shape[0] // 2:] = False
+    planned = np.array(world.belief)
+    planned[walls] = BELIEF_OCCUPIED
+    assert walls.any() and (unknown & ~walls).any()
+    return world, obs, view, planner, got, walls, planned
+
+
+def test_walls_proven_before_are_planned_as_walls_at_every_decision(monkeypatch):
+    world, obs, view, planner, got, walls, planned = _belief_planner_setup(monkeypatch)
+    planner._unseen_walls.walls = walls.copy()  # proven at earlier decisions; nothing new to prove at this one
+    planner.plan(obs, view)
+    assert np.array_equal(got["belief"], planned)  # exactly the unknown walls turned occupied, nothing else
+    assert np.array_equal(got["unknown"].reshape(planned.shape), planned == UNKNOWN)
+
+
+def test_walls_proven_at_this_decision_are_planned_as_walls_and_block_the_optimistic_sight(monkeypatch):
+    from viper_sim.planners.belief_sight import BeliefSight, sight_for
+
+    world, obs, view, planner, got, walls, planned = _belief_planner_setup(monkeypatch)
+
+    class ProvesNow:
+        """Stands in for UnseenWalls: nothing known before, the walls above proven at this decision."""
+
+        def __init__(self):
+            self.walls = None
+
+        def update(self, view, certain):
+            self.walls = walls.copy()
+            return True
+
+    planner._unseen_walls = ProvesNow()
+    planner.plan(obs, view)
+    assert np.array_equal(got["belief"], planned)  # only unknown cells that are proven walls turn occupied
+    # the exploration value looks through the planned belief: the new walls block its optimistic sight
+    cells = world.layout.cell_rc[world.graph.node_ids]
+    on_planned = sight_for(view, BeliefSight(), belief=planned).optimistic(cells)
+    on_belief = sight_for(view, BeliefSight()).optimistic(cells)
+    assert any(len(a) != len(b) for a, b in zip(on_planned, on_belief))  # the walls do change some footprints
+    for a, b in zip(got["optimistic"](cells), on_planned):
+        assert np.array_equal(np.sort(a), np.sort(b))

@@ -217,3 +217,18 @@ def test_a_node_missing_from_the_privileged_graph_is_one_sentence():
     with pytest.raises(ValueError) as e:
         _index_map(np.array([50, 20]))([60])
     assert str(e.value) == "an agent node is missing from the privileged graph"
+
+
+def test_dedup_copies_a_source_already_of_its_dtype():
+    d = _Dedup()
+    src = np.zeros(4, np.float32)  # already contiguous float32: the first candidate is the source itself
+    f = d(src, np.float32)
+    assert src.flags.writeable and f is not src
+    src[0] = 9.0
+    assert f[0] == 0.0
+
+
+def test_a_bad_world_setting_is_named_under_world():
+    spec = EpisodeSpec(episode=0, map_spec="generated:3:10", n_agents=2, seed=0, beta=0.0, expert="lookahead")
+    with pytest.raises(ConfigError, match=r"^world\.max_steps must be"):
+        run_episode(spec, PolicyNet(TINY).eval(), {"max_steps": 0})

@@ -531,7 +531,17 @@ def test_rendered_samples_keep_their_dt_and_quality_and_rgb_frames_are_grey():
     s.measure(img, gyro, DT, 1.0)
     grey = s.measure(cur, gyro, DT, 1.0)
     assert grey.valid and grey.quality == pytest.approx(quality) and quality < 1.0
+    # an RGB frame is read as OpenCV's grey of it: channels that differ, compared with the grey frames themselves
+    import cv2
+
+    def colour(x):
+        return np.dstack([x, x[::-1], np.full_like(x, 40)])
+
     s.reset()
-    s.measure(np.repeat(img[..., None], 3, axis=2), gyro, DT, 1.0)
-    rgb = s.measure(np.repeat(cur[..., None], 3, axis=2), gyro, DT, 1.0)
-    np.testing.assert_allclose(rgb.raw, grey.raw, atol=1e-9)
+    s.measure(cv2.cvtColor(colour(img), cv2.COLOR_RGB2GRAY), gyro, DT, 1.0)
+    want = s.measure(cv2.cvtColor(colour(cur), cv2.COLOR_RGB2GRAY), gyro, DT, 1.0)
+    s.reset()
+    s.measure(colour(img), gyro, DT, 1.0)
+    rgb = s.measure(colour(cur), gyro, DT, 1.0)
+    np.testing.assert_array_equal(rgb.raw, want.raw)
+    assert rgb.quality == want.quality

@@ -986,3 +986,126 @@ def test_mission_upload_retries_then_gives_up_and_takes_float_items():
     a, b = v.mission
     assert (a.x, a.y, a.z) == (15000, -2500, -1.0)
     assert (b.x, b.y) == (round(float(np.float32(47.3977)) * 1e7), round(float(np.float32(8.5456)) * 1e7))
+
+
+# --- fifth session (issue 27 mutation survivors): telemetry fields, statements, addressing, counters ----------------
+
+
+def test_telemetry_fields_that_are_constants_or_scaled():
+    v, fleet, link = vehicle(origin=(1.0, 2.0, 0.0))
+    # body rates FLU (0.1, 0.2, 0.3) rad/s are FRD (0.1, -0.2, -0.3)
+    fleet._rows[0] = ([1.0, 2.0, 0.0], [0.0, 2.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.1, 0.2, 0.3])
+    fleet._positions[0] = (1.0, 2.0, 0.0)
+    v.send_message(30)
+    (att,) = link.answers("ATTITUDE")
+    assert [att.rollspeed, att.pitchspeed, att.yawspeed] == pytest.approx([0.1, -0.2, -0.3])
+    v.send_message(33)  # 2 m/s north (ENU y): vx 200 cm/s
+    (gp,) = link.answers("GLOBAL_POSITION_INT")
+    assert (gp.vx, gp.vy, gp.vz) == (200, 0, 0)
+    v.state.battery = 0.8
+    v.send_message(1)
+    (ss,) = link.answers("SYS_STATUS")
+    assert ss.battery_remaining == 80
+    assert (ss.drop_rate_comm, ss.errors_comm, ss.errors_count1, ss.errors_count2, ss.errors_count3,
+            ss.errors_count4) == (0, 0, 0, 0, 0, 0)
+    v.send_message(147)
+    (bs,) = link.answers("BATTERY_STATUS")
+    assert bs.id == 0 and bs.current_battery == 50 and bs.battery_remaining == 80  # disarmed: 0.5 A
+    fleet.model.time = 2.5
+    v.send_message(242)
+    (hp,) = link.answers("HOME_POSITION")
+    assert (hp.approach_x, hp.approach_y, hp.approach_z) == (0.0, 0.0, 0.0) and hp.time_usec == 2500000
+    v.send_message(85)
+    (pt,) = link.answers("POSITION_TARGET_LOCAL_NED")
+    assert (pt.vx, pt.vy, pt.vz, pt.afx, pt.afy, pt.afz, pt.yaw, pt.yaw_rate) == (0, 0, 0, 0, 0, 0, 0, 0)
+    v.send_message(148)
+    (ver,) = link.answers("AUTOPILOT_VERSION")
+    assert list(ver.flight_custom_version) == [0] * 8
+
+
+def test_command_acks_carry_no_progress_and_component_2_is_not_the_autopilot():
+    v, fleet, link = vehicle()
+    ack = command(v, link, ARM, 1.0)
+    assert ack.result == ACCEPTED and ack.progress == 0 and ack.result_param2 == 0
+    assert command(v, link, ARM, 0.0, target=(1, 2)) is None and v.armed  # component 2: a camera, not us
+    assert command(v, link, ARM, 0.0, target=(1, 1)).result == ACCEPTED and not v.armed
+
+
+def test_a_crash_is_said_once_at_once_with_what_was_touched_and_a_critical_heartbeat():
+    from types import SimpleNamespace
+
+    v, fleet, link = vehicle()
+    fleet.model.sim = SimpleNamespace(crash_events=[SimpleNamespace(drone=1, other="drone 0"),
+                                                    SimpleNamespace(drone=0, other="wall_7")])
+    fleet.model.crashed[0] = True
+    v.tick()
+    msgs = link.answers()
+    texts = [m for m in msgs if m.get_type() == "STATUSTEXT"]
+    assert [(t.text, t.severity) for t in texts] == [("crash: touching wall_7", 2)]  # MAV_SEVERITY_CRITICAL
+    assert [m.system_status for m in msgs if m.get_type() == "HEARTBEAT"] == [5]  # MAV_STATE_CRITICAL, now
+    v.tick()
+    assert link.answers("STATUSTEXT") == []
+    fleet.model.sim = None  # no simulator events to read: the obstacle is not named
+    assert v.state.crash_contact() == "an obstacle"
+
+
+def test_statements_carry_their_severity():
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=1.0, GF_ALT_MAX=0.5)
+    result(v, link, ARM, 1.0)
+    link.answers()
+    v.handle(link, frame(GROUND.command_long_encode(1, 1, TAKEOFF, 0, 0, 0, 0, 0, 0, 0, math.nan)))
+    msgs = link.answers()
+    assert [m.result for m in msgs if m.get_type() == "COMMAND_ACK"] == [DENIED]
+    (t,) = [m for m in msgs if m.get_type() == "STATUSTEXT"]
+    assert t.text.startswith("geofence: ") and t.severity == 4  # MAV_SEVERITY_WARNING
+    v, fleet, link = vehicle(COM_OF_LOSS_T=1.0)
+    result(v, link, ARM, 1.0)
+    put(fleet, (1.0, 2.0, 1.0))
+    setpoint(v, link, 0.0, 0.0, -1.0, mask=0b111000)
+    v.state.mode = PX4_OFFBOARD
+    v.state.setpoint_wall_times[-1] = -1e9
+    fleet.model.time = 1.02
+    link.answers()
+    v.tick()
+    (t,) = link.answers("STATUSTEXT")
+    assert t.text == "offboard setpoints lost: HOLD (failsafe)" and t.severity == 2  # CRITICAL
+
+
+def test_parameter_zero_is_read_by_index_and_a_name_in_bad_bytes_is_read_with_replacements():
+    from types import SimpleNamespace
+
+    from viper_sim.mavlink.vehicle.parameters import _param_name
+
+    v, fleet, link = vehicle()
+    v.handle(link, frame(GROUND.param_request_read_encode(1, 1, b"", 0)))
+    (pv,) = link.answers("PARAM_VALUE")
+    assert pv.param_id == list(px4.PARAMS)[0] and pv.param_index == 0
+    assert _param_name(SimpleNamespace(param_id=b"MPC\xff")) == "MPC\ufffd"
+    assert _param_name(SimpleNamespace(param_id="NAV_ACC_RAD")) == "NAV_ACC_RAD"
+
+
+def test_received_messages_and_handler_errors_are_counted(monkeypatch):
+    import viper_sim.mavlink.vehicle.sim_vehicle as sv
+
+    v, fleet, link = vehicle()
+    queue = [[frame(GROUND.heartbeat_encode(6, 8, 0, 0, 0)), frame(GROUND.timesync_encode(0, 5))], None]
+    monkeypatch.setattr(sv, "recv_datagram", lambda lk: queue.pop(0))
+    v.poll()
+    assert v.state.messages_in == 2 and v.state.errors == 0
+    queue[:] = [[frame(GROUND.timesync_encode(0, 5))], None]
+
+    def broken(link, msg):
+        raise ValueError("fuzzed")
+
+    monkeypatch.setattr(v, "handle", broken)
+    v.poll()
+    assert v.state.messages_in == 3 and v.state.errors == 1
+
+
+def test_a_descent_is_flown_at_the_landing_speed_and_a_climb_at_the_climb_speed():
+    v, fleet, link = vehicle(MPC_Z_VEL_MAX_UP=1.5, MPC_LAND_SPEED=0.4)
+    put(fleet, (1.0, 2.0, 1.0))
+    v.state.fly_to(np.array([1.0, 2.0, 0.5]))
+    assert fleet.model.orders[-1][0] == "position" and fleet.model.orders[-1][4] == 0.4
+    v.state.fly_to(np.array([1.0, 2.0, 1.0]))  # level: the climb speed (target not below)
+    assert fleet.model.orders[-1][4] == 1.5

@@ -253,3 +253,70 @@ def test_servo_frame_sequencing_over_loopback():
             ArduPilotVehicle(0, "127.0.0.1", busy.getsockname()[1], None, None)
         finally:
             busy.close()
+
+
+# --- fifth session (issue 27 mutation survivors) ----------------------------------------------------------------------
+
+
+def test_the_serial_lockstep_refusal_in_full():
+    with pytest.raises(ConfigError) as err:
+        Px4BridgeConfig(serial="/dev/ttyACM0:921600")
+    assert str(err.value) == "px4 bridge over serial (HITL) runs in real time: set lockstep to false (--realtime)."
+
+
+def test_the_framer_trims_only_trailing_zero_bytes_as_pymavlink_does():
+    # HEARTBEAT's wire order ends with mavlink_version: 88 is b"X", a byte a wrong trim set could also strip
+    for version, status in ((88, 3), (0, 0), (3, 88)):
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=51)
+        want = mav.heartbeat_encode(2, 12, 0, 0, status, version).pack(mav)
+        got = pb.Mav2Framer(1, 51).pack(mavlink.MAVLink_heartbeat_message, 0, 2, 12, 0, status, version)
+        assert got == want, (version, status)
+
+
+def test_a_port_that_cannot_listen_says_why_and_a_port_without_client_has_no_descriptor():
+    with pytest.raises(ConfigError) as err:
+        pb._TcpPort("192.0.2.1", 4560)  # TEST-NET-1: not an address of this machine
+    assert str(err.value) == "px4 bridge cannot listen on 192.0.2.1:4560: Cannot assign requested address."
+    port = pb._TcpPort("127.0.0.1", 0)
+    try:
+        assert port.conn is None and port.fileno() == -1 and port.address == "tcp:127.0.0.1:0"
+    finally:
+        port.close()
+
+
+def test_every_read_the_parser_chokes_on_counts_as_malformed():
+    v = px4_vehicle([b"\xfd\x01junk", b"\xfd\x02junk", b"\xfd\x03junk"])
+
+    def choke(data):
+        raise ValueError("corrupt frame")
+
+    v.parser.parse_buffer = choke
+    for k in (1, 2, 3):
+        v.read(sent_us=0)
+        assert v.stats.malformed == k and v.stats.disconnects == 0
+
+
+def test_status_lines_one_per_vehicle():
+    from types import SimpleNamespace
+
+    def stats(late, unanswered, malformed, connects):
+        return SimpleNamespace(late_steps=late, unanswered_steps=unanswered, malformed=malformed, connects=connects)
+
+    vehicles = [
+        SimpleNamespace(index=0, port=SimpleNamespace(address="tcp:127.0.0.1:4560"), connected=True, armed=True,
+                        stats=stats(3, 1, 2, 2)),
+        SimpleNamespace(index=1, port=SimpleNamespace(address="tcp:127.0.0.1:4561"), connected=True, armed=False,
+                        stats=stats(0, 0, 0, 1)),
+        SimpleNamespace(index=2, port=SimpleNamespace(address="tcp:127.0.0.1:4562"), connected=False, armed=False,
+                        stats=stats(0, 4, 0, 0)),
+    ]
+    truth = SimpleNamespace(position=np.array([[1.0, -2.0, 0.5], [0.0, 0.25, 1.0], [-3.456, 0.0, 0.0]]))
+    bridge = SimpleNamespace(vehicles=vehicles, sim=SimpleNamespace(truth=lambda: truth, time=1.5))
+    assert pb.Px4Bridge.status_lines(bridge) == [
+        "px4[0] tcp:127.0.0.1:4560 t=   1.50s armed    pos ENU (+1.00, -2.00, +0.50) m late=3 unanswered=1 "
+        "malformed=2 reconnects=1",
+        "px4[1] tcp:127.0.0.1:4561 t=   1.50s disarmed pos ENU (+0.00, +0.25, +1.00) m late=0 unanswered=0 "
+        "malformed=0 reconnects=0",
+        "px4[2] tcp:127.0.0.1:4562 t=   1.50s waiting  pos ENU (-3.46, +0.00, +0.00) m late=0 unanswered=4 "
+        "malformed=0 reconnects=0",
+    ]

@@ -232,3 +232,13 @@ def test_a_bad_world_setting_is_named_under_world():
     spec = EpisodeSpec(episode=0, map_spec="generated:3:10", n_agents=2, seed=0, beta=0.0, expert="lookahead")
     with pytest.raises(ConfigError, match=r"^world\.max_steps must be"):
         run_episode(spec, PolicyNet(TINY).eval(), {"max_steps": 0})
+
+
+def test_transitions_store_compact_dtypes(episode):
+    _, out = episode
+    tr = out["transitions"][0]
+    assert tr["expert_scores"].dtype == np.float32
+    for k in ("obs_neighbors", "next_obs_neighbors", "priv_neighbors", "next_priv_neighbors"):
+        assert tr[k].dtype == np.int16, k
+    for k in ("obs_features", "priv_features"):
+        assert tr[k].dtype == np.float32, k

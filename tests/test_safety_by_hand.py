@@ -325,3 +325,26 @@ def test_the_wall_named_is_the_nearest_in_every_direction():
     corner = OccupancyMap(cells, cell_size=0.5, origin=(0.25, 0.25))
     with pytest.raises(ConfigError, match="from the wall at cell row 0, col 7; a x500"):
         check_fits(corner, [(3.25, 0.75)], 0.25, "x500", 0.0)
+
+
+# --- fifth session (issue 27's mutation run) -----------------------------------------------------------------------
+# Written for survivors of the run of 18 December 15:03 (3dd7757), each checked against its mutant in the kept copy.
+
+def _two_walls() -> OccupancyMap:
+    """1 m cells, origin (0, 0): walls at row 4, columns 2 (x 1.5 .. 2.5) and 6 (x 5.5 .. 6.5), y 3.5 .. 4.5."""
+    cells = np.zeros((9, 9), np.uint8)
+    cells[4, 2] = cells[4, 6] = 1
+    return OccupancyMap(cells, cell_size=1.0, origin=(0.0, 0.0), name="two")
+
+
+def test_the_wall_named_is_the_nearest_by_its_full_cell():
+    # (4.05, 4): 1.55 m from the west wall's east face, 1.45 m from the east wall's west face -> the east wall
+    with pytest.raises(ConfigError, match=r"is 0\.145 m \(arena\) from the wall at cell row 4, col 6;"):
+        check_fits(_two_walls(), [[4.05, 4.0]], 0.1, "crazyflie2", 0.1)
+
+
+def test_the_wall_named_for_a_segment_is_the_one_nearest_its_closest_point():
+    # from (3, 4), 0.5 m east of the west wall, to (4.05, 6.5): closest at its start, to the west wall, though its
+    # end is nearer the east one (1.45 m across, 2 m up: 2.47 m against 2.56 m)
+    with pytest.raises(ConfigError, match=r"is 0\.050 m \(arena\) from the wall at cell row 4, col 2;"):
+        check_fits(_two_walls(), [[3.0, 4.0]], 0.1, "crazyflie2", 0.1, ends_map_xy=[[4.05, 6.5]])

@@ -320,3 +320,78 @@ def test_status_lines_one_per_vehicle():
         "px4[2] tcp:127.0.0.1:4562 t=   1.50s waiting  pos ENU (-3.46, +0.00, +0.00) m late=0 unanswered=4 "
         "malformed=0 reconnects=0",
     ]
+
+
+def test_ardupilot_status_lines_one_per_vehicle():
+    from types import SimpleNamespace
+
+    from viper_sim.mavlink.ardupilot_bridge import ArduPilotBridge
+
+    def stats(late, missed, repeated, resets, malformed):
+        return SimpleNamespace(late_steps=late, missed_frames=missed, repeated_frames=repeated, resets=resets,
+                               malformed=malformed)
+
+    vehicles = [
+        SimpleNamespace(index=0, address="udp:127.0.0.1:9002", peer=("127.0.0.1", 50000),
+                        thrusts=np.array([0.0, 0.5, 0.0, 0.0]), stats=stats(1, 2, 3, 4, 5)),
+        SimpleNamespace(index=1, address="udp:127.0.0.1:9012", peer=None, thrusts=np.zeros(4),
+                        stats=stats(0, 0, 0, 0, 0)),
+    ]
+    truth = SimpleNamespace(position=np.array([[1.0, -2.0, 0.5], [0.125, 3.0, -0.004]]))
+    bridge = SimpleNamespace(vehicles=vehicles, sim=SimpleNamespace(truth=lambda: truth), frame_time=12.5)
+    assert ArduPilotBridge.status_lines(bridge) == [
+        "ardupilot[0] udp:127.0.0.1:9002 t=  12.50s connected armed pos ENU (+1.00, -2.00, +0.50) m late=1 missed=2 "
+        "repeated=3 resets=4 malformed=5",
+        "ardupilot[1] udp:127.0.0.1:9012 t=  12.50s waiting idle pos ENU (+0.12, +3.00, -0.00) m late=0 missed=0 "
+        "repeated=0 resets=0 malformed=0",
+    ]
+
+
+class PollingBridge:
+    """What ArduPilotBridge.run drives: each poll moves frame time on by 1/64 s and the wall clock by 1/4 s."""
+
+    def __init__(self):
+        self.frame_time, self.wall, self.polls, self.statuses = 0.0, 0.0, 0, []
+
+    def clock(self):
+        return self.wall
+
+    def poll(self, timeout_s):
+        assert timeout_s == 0.05
+        self.polls += 1
+        if self.polls > 100:
+            raise RuntimeError("run did not stop")
+        self.frame_time += 1 / 64
+        self.wall += 0.25
+
+    def status_lines(self):
+        return [f"at {self.wall}"]
+
+
+def test_ardupilot_run_answers_for_its_frame_time_and_reports_on_its_wall_clock():
+    import threading
+
+    from viper_sim.mavlink.ardupilot_bridge import ArduPilotBridge
+
+    b = PollingBridge()
+    ArduPilotBridge.run(b, 0.125, status_every_s=1.0, on_status=b.statuses.append)
+    # 0.125 s of frame time is 8 polls of 1/64 s; the wall clock passes 1.0 and 2.0 (each reached exactly)
+    assert b.polls == 8 and b.frame_time == 0.125
+    assert b.statuses == [["at 1.0"], ["at 2.0"]]
+    b = PollingBridge()
+    ArduPilotBridge.run(b, 0.125)  # no status wanted: none is asked for
+    assert b.polls == 8
+    b = PollingBridge()
+    ArduPilotBridge.run(b, 0.125, status_every_s=0.0, on_status=b.statuses.append)
+    assert b.statuses == []
+    stop = threading.Event()
+    b = PollingBridge()
+
+    def poll_and_stop(timeout_s, _poll=b.poll):
+        _poll(timeout_s)
+        if b.polls == 3:
+            stop.set()
+
+    b.poll = poll_and_stop
+    ArduPilotBridge.run(b, None, stop=stop)
+    assert b.polls == 3

@@ -348,3 +348,12 @@ def test_the_wall_named_for_a_segment_is_the_one_nearest_its_closest_point():
     # end is nearer the east one (1.45 m across, 2 m up: 2.47 m against 2.56 m)
     with pytest.raises(ConfigError, match=r"is 0\.050 m \(arena\) from the wall at cell row 4, col 2;"):
         check_fits(_two_walls(), [[3.0, 4.0]], 0.1, "crazyflie2", 0.1, ends_map_xy=[[4.05, 6.5]])
+
+
+def test_a_point_beyond_the_padded_map_has_no_clearance():
+    from viper_sim.mavlink.safety import _Walls
+    walls = _Walls(_two_walls(), 0.5)  # pad = ceil(0.5 / 1) + 2 = 3 cells: padded columns -3 .. 11
+    # x = 13.5: the window's first column, (13.5 - 0.5 - 1) + 0.5 -> 12 + 3 = 15, is one past the padded map
+    for x in (13.5, 20.0):
+        assert walls.clearance((x, 4.0)) == 0.0
+        assert walls.clearance((x, 4.0), (x + 1.0, 4.0)) == 0.0

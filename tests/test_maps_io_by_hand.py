@@ -395,3 +395,17 @@ def test_the_marker_square_may_touch_column_and_row_0():
         expected = np.full((9, 9), 195)
         expected[square] = 208  # k = 1: the 3 x 3 square from row or column 0
         assert np.array_equal(cells, expected)
+
+
+def test_a_cmyk_picture_keeps_its_colour_marker(tmp_path):
+    px = _rgb_room()
+    px[4:8, 6:8] = (255, 0, 0)
+    Image.fromarray(px, mode="RGB").convert("CMYK").save(tmp_path / "c.tif")  # PIL's CMYK round-trips RGB exactly
+    (tmp_path / "c.png").write_bytes((tmp_path / "c.tif").read_bytes())
+    assert load_map(tmp_path / "c.png").start == (6 - 1 - 3, 3)
+
+
+def test_one_unmarked_pixel_beside_the_marker_is_still_a_viper_picture(tmp_path):
+    # 1 x 2 px: a marker pixel and a free one (195): ViPER-family (100 % of the rest within 1 level), so 2 x 2 px
+    # cells, and the picture is too small for one
+    assert refusal(grey_png(tmp_path / "t.png", [[208, 195]])).endswith("too small for 2 x 2 px cells.")

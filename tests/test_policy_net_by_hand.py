@@ -352,3 +352,15 @@ def test_config_rules():
     assert PolicyNetConfig.from_dict(d) == TEAM
     with pytest.raises(ConfigError, match="net.depth"):
         PolicyNetConfig.from_dict({"depth": 2}, where="net")
+
+
+# fifth session (issue 27's mutation run): pad_graphs 30 of the run of 18 December 15:10 (cdee935) survived
+
+
+def test_padding_nodes_have_no_neighbour_but_themselves_marked_minus_one():
+    nb = -np.ones((1, 25), np.int64)
+    nb[0, 12] = 0
+    _, nbrs, _ = pad_graphs([(np.ones((1, 3), np.float32), nb)], n_pad=3)
+    for i in (1, 2):
+        row = nbrs[0, i]
+        assert row[12] == i and set(np.delete(row, 12).tolist()) == {-1}  # -1: the observation's "no neighbour"

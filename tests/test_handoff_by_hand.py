@@ -592,3 +592,86 @@ def test_the_flight_clock_counts_the_vehicles_own_time():
     c = V(2, 5.0)
     clock = H._FlightClock([c])
     assert clock.elapsed(c) < 0.05                                   # not moved yet: wall time so far
+
+
+# --- fifth session (issue 27 mutation survivors) ----------------------------------------------------------------------
+
+
+def test_a_vehicle_that_never_answers_the_connection_is_named_with_what_is_missing():
+    import socket
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()  # a free UDP port: nothing will ever send to it
+    h = Handoff([f"udpin:127.0.0.1:{port}"], occupancy_map=room(), frame=ArenaFrame(1.0, np.array([[1.0, 1.0, 0.0]])),
+                limits=SafetyLimits(0.1, 0.2, 2.0), mode="offboard", altitude_m=1.0)
+    with pytest.raises(LinkLost) as err:
+        h.connect(timeout_s=0.2)
+    assert str(err.value) == f"hand-off: no answer within 0.2 s from udpin:127.0.0.1:{port} (no heartbeat)."
+
+
+def test_refusals_during_takeoff_name_the_command():
+    h, (ap,) = handoff()
+    ap.results[ARM] = [2]
+    with pytest.raises(CommandRefused) as err:
+        h.takeoff()
+    assert str(err.value) == f"hand-off: vehicle 0 ({EP}) refused arm (MAV_RESULT 2)."
+    h, (ap,) = handoff()
+    ap.results[TAKEOFF] = [4]
+    with pytest.raises(CommandRefused) as err:
+        h.takeoff()
+    assert str(err.value) == f"hand-off: vehicle 0 ({EP}) refused takeoff (MAV_RESULT 4)."
+    h, (ap,) = handoff(autopilots=(3,))  # ArduCopter: GUIDED first
+    ap.results[SET_MODE] = [2]
+    with pytest.raises(CommandRefused) as err:
+        h.takeoff()
+    assert str(err.value) == f"hand-off: vehicle 0 ({EP}) refused set mode GUIDED (MAV_RESULT 2)."
+
+
+def test_a_refused_mission_start_is_named():
+    h, (ap,) = handoff(autopilots=(3,), mode="mission")
+    heartbeat(ap, armed=True, custom_mode=4, state=4)
+    home(ap, lat=47.0, lon=8.0, alt=500.0)
+    position(ap, (2.0, 0.0, -1.0))
+    ap.results[MISSION_START] = [2]
+    with pytest.raises(CommandRefused) as err:
+        h.fly_to([[1.0, 3.0]])
+    assert str(err.value) == f"hand-off: vehicle 0 ({EP}) refused mission start (MAV_RESULT 2)."
+
+
+def test_mission_items_hold_nothing_and_pass_through_their_waypoint():
+    h, (ap,) = handoff(mode="mission")
+    heartbeat(ap, armed=True, custom_mode=PX4_HOLD, state=4)
+    position(ap, (2.0, 0.0, -1.0))
+    h.fly_to([[1.0, 3.0]])
+    (item,) = ap.items
+    # NAV_WAYPOINT: param1 hold 0 s, param2 acceptance radius, param3 pass radius 0 (through the point), yaw unset
+    assert (item.param1, item.param2, item.param3) == (0.0, pytest.approx(0.1), 0.0) and math.isnan(item.param4)
+    assert item.mission_type == 0
+
+
+def test_setpoints_stream_as_position_only_frames_and_are_counted():
+    h, (ap,) = handoff()
+    v = h.vehicles[0]
+    v.setpoint_ned = np.array([1.0, 2.0, -1.0])
+    before = v.stream_count
+    h._stream(v)
+    h._stream(v)
+    assert v.stream_count == before + 2
+    sp = ap.of("SET_POSITION_TARGET_LOCAL_NED")[-1]
+    assert sp.time_boot_ms == 0 and (sp.x, sp.y, sp.z) == (1.0, 2.0, -1.0)
+    assert (sp.vx, sp.vy, sp.vz, sp.afx, sp.afy, sp.afz, sp.yaw, sp.yaw_rate) == (0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def test_positions_are_counted_and_the_fixes_are_what_each_vehicle_said():
+    h, (ap,) = handoff()
+    v = h.vehicles[0]
+    n = v.position_count
+    position(ap, (0.5, -0.5, -1.0))
+    position(ap, (0.75, -0.5, -1.0))
+    assert v.position_count == n + 2
+    home(ap, lat=47.5, lon=8.25, alt=400.0, ned=(0.25, 0.0, 0.0))
+    (fix,) = h.fixes()
+    assert fix.home_geodetic == pytest.approx((47.5, 8.25, 400.0))
+    assert fix.home_local_ned.tolist() == [0.25, 0.0, 0.0] and fix.position_ned.tolist() == [0.75, -0.5, -1.0]

@@ -675,3 +675,15 @@ def test_positions_are_counted_and_the_fixes_are_what_each_vehicle_said():
     (fix,) = h.fixes()
     assert fix.home_geodetic == pytest.approx((47.5, 8.25, 400.0))
     assert fix.home_local_ned.tolist() == [0.25, 0.0, 0.0] and fix.position_ned.tolist() == [0.75, -0.5, -1.0]
+
+
+def test_a_mission_upload_that_is_never_answered_times_out_naming_the_vehicles():
+    h, (ap,) = handoff(mode="mission", step_timeout_s=0.3)
+    heartbeat(ap, armed=True, custom_mode=PX4_HOLD, state=4)
+    position(ap, (2.0, 0.0, -1.0))
+    answer = ap.answer
+    ap.answer = lambda m: None if m.get_type() == "MISSION_COUNT" else answer(m)  # never asks for an item
+    with pytest.raises(LinkLost) as err:
+        h.fly_to([[1.0, 3.0]])
+    assert str(err.value) == "hand-off: mission upload to vehicle(s) [0] did not finish within 0.3 s."
+    assert ap.of("MISSION_COUNT") and not ap.items

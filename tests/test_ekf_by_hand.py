@@ -219,3 +219,95 @@ def test_the_gyro_integrator_turns_the_attitude_about_body_axes_and_stays_a_rota
     assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-14)
     u, _, vt = np.linalg.svd(skewed)
     np.testing.assert_allclose(r, u @ vt, atol=1e-15)
+
+
+# --- anchor ranges (the UWB fix; fifth session, issue 27: "no tests" among the EKF's own files) ------------------
+# d = |p + takeoff - anchor|, H = (p + takeoff - anchor)^T / d on the position block. At the initial state P is
+# pos_sigma0^2 I on the position, so S = pos_sigma0^2 |H|^2 + sigma^2 = pos_sigma0^2 + sigma^2.
+
+TAKEOFF = np.array([1.0, 2.0, 1.0])
+
+
+def _anchor_distance(ekf, anchor):
+    return float(np.linalg.norm(ekf.kf.x[:3] + TAKEOFF - np.asarray(anchor, float)))
+
+
+@pytest.mark.parametrize("inside", [True, False])
+def test_an_anchor_range_at_the_gate_boundary_and_the_scalar_update(inside):
+    cfg = EkfConfig()
+    ekf = FlowOdometryEkf(TAKEOFF, floor_z=0.0, config=cfg)
+    anchor = TAKEOFF + [0.0, 4.0, 0.0]  # 4 m north of the take-off point
+    sigma = 0.01
+    s = cfg.pos_sigma0 ** 2 + sigma ** 2
+    innovation = np.sqrt(chi2.ppf(cfg.gate_prob, 1) * s) * (0.99 if inside else 1.01)
+    x0, p0 = ekf.kf.x.copy(), ekf.covariance
+    assert ekf.update_anchor_range(4.0 + innovation, anchor, sigma) is inside
+    assert (ekf.stats.uwb_accepted, ekf.stats.uwb_rejected, ekf.stats.uwb_reacquired) == \
+        ((1, 0, 0) if inside else (0, 1, 0))
+    if inside:
+        # H = (0, -1, 0): a longer range than predicted moves the estimate away from the anchor, south
+        k = cfg.pos_sigma0 ** 2 / s
+        assert ekf.kf.x[1] == pytest.approx(-k * innovation, rel=1e-9)
+        assert ekf.kf.x[0] == pytest.approx(0.0, abs=1e-15) and ekf.kf.x[2] == pytest.approx(0.0, abs=1e-15)
+        assert ekf.covariance[1, 1] == pytest.approx(cfg.pos_sigma0 ** 2 * sigma ** 2 / s, rel=1e-9)
+        assert ekf.covariance[0, 0] == pytest.approx(cfg.pos_sigma0 ** 2, rel=1e-12)
+    else:
+        assert np.array_equal(ekf.kf.x, x0) and np.array_equal(ekf.covariance, p0)
+
+
+def test_an_anchor_range_pulls_the_estimate_along_the_line_to_the_anchor():
+    cfg = EkfConfig()
+    ekf = FlowOdometryEkf(TAKEOFF, floor_z=0.0, config=cfg)
+    anchor = list(TAKEOFF + [3.0, 4.0, 0.0])  # 5 m away, given as a list
+    sigma = 0.01
+    e = 0.001  # well inside the gate
+    assert ekf.update_anchor_range(5.0 + e, anchor, sigma)
+    # H = -(0.6, 0.8, 0); K = pos_sigma0^2 H^T / S: the estimate moves e * pos_sigma0^2 / S away from the anchor
+    f = cfg.pos_sigma0 ** 2 / (cfg.pos_sigma0 ** 2 + sigma ** 2)
+    np.testing.assert_allclose(ekf.kf.x[:3], -np.array([0.6, 0.8, 0.0]) * e * f, rtol=1e-9, atol=1e-15)
+    # at the anchor itself the range has no direction: the fix is taken and changes nothing
+    ekf = FlowOdometryEkf(TAKEOFF, floor_z=0.0, config=cfg)
+    p0 = ekf.covariance
+    assert ekf.update_anchor_range(0.001, TAKEOFF.copy(), sigma)
+    assert np.array_equal(ekf.kf.x, np.zeros(9)) and np.allclose(ekf.covariance, p0, rtol=0, atol=1e-18)
+
+
+def test_most_recent_fixes_refused_widen_the_position_and_take_the_fix():
+    cfg = EkfConfig(uwb_reacquire=4)  # more than 4 // 2 = 2 of the last 4 refused
+    ekf = FlowOdometryEkf(TAKEOFF, floor_z=0.0, config=cfg)
+    anchor = TAKEOFF + [0.0, 4.0, 0.0]
+    sigma = 0.01
+    assert not ekf.update_anchor_range(4.5, anchor, sigma)  # 0.5 m off: far outside the gate
+    assert not ekf.update_anchor_range(4.5, anchor, sigma)  # two refused of the last four: not yet
+    assert (ekf.stats.uwb_rejected, ekf.stats.uwb_reacquired) == (2, 0)
+    p = cfg.pos_sigma0 ** 2
+    assert ekf.update_anchor_range(4.5, anchor, sigma)  # the third: P += |y|^2 I (y = 0.5 m), then the update
+    assert (ekf.stats.uwb_accepted, ekf.stats.uwb_rejected, ekf.stats.uwb_reacquired) == (1, 2, 1)
+    wide = p + 0.25
+    assert ekf.kf.x[1] == pytest.approx(-wide / (wide + sigma ** 2) * 0.5, rel=1e-9)
+    assert ekf.covariance[0, 0] == pytest.approx(wide, rel=1e-9)  # widened across the line too, not updated
+    assert ekf.covariance[1, 1] == pytest.approx(wide * sigma ** 2 / (wide + sigma ** 2), rel=1e-9)
+    # the count starts again: the next refusal is only refused
+    off = _anchor_distance(ekf, anchor) + 0.5
+    assert not ekf.update_anchor_range(off, anchor, sigma)
+    assert (ekf.stats.uwb_rejected, ekf.stats.uwb_reacquired) == (3, 1)
+
+
+def test_only_the_last_uwb_reacquire_fixes_count():
+    cfg = EkfConfig(uwb_reacquire=4)
+    ekf = FlowOdometryEkf(TAKEOFF, floor_z=0.0, config=cfg)
+    anchor = TAKEOFF + [0.0, 4.0, 0.0]
+    sigma = 0.01
+
+    def good():
+        assert ekf.update_anchor_range(_anchor_distance(ekf, anchor), anchor, sigma)
+
+    def bad():
+        return ekf.update_anchor_range(_anchor_distance(ekf, anchor) + 0.5, anchor, sigma)
+
+    assert not bad() and not bad()
+    for _ in range(4):
+        good()  # the two refusals leave the window of four
+    assert not bad() and not bad() and ekf.stats.uwb_reacquired == 0
+    good()
+    assert bad() and ekf.stats.uwb_reacquired == 1  # refused, refused, taken, refused: three of the last four

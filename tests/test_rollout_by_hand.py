@@ -242,3 +242,16 @@ def test_transitions_store_compact_dtypes(episode):
         assert tr[k].dtype == np.int16, k
     for k in ("obs_features", "priv_features"):
         assert tr[k].dtype == np.float32, k
+
+
+def test_a_viper_map_is_read_from_the_folder_given(tmp_path):
+    from viper_sim.maps import OccupancyMap, save_viper_png
+
+    free = np.zeros((6, 8), bool)
+    free[1:5, 1:7] = True
+    save_viper_png(OccupancyMap.from_free(free), tmp_path / "5.png")
+    occ = load_training_map("viper:5", str(tmp_path))
+    assert occ.shape == (6, 8) and occ.free.sum() == 24
+    with pytest.raises(ConfigError) as e:
+        load_training_map("viper:5", None)
+    assert str(e.value) == "maps.viper_dir is not set but the curriculum asks for ViPER maps."

@@ -265,6 +265,10 @@ def test_an_anchor_range_pulls_the_estimate_along_the_line_to_the_anchor():
     # H = -(0.6, 0.8, 0); K = pos_sigma0^2 H^T / S: the estimate moves e * pos_sigma0^2 / S away from the anchor
     f = cfg.pos_sigma0 ** 2 / (cfg.pos_sigma0 ** 2 + sigma ** 2)
     np.testing.assert_allclose(ekf.kf.x[:3], -np.array([0.6, 0.8, 0.0]) * e * f, rtol=1e-9, atol=1e-15)
+    # 0.5 m from the anchor the direction is still a unit vector: H = -(1, 0, 0)
+    ekf = FlowOdometryEkf(TAKEOFF, floor_z=0.0, config=cfg)
+    assert ekf.update_anchor_range(0.5 + e, TAKEOFF + [0.5, 0.0, 0.0], sigma)
+    np.testing.assert_allclose(ekf.kf.x[:3], [-e * f, 0.0, 0.0], rtol=1e-9, atol=1e-15)
     # at the anchor itself the range has no direction: the fix is taken and changes nothing
     ekf = FlowOdometryEkf(TAKEOFF, floor_z=0.0, config=cfg)
     p0 = ekf.covariance
@@ -287,10 +291,12 @@ def test_most_recent_fixes_refused_widen_the_position_and_take_the_fix():
     assert ekf.kf.x[1] == pytest.approx(-wide / (wide + sigma ** 2) * 0.5, rel=1e-9)
     assert ekf.covariance[0, 0] == pytest.approx(wide, rel=1e-9)  # widened across the line too, not updated
     assert ekf.covariance[1, 1] == pytest.approx(wide * sigma ** 2 / (wide + sigma ** 2), rel=1e-9)
-    # the count starts again: the next refusal is only refused
-    off = _anchor_distance(ekf, anchor) + 0.5
-    assert not ekf.update_anchor_range(off, anchor, sigma)
-    assert (ekf.stats.uwb_rejected, ekf.stats.uwb_reacquired) == (3, 1)
+    # the count starts again: the next two refusals are only refused, the third is taken again
+    for rejected in (3, 4):
+        assert not ekf.update_anchor_range(_anchor_distance(ekf, anchor) + 0.5, anchor, sigma)
+        assert (ekf.stats.uwb_rejected, ekf.stats.uwb_reacquired) == (rejected, 1)
+    assert ekf.update_anchor_range(_anchor_distance(ekf, anchor) + 0.5, anchor, sigma)
+    assert (ekf.stats.uwb_accepted, ekf.stats.uwb_rejected, ekf.stats.uwb_reacquired) == (2, 4, 2)
 
 
 def test_only_the_last_uwb_reacquire_fixes_count():
@@ -305,9 +311,48 @@ def test_only_the_last_uwb_reacquire_fixes_count():
     def bad():
         return ekf.update_anchor_range(_anchor_distance(ekf, anchor) + 0.5, anchor, sigma)
 
+    # refused, taken, taken, refused, refused: two of the last four (the first has left the window)
+    assert not bad()
+    good()
+    good()
+    assert not bad() and not bad() and ekf.stats.uwb_reacquired == 0
+    ekf = FlowOdometryEkf(TAKEOFF, floor_z=0.0, config=cfg)
     assert not bad() and not bad()
     for _ in range(4):
         good()  # the two refusals leave the window of four
+    assert ekf.stats.uwb_accepted == 4
     assert not bad() and not bad() and ekf.stats.uwb_reacquired == 0
     good()
     assert bad() and ekf.stats.uwb_reacquired == 1  # refused, refused, taken, refused: three of the last four
+
+
+def test_the_height_is_measured_from_the_floor_and_the_counts_add_up():
+    cfg = EkfConfig()
+    # take-off 1.5 m up (global), the floor at 0.5 m: 1.0 m above the floor
+    ekf = FlowOdometryEkf(np.array([0.0, 0.0, 1.5]), floor_z=0.5, config=cfg)
+    assert ekf.h0 == 1.0
+    assert ekf.sensor_height(np.zeros(9), 1.0) == pytest.approx(1.0 - cfg.sensor_offset)
+    # a level range of exactly that height is the prediction: taken, and nothing moves
+    for k in (1, 2, 3):
+        assert ekf.update_range(1.0 - cfg.sensor_offset, np.eye(3), 0.005)
+        assert ekf.stats.range_accepted == k
+        assert ekf.position_local[2] == pytest.approx(0.0, abs=1e-12)
+    for k in (1, 2):
+        assert not ekf.update_range(2.0, np.eye(3), 0.005)
+        assert ekf.stats.range_rejected == k
+    for k in (1, 2):
+        assert ekf.update_flow(np.zeros(2), np.eye(3), 0.05)
+        assert ekf.stats.flow_accepted == k
+
+
+def test_innovation_statistics_are_kept_only_when_asked():
+    cfg = EkfConfig()
+    sigma = 0.05
+    flow = np.array([0.1, -0.05])
+    plain = FlowOdometryEkf(np.array([0.0, 0.0, 1.0]), floor_z=0.0, config=cfg)
+    assert plain.update_flow(flow, np.eye(3), sigma) and plain.stats.nis_flow == []
+    kept = FlowOdometryEkf(np.array([0.0, 0.0, 1.0]), floor_z=0.0, config=cfg, keep_nis=True)
+    assert kept.update_flow(flow, np.eye(3), sigma)
+    # at the initial state, at rest 1 m up: S = (vel_sigma0^2 + sigma^2) I, so NIS = |flow|^2 / S
+    s = cfg.vel_sigma0 ** 2 + sigma ** 2
+    assert kept.stats.nis_flow == [pytest.approx(float(flow @ flow) / s, rel=1e-9)]

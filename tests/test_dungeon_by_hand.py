@@ -356,3 +356,36 @@ def test_the_start_is_the_centre_cell_of_a_room_tile():
     assert dungeon._pick_start(np.random.default_rng(0), lone, 5.0, 0.4, rasterise_tiles(lone, 5.0, 0.4)) == (31, 43)
     assert dungeon._pick_start(np.random.default_rng(0), np.zeros((6, 6), bool), 5.0, 0.4,
                                rasterise_tiles(np.zeros((6, 6), bool), 5.0, 0.4)) is None
+
+
+# --- fifth session (issue 27 mutation survivors): the rules at the grid's own edges -----------------------------
+
+def test_a_zero_cell_size_is_refused_in_its_sentence():
+    with pytest.raises(ConfigError) as e:
+        generate_dungeon(0, cell_size=0.0)
+    assert str(e.value) == "tile_size and cell_size must be positive, got 5.0 and 0.0."
+
+
+def test_obstacles_touching_any_one_edge_are_no_islands():
+    for r, c in ((0, 3), (3, 0), (6, 3), (3, 6)):  # on the top, left, bottom, right edge only
+        g = np.ones((7, 7), dtype=bool)
+        g[r, c] = False
+        assert dungeon._islands_of(g) == 0 == islands_by_flood(g), (r, c)
+    g = np.ones((7, 7), dtype=bool)
+    g[3, 3] = False
+    assert dungeon._islands_of(g) == 1
+
+
+def test_checkerboards_in_the_first_column_and_the_last_row_are_found():
+    g = np.zeros((6, 6), dtype=bool)
+    g[2, 0] = g[3, 1] = True  # a diagonal pair in columns 0-1
+    assert dungeon._has_checkerboard(g, 2, 2, 0, 0)
+    h = np.zeros((6, 6), dtype=bool)
+    h[4, 2] = h[5, 3] = True  # a diagonal pair in the last two rows
+    assert dungeon._has_checkerboard(h, 5, 5, 2, 2)
+
+
+def test_loop_corridors_start_in_the_last_inner_row_too():
+    g = np.zeros((8, 8), dtype=bool)
+    g[6, 1] = g[6, 3] = True  # row 6 = T - 2, the last row inside the border
+    assert dungeon._loop_corridors(g, corridor_max=3) == [(6, 6, 2, 2)]

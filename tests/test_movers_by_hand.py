@@ -423,3 +423,27 @@ def test_each_drones_path_up_to_the_frame_time_is_drawn_as_capsules_in_its_colou
     scn = mujoco.MjvScene(model, maxgeom=3)
     m._draw_paths(scn, 0.4, colours, 0.05)
     assert scn.ngeom == 3
+
+
+def test_the_flight_video_renders_the_frames_picked_evenly_at_the_size_asked():
+    from viper_sim.maps.occupancy import OccupancyMap
+    from viper_sim.sim.scene import build_scene
+
+    free = np.ones((10, 10), bool)
+    occ = OccupancyMap.from_free(free, cell_size=0.4, origin=(0.2, 0.2))
+    scene = build_scene(occ, 1, starts=[[1.0, 1.0, 0.5]], wall_height=0.35)
+    m = mv.FlightMover(SimpleNamespace(spec=_spec(), occ=occ, gains=None), seed=0, on_estimate=False)
+    assert m.render_video(4, (64, 48)) == []  # nothing flown yet: no frames
+    m.scene, m.frame, m.sim = scene, ArenaFrame(1.0), SimpleNamespace(n=1)
+    qpos = scene.data.qpos.copy()
+    m.video_qpos = [qpos.copy() for _ in range(5)]
+    m.video_t = [0.0, 0.2, 0.4, 0.6, 0.8]
+    m.traj_t = [0.0, 0.1, 0.2]
+    m.traj_true = [np.array([[1.0, 1.0, 0.5]]), np.array([[1.2, 1.0, 0.5]]), np.array([[1.4, 1.0, 0.5]])]
+    before = m.timings["rendering"]
+    frames = m.render_video(3, (64, 48))  # five snapshots, three frames: 0, 2, 4
+    assert len(frames) == 3 and all(f.shape == (48, 64, 3) and f.dtype == np.uint8 for f in frames)
+    assert m.timings["rendering"] > before
+    # each frame carries its own clock label: frames 0.0 s and 0.8 s differ in the label's box only
+    assert not np.array_equal(frames[0][:16], frames[2][:16])
+    assert len(m.render_video(10, (64, 48))) == 5  # more frames asked than snapshots: each snapshot once

@@ -207,7 +207,13 @@ class FlowOdometryEkf:
 
 
     def update_anchor_range(self, distance: float, anchor: np.ndarray, sigma: float) -> bool:
-        """Fuse one distance (m) to a fixed anchor (global metres); False if the gate rejected it."""
+        """Fuse one distance (m) to a fixed anchor (global metres); False if the gate rejected it.
+
+        A non-finite distance (a radio that reports "no range" as NaN) is refused outright: it says nothing
+        about the estimate, so it neither counts toward the reacquire rule nor reaches the filter."""
+        if not math.isfinite(distance):
+            self.stats.uwb_rejected += 1
+            return False
         anchor = np.asarray(anchor, float)
 
         def hx(x):

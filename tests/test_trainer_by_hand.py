@@ -126,3 +126,181 @@ def test_team_encoder_imitation_batches_are_whole_team_steps(tmp_path):
     for _ in range(60):
         seen.update(team._batch_indices(team.dataset, 9, "imitation").tolist())
     assert {9, 14} <= seen and np.all(np.array(sorted(seen)) < 15)
+
+
+# ---------------------------------------------------------------- the round, the reports and the checkpoints
+# (issue 27's mutation survivors). A stand-in pool hands back episodes written by hand, a stand-in writer
+# records TensorBoard's scalars; the expected values are worked out from the rules in trainer.py's docstrings.
+
+
+class _Writer:
+    def __init__(self):
+        self.calls = []
+
+    def add_scalar(self, tag, value, step):
+        self.calls.append((tag, value, step))
+
+
+class _Pool:
+    def __init__(self, results):
+        self.results, self.specs = results, []
+
+    def run(self, state_dict, specs):
+        self.specs.extend(specs)
+        return self.results(specs) if callable(self.results) else self.results
+
+
+def _stats(success, length, cleared, reward=0.0, share=0.5):
+    return {"success": success, "length": length, "cleared_rate": cleared, "reward": reward,
+            "expert_share": share}
+
+
+def test_a_round_keeps_labelled_states_including_action_zero_and_times_itself(tmp_path, monkeypatch):
+    """expert_action -1 means "no label"; action 0 is a real label. Privileged states go to the replay too.
+    The round's clock is the difference of two perf_counter readings (a fake clock: 100 then 103.5 s)."""
+    import itertools
+    import time
+
+    t = trainer(tmp_path, rollout={"num_workers": 0, "episodes_per_round": 2}, imitation={"updates_per_round": 0})
+    eps = [{"transitions": [{"expert_action": 0}, {"expert_action": -1}], "stats": _stats(1.0, 10.0, 1.0)},
+           {"transitions": [{"expert_action": 3, "priv_features": 1}, {"expert_action": -1, "priv_features": 2}],
+            "stats": _stats(0.0, 30.0, 0.5)}]
+    t.pool = _Pool(eps)
+    clock = itertools.count(100.0, 3.5)
+    monkeypatch.setattr(time, "perf_counter", lambda: next(clock))
+    row = t.train_round()
+    assert [s.episode for s in t.pool.specs] == [0, 1]
+    assert [tr["expert_action"] for tr in t.dataset.items] == [0, 3]
+    assert [tr["priv_features"] for tr in t.replay.items] == [1, 2]
+    assert row["round_seconds"] == 3.5 and t.wall_seconds == 3.5
+    assert row["round"] == 1 and row["episodes"] == 2 and row["phase"] == "imitation"
+    assert row["success_recent"] == 0.5 and row["length_recent"] == 20.0 and row["cleared_recent"] == 0.75
+    assert row["dataset"] == 2 and row["replay"] == 2
+
+
+def test_the_round_row_reports_alpha_and_lets_the_updates_entries_win(tmp_path):
+    from collections import deque
+
+    t = trainer(tmp_path)
+    t.recent = deque([_stats(1.0, 10.0, 1.0, 2.0), _stats(0.0, 20.0, 0.0, -1.0)], maxlen=20)
+    results = [{"stats": {"expert_share": 0.25}}, {"stats": {"expert_share": 0.75}}]
+    row = t._round_row(results, {}, 2.0)
+    assert row["policy/alpha"] == t.learner.alpha
+    assert row["reward_recent"] == 0.5 and row["expert_share"] == 0.5 and row["round_seconds"] == 2.0
+    assert t._round_row(results, {"policy/alpha": 0.01}, 2.0)["policy/alpha"] == 0.01
+
+
+def test_updates_run_exactly_the_number_asked_and_average_their_stats(tmp_path, monkeypatch):
+    monkeypatch.setattr("viper_sim.learning.trainer.collate_transitions", lambda items, prefixes=None: items)
+    t = trainer(tmp_path)
+    assert t._updates("imitation", n=1) == {}  # an empty dataset: nothing to learn from
+    t.dataset.extend(_items("AB"))
+    seen = []
+
+    def bc(batch):
+        seen.append(batch)
+        return {"loss/bc": float(len(seen))}
+
+    t.learner.bc_update = bc
+    assert t._updates("imitation", n=0) == {} and seen == []
+    assert t._updates("imitation", n=1) == {"loss/bc": 1.0} and len(seen) == 1
+    seen.clear()
+    assert t._updates("imitation", n=3) == {"loss/bc": 2.0} and len(seen) == 3  # mean of 1, 2, 3
+
+
+def test_validation_episodes_and_starts_are_numbered_by_run_map_and_team_size(tmp_path):
+    """Episode 10^7 (r + 1) + 100 i + k and seed 1000 + i + 100000 r for run r, map i, team size k."""
+    maps = ["generated:5:8", "generated:6:8"]
+    t = trainer(tmp_path, validation={"maps": maps, "n_agents": [2, 3], "runs_per_map": 2})
+    t.run_dir.mkdir(parents=True)
+    t.pool = _Pool(lambda specs: [{"stats": _stats(1.0, 10.0, 1.0)} for _ in specs])
+    t.validate()
+    got = {(s.episode, s.map_spec, s.n_agents, s.seed) for s in t.pool.specs}
+    want = {(10_000_000 * (r + 1) + 100 * i + k, maps[i], n, 1000 + i + 100_000 * r)
+            for r in range(2) for i in range(2) for k, n in enumerate([2, 3])}
+    assert got == want and len(t.pool.specs) == 8
+    assert {20_000_101, 101_001} <= {x for g in got for x in (g[0], g[3])}  # r = 1, i = 1, k = 1 written out
+    assert all(s.greedy and not s.privileged and not s.record for s in t.pool.specs)
+
+
+def test_the_latest_policy_file_carries_the_last_validation(tmp_path):
+    from viper_sim.planners.policy_planner import load_policy_file
+
+    t = trainer(tmp_path)
+    t.save()
+    assert load_policy_file(t.run_dir / "policy_latest.pt")[1]["validation"] is None
+    val = {"round": 2, "episodes": 4, "success_rate": 0.5, "mean_length": 12.0, "cleared_rate": 0.75}
+    t.validations = [{"round": 1}, val]
+    t.save()
+    assert load_policy_file(t.run_dir / "policy_latest.pt")[1]["validation"] == val
+
+
+def test_a_resume_refuses_another_seed_a_checkpoint_lacking_a_key_and_a_bad_stored_config(tmp_path):
+    import dataclasses
+    import re
+
+    from viper_sim.errors import CheckpointError, ConfigError
+    from viper_sim.learning.checkpoint import load_training_checkpoint, save_training_checkpoint
+
+    t = trainer(tmp_path)
+    t.save()
+    with pytest.raises(CheckpointError, match=re.escape(
+            f"{t.ckpt_path}: its seed 5 differs from the config's 6; a run resumes only with the same network "
+            "and seed.")):
+        Trainer(dataclasses.replace(t.cfg, seed=6), resume=True, log=lambda *a: None)
+    payload = load_training_checkpoint(t.ckpt_path)
+    del payload["history"]
+    save_training_checkpoint(t.ckpt_path, payload)
+    with pytest.raises(CheckpointError, match="lacks history"):
+        Trainer(t.cfg, resume=True, log=lambda *a: None)
+    payload["history"] = []
+    payload["config"]["bogus"] = 1
+    save_training_checkpoint(t.ckpt_path, payload)
+    with pytest.raises(ConfigError, match=re.escape(f"{t.ckpt_path}: config.bogus")):
+        Trainer(t.cfg, resume=True, log=lambda *a: None)
+
+
+def test_the_warm_start_logs_and_records_every_chunk_and_saves_at_its_end(tmp_path):
+    """25 warm-start updates in chunks of WARM_CHUNK = 20: 20 then 5; TensorBoard gets the chunk's stats at the
+    updates done so far; with the save interval far away, the only save is the one at the end."""
+    import time
+
+    t = trainer(tmp_path, imitation={"warm_start_updates": 25, "warm_start_from": "x.pt"})
+    lines, saves, chunks = [], [], []
+    t.log = lines.append
+    t.writer = _Writer()
+    t._updates = lambda kind, n: chunks.append((kind, n)) or {"loss/bc": 0.5, "bc/accuracy": 0.25}
+    t.save = lambda: saves.append(t.warm_updates_done)
+    t._warm_start(time.monotonic(), 1e9)
+    assert chunks == [("imitation", 20), ("imitation", 5)] and t.warm_updates_done == 25
+    assert saves == [25]
+    assert t.writer.calls == [("warm_start/bc", 0.5, 20), ("warm_start/accuracy", 0.25, 20),
+                              ("warm_start/bc", 0.5, 25), ("warm_start/accuracy", 0.25, 25)]
+    assert " warm start 20/25 updates | bc 0.5 | accuracy 0.25 | " in lines[0] and "25/25" in lines[1]
+
+
+def test_the_round_report_line_and_its_tensorboard_scalars(tmp_path):
+    """71 episodes, 11 done, one per round at 60 s: eta 60 x 60 s = 60 min."""
+    import re
+
+    t = trainer(tmp_path, rollout={"num_workers": 0, "episodes_per_round": 1})
+    t.run_dir.mkdir(parents=True)
+    t.episodes_done, t.rounds_done = 11, 3
+    lines = []
+    t.log = lines.append
+    t.writer = _Writer()
+    row = {"round": 3, "episodes": 11, "phase": "imitation", "success_recent": 0.5, "length_recent": 12.0,
+           "cleared_recent": 0.75, "loss/bc": 0.125, "bc/accuracy": 0.75, "loss/actor": 1.5, "round_seconds": 60.0,
+           "flag": True}
+    val = {"success_rate": 0.25, "mean_length": 40.0, "cleared_rate": 0.5, "best": True}
+    t._report(row, val)
+    assert re.fullmatch(r"\[\d\d:\d\d:\d\d\] round 3 ep 11/71 imitation \| success 0.50 len 12 m cleared 0.75 \| "
+                        r"bc 0.125 \| accuracy 0.75 \| actor 1.5 \| 60 s/round, eta 60 min\n"
+                        r"    validation: success 0.25 len 40 m cleared 0.50 \(best\)", lines[0]), lines[0]
+    assert {c[2] for c in t.writer.calls} == {3}
+    assert {c[0] for c in t.writer.calls} == {"train/episodes", "train/success_recent", "train/length_recent",
+                                              "train/cleared_recent", "loss/bc", "bc/accuracy", "loss/actor",
+                                              "train/round_seconds", "validation/success_rate",
+                                              "validation/mean_length", "validation/cleared_rate"}
+    t._report(row, dict(val, best=False))
+    assert lines[1].endswith("\n    validation: success 0.25 len 40 m cleared 0.50")

@@ -447,3 +447,26 @@ def test_the_flight_video_renders_the_frames_picked_evenly_at_the_size_asked():
     # each frame carries its own clock label: frames 0.0 s and 0.8 s differ in the label's box only
     assert not np.array_equal(frames[0][:16], frames[2][:16])
     assert len(m.render_video(10, (64, 48))) == 5  # more frames asked than snapshots: each snapshot once
+
+
+def test_the_mavlink_and_betaflight_movers_get_the_mission_the_seed_and_their_options(monkeypatch):
+    import viper_sim.mavlink.betaflight_mover as bm
+    import viper_sim.mavlink.mover as mm
+
+    made = []
+    monkeypatch.setattr(mm, "MavlinkMover", lambda checked, seed, tlog_dir: made.append((checked, seed, tlog_dir)))
+    monkeypatch.setattr(bm, "BetaflightMover", lambda checked, seed, on_estimate: made.append((checked, seed,
+                                                                                             on_estimate)))
+    for fid in ("mavlink", "betaflight", "betaflight+flow"):
+        checked = SimpleNamespace(spec=SimpleNamespace(flight=SimpleNamespace(fidelity=fid)))
+        mv.make_mover(checked, 7, tlog_dir="logs")
+        assert made[-1] == ((checked, 7, "logs") if fid == "mavlink" else (checked, 7, fid == "betaflight+flow"))
+
+
+def test_the_clock_box_fits_the_label_in_the_frames_own_font_size():
+    from PIL import Image, ImageDraw, ImageFont
+
+    big = mv.FlightMover._clock(np.zeros((320, 600, 3), np.uint8), 0.0)
+    d = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    right = int(d.textlength("t =    0.0 s (simulated)", font=ImageFont.load_default(size=20))) + 8
+    assert (big[26, right] == 255).all() and (big[26, right + 1] == 0).all()

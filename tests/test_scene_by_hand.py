@@ -198,3 +198,22 @@ def test_build_scene_default_start_keeps_the_rotor_tips_clear_at_a_small_scale()
     # the start cell (2, 2) is 2 from them, so the nearest clear cell, (3, 3), is taken
     scene = build_scene(occ, 1, frame=ArenaFrame(0.04))
     np.testing.assert_allclose(scene.starts[0, :2], [0.12, 0.12], atol=1e-9)
+
+
+# --- fifth session (issue 27 mutation survivors) ----------------------------------------------------------------
+
+def test_the_refusals_in_full_and_each_drones_addresses():
+    occ = _room()
+    occ.name = "room"
+    with pytest.raises(ConfigError) as e:
+        build_scene(occ, 1, starts=[[2.0, 1.4, 1.0]])  # map (2.0, 1.4): the block
+    assert str(e.value) == "room: start points [[2.0, 1.4]] (map metres) are not in free cells."
+    scene = build_scene(occ, 2, starts=[[0.6, 0.6, 1.0], [1.4, 0.6, 1.0]])
+    with pytest.raises(ConfigError) as e:
+        scene.sensor_adr("gyro", 2)
+    assert str(e.value) == "scene has no sensor gyro2."
+    # two free-joint drones: qpos 7 apart, qvel 6 apart, and one hull geom each
+    assert scene.qvel_adr.tolist() == [0, 6] and scene.qpos_adr.tolist() == [0, 7]
+    assert len(scene.hull_geom_ids) == 2
+    assert [mujoco.mj_id2name(scene.model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in scene.hull_geom_ids] == \
+        ["hull0", "hull1"]

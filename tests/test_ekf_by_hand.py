@@ -356,3 +356,18 @@ def test_innovation_statistics_are_kept_only_when_asked():
     # at the initial state, at rest 1 m up: S = (vel_sigma0^2 + sigma^2) I, so NIS = |flow|^2 / S
     s = cfg.vel_sigma0 ** 2 + sigma ** 2
     assert kept.stats.nis_flow == [pytest.approx(float(flow @ flow) / s, rel=1e-9)]
+
+
+def test_a_non_finite_range_is_refused_without_counting_toward_the_reacquire():
+    # A NaN distance fails the gate; before, it counted as a refusal, and once most recent fixes were refused the
+    # reacquire branch fused it and made the whole state NaN. Now it is refused outright and leaves the filter and
+    # the reacquire memory as they were: three NaNs with uwb_reacquire = 4 (more than 2 refusals would reacquire).
+    e = FlowOdometryEkf(np.array([0.0, 0.0, 1.0]), config=EkfConfig(uwb_reacquire=4))
+    x0, p0 = e.kf.x.copy(), e.kf.P.copy()
+    for _ in range(3):
+        assert e.update_anchor_range(float("nan"), np.array([0.0, 4.0, 1.0]), 0.01) is False
+    assert np.array_equal(e.kf.x, x0) and np.array_equal(e.kf.P, p0)
+    assert e.stats.uwb_rejected == 3 and e.stats.uwb_reacquired == 0
+    # a finite range after them is fused as usual (the estimate is at the truth: accepted)
+    assert e.update_anchor_range(4.0, np.array([0.0, 4.0, 1.0]), 0.01) is True
+    assert np.isfinite(e.kf.x).all()

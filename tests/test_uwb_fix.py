@@ -14,7 +14,7 @@ import pytest
 
 import viper_sim  # noqa: F401  (headless GL before mujoco)
 from viper_sim.errors import ConfigError
-from viper_sim.estimation.ekf import EkfConfig, FlowOdometryEkf
+from viper_sim.estimation.ekf import FlowOdometryEkf
 from viper_sim.estimation.estimator_source import EstimatorSource, mission_anchors
 from viper_sim.estimation.kinematic_truth import min_jerk_path
 from viper_sim.estimation.odometry import DroneOdometry, SensorSuite, run_kinematic, sensor_suite
@@ -287,17 +287,3 @@ def test_a_flown_mission_fuses_the_fix_from_its_sensors_block(tmp_path):
             np.testing.assert_allclose(est.sensors[i].uwb.anchors, box_anchors((0.0, 0.0), (w, h)))
             assert est.odometry(i).ekf.stats.uwb_accepted > 0
 
-
-def test_a_non_finite_range_is_refused_without_counting_toward_the_reacquire():
-    # A NaN distance fails the gate; before, it counted as a refusal, and once most recent fixes were refused the
-    # reacquire branch fused it and made the whole state NaN. Now it is refused outright and leaves the filter and
-    # the reacquire memory as they were: three NaNs with uwb_reacquire = 4 (more than 2 refusals would reacquire).
-    e = FlowOdometryEkf(np.array([0.0, 0.0, 1.0]), config=EkfConfig(uwb_reacquire=4))
-    x0, p0 = e.kf.x.copy(), e.kf.P.copy()
-    for _ in range(3):
-        assert e.update_anchor_range(float("nan"), np.array([0.0, 4.0, 1.0]), 0.01) is False
-    assert np.array_equal(e.kf.x, x0) and np.array_equal(e.kf.P, p0)
-    assert e.stats.uwb_rejected == 3 and e.stats.uwb_reacquired == 0
-    # a finite range after them is fused as usual (the estimate is at the truth: accepted)
-    assert e.update_anchor_range(4.0, np.array([0.0, 4.0, 1.0]), 0.01) is True
-    assert np.isfinite(e.kf.x).all()

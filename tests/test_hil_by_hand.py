@@ -394,8 +394,12 @@ def test_a_rotor_with_a_zero_yaw_coefficient_is_refused_for_both_spin_directions
     for k in range(4):
         coeff = np.asarray(af.yaw_coeff, float).copy()
         coeff[k] = 0.0
-        with pytest.raises(ConfigError, match=rf"motor {k + 1}'s yaw torque per newton is 0"):
+        with pytest.raises(ConfigError, match=rf"motor {k + 1}'s yaw torque per newton is 0;"):
             dataclasses.replace(af, yaw_coeff=coeff)
+    coeff = np.asarray(af.yaw_coeff, float).copy()
+    coeff[2] = np.nan  # no spin direction either
+    with pytest.raises(ConfigError, match=r"motor 3's yaw torque per newton is nan;"):
+        dataclasses.replace(af, yaw_coeff=coeff)
 
 
 # --- fifth session (issue 27's mutation run) -------------------------------------------------------------------------

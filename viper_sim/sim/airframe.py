@@ -39,9 +39,10 @@ class Airframe:
         # The sign of a rotor's reaction torque is its spin direction (mixers, HIL motor maps read it):
         # a zero would be taken silently for one of the two.
         for k, c in enumerate(np.asarray(self.yaw_coeff, dtype=float).ravel()):
-            if not c:
+            if not (np.isfinite(c) and c != 0.0):
                 raise ConfigError(f"airframe {self.name!r} ({self.path}): motor {k + 1}'s yaw torque per newton "
-                                  "is 0; each rotor needs a signed, non-zero coefficient (its spin direction).")
+                                  f"is {c:g}; each rotor needs a signed, finite, non-zero coefficient (its spin "
+                                  "direction).")
 
     @property
     def hover_thrust(self) -> float:

@@ -151,13 +151,21 @@ SAMPLED: dict[str, str] = {key: ONE_IN_FIVE for key in (
     "frames")}
 
 
+# Tests left out of a module's mutation runs, by pytest node id: Ray's local cluster does not start in mutmut's
+# forked children (measured in the fifth session: the Ray test crashed or hung for 11 minutes per mutant), so a
+# mutant that only Ray workers would show is not counted as caught there. The test still runs in CI.
+RAY_TEST = "tests/test_learning_trainer.py::test_ray_workers_play_the_same_episodes_as_in_process"
+DESELECT: dict[str, tuple[str, ...]] = {"rollout": (RAY_TEST,), "trainer": (RAY_TEST,)}
+
+
 # Data the package reads from beside itself (gain files, airframes, mission files, configs, shipped policies):
 # copied into the scratch folder and, through mutmut's also_copy, into its mutants/ tree where the tests run.
 DATA_DIRS = ("controllers", "assets", "missions", "configs", "policies")
 
 
-def mutmut_section(sources: tuple[str, ...], tests: tuple[str, ...]) -> str:
+def mutmut_section(sources: tuple[str, ...], tests: tuple[str, ...], deselect: tuple[str, ...] = ()) -> str:
     quoted = ", ".join(f'"{t}"' for t in tests)
+    left_out = "".join(f', "--deselect", "{t}"' for t in deselect)
     mutate = ", ".join(f'"{s}"' for s in sources)
     data = ", ".join(f'"{d}"' for d in DATA_DIRS if (ROOT / d).is_dir())
     return (
@@ -166,7 +174,7 @@ def mutmut_section(sources: tuple[str, ...], tests: tuple[str, ...]) -> str:
         f"also_copy = [{data}]\n"
         f"only_mutate = [{mutate}]\n"
         f"pytest_add_cli_args_test_selection = [{quoted}]\n"
-        'pytest_add_cli_args = ["-p", "no:cacheprovider", "-p", "no:xdist", "-x"]\n'
+        f'pytest_add_cli_args = ["-p", "no:cacheprovider", "-p", "no:xdist", "-x"{left_out}]\n'
     )
 
 
@@ -188,7 +196,7 @@ def single_process(addopts_line: str) -> str:
     return f'{m.group(1)}"{shlex.join(kept)}"'
 
 
-def prepare(scratch: Path, sources: tuple[str, ...], tests: tuple[str, ...]) -> None:
+def prepare(scratch: Path, sources: tuple[str, ...], tests: tuple[str, ...], deselect: tuple[str, ...] = ()) -> None:
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "mutants", ".hypothesis")
     shutil.copytree(ROOT / "viper_sim", scratch / "viper_sim", ignore=ignore)
     shutil.copytree(ROOT / "tests", scratch / "tests", ignore=ignore)
@@ -207,7 +215,7 @@ def prepare(scratch: Path, sources: tuple[str, ...], tests: tuple[str, ...]) -> 
     text = (ROOT / "pyproject.toml").read_text()
     text = re.sub(r"\n\[tool\.mutmut\][^\[]*", "\n", text)  # ours replaces any section already there
     text = re.sub(r"(?m)^(addopts\s*=.*)$", lambda m: single_process(m.group(1)), text)
-    (scratch / "pyproject.toml").write_text(text + mutmut_section(sources, tests))
+    (scratch / "pyproject.toml").write_text(text + mutmut_section(sources, tests, deselect))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -228,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
             note = f"  ({len(names)} function globs)" if names else ""
             if key in SAMPLED:
                 note += f"  (sampled: --only '{SAMPLED[key]}' unless --all)"
+            for t in DESELECT.get(key, ()):
+                note += f"  (without {t.split('::')[-1]})"
             print(f"{key:15s} {' '.join(sources):40s} {' '.join(tests)}{note}")
         return 0
     sources, tests, names = MODULES[args.module]
@@ -241,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     names = names or tuple(args.only)
     scratch = Path(tempfile.mkdtemp(prefix=f"viper-mutmut-{args.module}-"))
     try:
-        prepare(scratch, sources, tests)
+        prepare(scratch, sources, tests, DESELECT.get(args.module, ()))
         cmd = [sys.executable, "-m", "mutmut", "run", "--max-children", str(args.max_children), *names]
         # LP_NUM_THREADS=0: Mesa's llvmpipe renders in the calling thread. Its worker threads do not survive
         # mutmut's fork, so a child that renders after the parent did waits on them for ever (measured: every

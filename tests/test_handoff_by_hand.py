@@ -12,6 +12,7 @@ MAVLink numbers (commands, results, modes, frames) are written as the published 
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
@@ -22,6 +23,7 @@ import pytest
 from viper_sim.errors import ConfigError, LinkError, PlanRefused
 from viper_sim.maps import OccupancyMap
 from viper_sim.mavlink import handoff as H
+from viper_sim.mavlink.align import Alignment
 from viper_sim.mavlink.arena import ArenaFrame
 from viper_sim.mavlink.frames import GeodeticHome
 from viper_sim.mavlink.handoff import (
@@ -687,3 +689,251 @@ def test_a_mission_upload_that_is_never_answered_times_out_naming_the_vehicles()
         h.fly_to([[1.0, 3.0]])
     assert str(err.value) == "hand-off: mission upload to vehicle(s) [0] did not finish within 0.3 s."
     assert ap.of("MISSION_COUNT") and not ap.items
+
+
+# --- sixth session (issue 27 mutation survivors, second pass) ---------------------------------------------------------
+# Most of these run the hand-off on a fake clock: ``sleep`` moves it on at once (and may let a vehicle speak), so
+# every wait, resend and stream happens at a known time whatever the machine's load.
+
+
+class FakeTime:
+    """Stands in for the ``time`` module inside mavlink/handoff.py only."""
+
+    def __init__(self, t0: float = 1024.0) -> None:
+        self.t = t0                      # 1024 + k / 64 is exact in binary floating point
+        self.on_sleep = None
+
+    def monotonic(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        self.t += dt
+        if self.on_sleep is not None:
+            self.on_sleep()
+
+
+@pytest.fixture
+def clock(monkeypatch):
+    fake = FakeTime()
+    monkeypatch.setattr(H, "time", fake)
+    return fake
+
+
+class LinkedAutopilot(Autopilot):
+    """A vehicle behind a link: what it says waits on the link until the hand-off's own thread reads it."""
+
+    def __init__(self, **kw) -> None:
+        super().__init__(**kw)
+        self.waiting: collections.deque = collections.deque()
+
+    def say(self, msg):
+        self.waiting.append(mavlink.MAVLink(None).decode(bytearray(msg.pack(self.me))))
+
+    def recv_msg(self):
+        return self.waiting.popleft() if self.waiting else None
+
+
+def test_the_link_thread_says_a_heartbeat_each_second_and_streams_setpoints_at_20_hz(clock):
+    h, (ap,) = handoff()
+    v = h.vehicles[0]
+    t0 = clock.t
+
+    def recv_msg():                                  # nothing waits on the link; each round takes 1/64 s
+        clock.t += 1 / 64
+        if clock.t >= t0 + 3.0:
+            h._stop.set()
+        return None
+
+    ap.recv_msg = recv_msg
+    v.setpoint_ned = np.array([1.0, 2.0, -1.0])      # a setpoint the thread may see before fly_to's first stream
+    h._run()                                         # rounds k = 0 .. 191 at t0 + k / 64
+    beats = ap.of("HEARTBEAT")
+    # due when a second has passed since the last: rounds 0, 64 and 128
+    assert len(beats) == 3
+    for b in beats:                                  # a ground station: MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, ACTIVE
+        assert (b.type, b.autopilot, b.base_mode, b.custom_mode, b.system_status) == (6, 8, 0, 0, 4)
+        assert (b.get_srcSystem(), b.get_srcComponent()) == (255, 190)
+    sp = ap.of("SET_POSITION_TARGET_LOCAL_NED")
+    # due when 0.05 s have passed since the last, checked after each round's 1/64 s: every 4th round, 48 in 3 s
+    assert len(sp) == 48
+    assert all((m.x, m.y, m.z) == (1.0, 2.0, -1.0) for m in sp)
+
+
+def test_a_command_accepted_after_a_slow_send_is_sent_once(clock):
+    h, (ap,) = handoff(step_timeout_s=5.0)
+    write = ap.write
+
+    def slow_write(data):                            # the link takes 0.5 s to take the bytes; the answer is at once
+        clock.t += 0.5
+        write(data)
+
+    ap.write = slow_write
+    h._commands(ARM, lambda v: (1,), what="arm")     # accepted: nothing is resent to a vehicle no longer pending
+    assert [m.confirmation for m in ap.of("COMMAND_LONG", ARM)] == [0]
+
+
+def test_an_unanswered_mission_count_is_said_again_after_each_silence_of_the_retry_time(clock):
+    h, (ap,) = handoff(mode="mission", step_timeout_s=1.0)
+    said_at = []
+    answer = ap.answer
+
+    def deaf(m):
+        if m.get_type() == "MISSION_COUNT":
+            said_at.append(clock.t)
+        else:
+            answer(m)
+
+    ap.answer = deaf
+    with pytest.raises(LinkLost, match=r"mission upload to vehicle\(s\) \[0\] did not finish within 1 s"):
+        h._upload([[(470000000, 80000000, 1.0)]])
+    # said at once, then again after each 0.3 s of silence (checked every 2 ms) until the 1 s timeout: 4 times
+    assert len(said_at) == 4
+    assert np.diff(said_at) == pytest.approx([0.3, 0.3, 0.3], abs=0.0025)
+    (m, *_) = ap.of("MISSION_COUNT")
+    assert (m.target_system, m.target_component, m.count, m.mission_type) == (1, 1, 1, 0)
+
+
+def test_a_mission_item_lost_on_the_way_is_sent_again_and_the_upload_finishes(clock):
+    h, (ap,) = handoff(mode="mission", step_timeout_s=5.0)
+    item_at = []
+    answer = ap.answer
+
+    def lossy(m):
+        if m.get_type() == "MISSION_ITEM_INT":
+            item_at.append(clock.t)
+            if len(item_at) == 1:
+                return                               # the first copy is lost
+        answer(m)
+
+    ap.answer = lossy
+    h._upload([[(470000000, 80000000, 1.0)]])
+    assert len(item_at) == 2 and item_at[1] - item_at[0] == pytest.approx(0.3, abs=0.0025)
+    (item,) = ap.items                               # the copy that got through
+    assert (item.seq, item.x, item.y, item.z) == (0, 470000000, 80000000, 1.0)
+
+
+def test_offboard_asks_for_the_mode_after_three_setpoints_only_of_the_vehicles_not_in_it(clock):
+    h, aps = handoff(n=2)                            # origins map (1, 1) and (3, 1)
+    heartbeat(aps[0], armed=True, custom_mode=PX4_HOLD, state=4)
+    heartbeat(aps[1], armed=True, custom_mode=PX4_OFFBOARD, state=4)
+    for ap in aps:                                   # both at their targets already: map (x, 2, 1) = local (1, 0, -1)
+        position(ap, (1.0, 0.0, -1.0))
+    clock.on_sleep = lambda: position(aps[0], (1.0, 0.0, -1.0))   # vehicle 0 reports a position each round
+    t_start = clock.t
+    h.fly_to([[1.0, 2.0], [3.0, 2.0]])
+    t_end = clock.t
+    kinds = [m.get_type() for m in aps[0].sent]
+    first_mode = kinds.index("COMMAND_LONG")
+    assert aps[0].sent[first_mode].command == SET_MODE
+    assert kinds[:first_mode] == ["SET_POSITION_TARGET_LOCAL_NED"] * 3     # three setpoints, then OFFBOARD
+    assert not aps[1].of("COMMAND_LONG")             # in OFFBOARD already: no wait for its stream, no mode change
+    assert 0.0 < h.last_ack_latency_s <= t_end - t_start
+
+
+def test_a_vehicle_that_leaves_offboard_while_flying_ends_the_step_and_older_words_are_not_its_last(clock):
+    h, (ap,) = handoff()
+    heartbeat(ap, armed=True, custom_mode=PX4_OFFBOARD, state=4)
+    position(ap, (0.0, 0.0, -1.0))                   # map (1, 1, 1); the target (1, 2, 1) lies 1 m north
+    ap.say(ap.me.statustext_encode(6, b"Takeoff complete"))   # said before this step
+    clock.on_sleep = lambda: heartbeat(ap, armed=True, custom_mode=PX4_HOLD, state=4)
+    with pytest.raises(ControlLost) as err:
+        h.fly_to([[1.0, 2.0]])
+    assert str(err.value) == (f"hand-off: vehicle 0 ({EP}) left OFFBOARD for HOLD 1.00 m from its waypoint; its "
+                              "failsafe or a pilot took over, and the hand-off never takes a vehicle back: the "
+                              "mission stops here.")
+
+
+def test_vehicles_that_never_take_the_stream_are_named_in_one_sentence(clock):
+    h, aps = handoff(n=2)                            # both in HOLD; no position report, so one setpoint each
+    for ap in aps:
+        position(ap, (0.0, 0.0, -1.0))
+    with pytest.raises(LinkLost) as err:
+        h.fly_to([[1.0, 2.0], [3.0, 2.0]])
+    assert str(err.value) == ("hand-off: vehicle 0 (udpin:127.0.0.1:14540), vehicle 1 (udpin:127.0.0.1:14541) did "
+                              "not receive the setpoint stream within 0.3 s.")
+    assert not aps[0].of("COMMAND_LONG") and not aps[1].of("COMMAND_LONG")
+
+
+def test_a_mission_step_that_does_not_arrive_names_the_gap_and_the_waypoint(clock):
+    h, (ap,) = handoff(mode="mission")
+    heartbeat(ap, armed=True, custom_mode=PX4_HOLD, state=4)
+    position(ap, (0.0, 0.0, -1.0))                   # map (1, 1, 1); the target (1, 3, 1) lies 2 m north
+    with pytest.raises(StepTimeout) as err:
+        h.fly_to([[1.0, 3.0]])
+    assert str(err.value) == (f"hand-off: not arrived within step_timeout_s = 0.3 s (wall time: the vehicle's "
+                              f"time_boot_ms did not advance): vehicle 0 ({EP}) is 2.00 m from its waypoint (map "
+                              "(1.00, 3.00) m).")
+
+
+def test_only_px4_vehicles_get_the_land_command_and_they_land_where_they_are(clock):
+    h, aps = handoff(n=2, autopilots=(12, 3))
+    for ap in aps:
+        heartbeat(ap, armed=False, state=3)          # disarmed: the wait ends at once
+    h.land()
+    (land,) = aps[0].of("COMMAND_LONG", LAND)
+    # MAV_CMD_NAV_LAND: abort altitude 0 (default), precision landing off, param3 empty; yaw, lat, lon, alt NaN:
+    # where it is
+    assert (land.param1, land.param2, land.param3) == (0.0, 0.0, 0.0)
+    assert all(math.isnan(p) for p in (land.param4, land.param5, land.param6, land.param7))
+    assert not aps[1].of("COMMAND_LONG", LAND)       # ArduCopter lands by its LAND mode
+    (mode,) = aps[1].of("COMMAND_LONG", SET_MODE)
+    assert (mode.param1, mode.param2) == (1.0, 9.0)
+
+
+def test_align_measures_the_frame_and_the_hand_off_flies_in_it_from_then_on():
+    h, (ap,) = handoff(frame=None, arena_scale=0.5)
+    position(ap, (0.5, 0.0, 0.0))                    # half an arena metre north of its local origin
+    team = h.align(Alignment(method="origin", origin_map_xy=(2.0, 3.0)), starts_map_xy=[[2.0, 3.0]])
+    assert h.frame is team.frame and h.aligned is team
+    # the origin: map (2, 3) = arena (1, 1.5); the vehicle: arena (1, 2) = map (2, 4), 0.5 arena m from its start
+    assert team.frame.origins_enu.tolist() == [[1.0, 1.5, 0.0]]
+    assert team.measured_map.tolist() == [[2.0, 4.0, 0.0]]
+    assert team.offsets_m.tolist() == [0.5]
+    assert team.names == [f"vehicle 0 ({EP})"]
+    assert h.positions_map_enu().tolist() == [[2.0, 4.0, 0.0]]
+
+
+def _connect_with(monkeypatch, aps, **kw):
+    opened = []
+
+    def open_link(conn, **opts):
+        opened.append((conn, opts))
+        return aps[len(opened) - 1]
+
+    monkeypatch.setattr(H, "open_link", open_link)
+    h = Handoff([f"udpin:127.0.0.1:{14540 + i}" for i in range(len(aps))], occupancy_map=room(),
+                frame=ArenaFrame(1.0, np.array([[1.0 + 2 * i, 1.0, 0.0] for i in range(len(aps))])),
+                limits=SafetyLimits(0.1, 0.2, 2.0), altitude_m=1.0, **kw)
+    return h, opened
+
+
+def test_connect_names_what_each_vehicle_did_not_say(monkeypatch):
+    aps = [LinkedAutopilot(sysid=i + 1) for i in range(3)]
+    heartbeat(aps[0])                                # a heartbeat only
+    heartbeat(aps[1])                                # a heartbeat and a position, no home
+    position(aps[1], (0.0, 0.0, 0.0))
+    h, _ = _connect_with(monkeypatch, aps)           # the third says nothing
+    with pytest.raises(LinkLost) as err:
+        h.connect(timeout_s=0.3)
+    assert str(err.value) == ("hand-off: no answer within 0.3 s from udpin:127.0.0.1:14540 (no position), "
+                              "udpin:127.0.0.1:14541 (no home position), udpin:127.0.0.1:14542 (no heartbeat).")
+    assert all(ap.closed for ap in aps)
+    # the two that were heard are asked for their home: MAV_CMD_REQUEST_MESSAGE (512) of HOME_POSITION (242)
+    for ap in aps[:2]:
+        asks = ap.of("COMMAND_LONG", 512)
+        assert asks and all(m.param1 == 242.0 for m in asks)
+    assert not aps[2].of("COMMAND_LONG")           # never heard: nothing asked of it
+
+
+def test_connect_returns_once_each_vehicle_said_heartbeat_position_and_home(monkeypatch):
+    ap = LinkedAutopilot(sysid=4)
+    heartbeat(ap)
+    position(ap, (0.0, 0.0, 0.0))
+    home(ap)
+    h, opened = _connect_with(monkeypatch, [ap])
+    with h.connect(timeout_s=5.0):
+        assert h._thread.name == "viper-handoff" and h._thread.daemon and h._thread.is_alive()
+        assert h.vehicles[0].sysid == 4 and h.vehicles[0].home == pytest.approx((47.0, 8.0, 500.0))
+        assert opened == [(EP, dict(source_system=255, source_component=190, tlog_path=None, signing_key=None,
+                                    link_id=1))]
+    assert ap.closed and h._thread is None

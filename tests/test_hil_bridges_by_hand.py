@@ -395,3 +395,296 @@ def test_ardupilot_run_answers_for_its_frame_time_and_reports_on_its_wall_clock(
     b.poll = poll_and_stop
     ArduPilotBridge.run(b, None, stop=stop)
     assert b.polls == 3
+
+
+# --- sixth session (issue 27 mutation survivors, second pass) ---------------------------------------------------------
+class SerialLink:
+    """What link.open_link gives for a serial device, recorded: its writes, reads and closing."""
+
+    def __init__(self, fd=7, reads=()):
+        if fd is not None:
+            self.fd = fd
+        self.reads, self.written, self.asked, self.closed = list(reads), [], [], False
+
+    def write(self, data):
+        self.written.append(bytes(data))
+
+    def recv(self, n):
+        self.asked.append(n)
+        return self.reads.pop(0) if self.reads else b""
+
+    def close(self):
+        self.closed = True
+
+
+def serial_port(monkeypatch, link):
+    opened = []
+
+    def open_link(conn, **kw):
+        opened.append((conn, kw))
+        return link
+
+    monkeypatch.setattr(pb, "open_link", open_link)
+    return opened
+
+
+def test_the_serial_port_opens_its_device_as_the_simulator_and_reads_and_writes_through_it(monkeypatch):
+    pytest.importorskip("serial")                      # pyserial (the dev extra): the serial port needs it
+    link = SerialLink(fd=7, reads=[b"\xfd\x01", b""])
+    opened = serial_port(monkeypatch, link)
+    port = pb._SerialPort("serial:/dev/ttyACM0:921600", 3, 51)
+    assert opened == [("serial:/dev/ttyACM0:921600", dict(source_system=3, source_component=51))]
+    assert port.conn is link and port.address == "serial:/dev/ttyACM0:921600" and port.fileno() == 7
+    assert port.accept() is False                      # nothing to accept on a serial line
+    assert port.send(b"abc") == 3 and link.written == [b"abc"]
+    assert port.recv() == b"\xfd\x01"
+    assert port.recv() is pb._NO_DATA                  # nothing waiting is not a hang-up
+    assert link.asked == [4096, 4096]
+    port.drop()
+    assert port.conn is link                           # a serial line is never dropped
+    port.close()
+    assert link.closed
+    assert pb._SerialPort("serial:/dev/ttyACM0:921600", 1, 1).fileno() == 7
+    serial_port(monkeypatch, SerialLink(fd=None))
+    assert pb._SerialPort("serial:/dev/ttyACM0:921600", 1, 1).fileno() == -1   # no descriptor
+    none_fd = SerialLink(fd=7)
+    none_fd.fd = None
+    serial_port(monkeypatch, none_fd)
+    assert pb._SerialPort("serial:/dev/ttyACM0:921600", 1, 1).fileno() == -1
+
+
+def test_a_serial_bridge_opens_one_port_with_its_ids_and_checks_the_sensor_rate(monkeypatch):
+    from types import SimpleNamespace
+
+    pytest.importorskip("serial")
+
+    from viper_sim.mavlink.hil_sensors import HilSensorConfig
+
+    opened = serial_port(monkeypatch, SerialLink())
+    monkeypatch.setattr(pb, "HilSensors", lambda sim, i, home, cfg: ("sensors", i))
+    sim = SimpleNamespace(dt=0.002, n=1, airframe="x500")
+    cfg = Px4BridgeConfig(serial="serial:/dev/ttyACM0:921600", lockstep=False, system_id=3, component_id=42)
+    bridge = pb.Px4Bridge(sim, cfg)
+    assert opened == [("serial:/dev/ttyACM0:921600", dict(source_system=3, source_component=42))]
+    assert bridge.physics_per_step == 2 and bridge.dt == 1 / 250 and len(bridge.vehicles) == 1
+    # whole physics steps: 250 Hz = 2 steps of 2 ms; 500 Hz = 1 step; 249.9999 Hz is 2 steps to within 4e-7
+    for rate, steps in ((500.0, 1), (249.9999, 2)):
+        assert pb.Px4Bridge(sim, cfg, HilSensorConfig(sensor_rate_hz=rate)).physics_per_step == steps
+    for rate in (249.99, 300.0, 1000.0):               # 4e-5 off, 1.67 steps, half a step
+        with pytest.raises(ConfigError) as err:
+            pb.Px4Bridge(sim, cfg, HilSensorConfig(sensor_rate_hz=rate))
+        assert str(err.value) == f"sensor_rate_hz {rate:g} must divide the physics rate 500 Hz into whole steps."
+
+
+def test_the_slow_crc_is_crc16_mcrf4xx(monkeypatch):
+    # the published check value of CRC-16/MCRF4XX (MAVLink's X.25): "123456789" from 0xFFFF gives 0x6F91
+    assert pb._crc_function()(b"123456789", 0xFFFF) == 0x6F91
+    from types import SimpleNamespace
+
+    monkeypatch.setattr(pb, "mavlink", SimpleNamespace(x25crc=mavlink.x25crc))   # a pymavlink without mcrf4xx
+    slow = pb._crc_function()
+    assert slow is not mavlink.mcrf4xx
+    assert slow(b"123456789", 0xFFFF) == 0x6F91
+    assert slow(b"56789", slow(b"1234", 0xFFFF)) == 0x6F91   # carried on from a running value
+    assert slow(b"", 0x1234) == 0x1234
+
+
+def test_a_tcp_client_is_taken_non_blocking_without_nagle_and_replaces_the_last():
+    port = pb._TcpPort("127.0.0.1", 0)
+    addr = port.server.getsockname()
+    clients = []
+    try:
+        assert port.accept() is False                  # nobody waiting
+        for _ in range(2):
+            c = socket.create_connection(addr)
+            clients.append(c)
+            for _ in range(200):
+                if port.accept():
+                    break
+                time.sleep(0.005)
+            conn = port.conn
+            assert conn is not None and conn.getblocking() is False
+            assert conn.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) != 0
+            assert port.fileno() == conn.fileno() >= 0
+            with pytest.raises(BlockingIOError):
+                port.recv()                            # nothing sent yet: a non-blocking read says so
+        clients[1].sendall(b"hi")
+        for _ in range(200):
+            try:
+                assert port.recv() == b"hi"            # the second client's
+                break
+            except BlockingIOError:
+                time.sleep(0.005)
+        else:
+            raise AssertionError("no data")
+        port.drop()
+        assert port.conn is None and port.fileno() == -1
+    finally:
+        for c in clients:
+            c.close()
+        port.close()
+
+
+class PartialPort:
+    """A port whose socket takes only ``take`` bytes of each send."""
+
+    def __init__(self, take):
+        self.take, self.conn, self.sent, self.dropped = take, object(), [], 0
+
+    def send(self, data):
+        self.sent.append(bytes(data))
+        return min(self.take, len(data))
+
+    def drop(self):
+        self.dropped += 1
+        self.conn = None
+
+
+def test_what_a_slow_peer_did_not_take_goes_first_next_time_and_too_much_of_it_disconnects():
+    v = Px4Vehicle(0, PartialPort(3), motor_map("x500", "px4"), None, 1, 51)
+    v.send(b"abcdef", max_backlog=10)
+    assert v.backlog == b"def"
+    v.send(b"ghi", max_backlog=10)
+    assert v.port.sent == [b"abcdef", b"defghi"] and v.backlog == b"ghi"
+    v.send(b"0123456789", max_backlog=10)              # 13 bytes, 3 taken: 10 left, not more than 10
+    assert v.backlog == b"0123456789"
+    assert v.stats.backlog_drops == 0 and v.port.dropped == 0
+    v.send(b"x", max_backlog=10)                       # 11 bytes, 3 taken: 8 left
+    assert v.backlog == b"3456789x"
+    v.send(b"yyyyyy", max_backlog=10)                  # 14, 3 taken: 11 left, more than 10: disconnected
+    assert v.stats.backlog_drops == 1 and v.port.dropped == 1 and v.backlog == b""
+    n = len(v.port.sent)
+    v.send(b"z", max_backlog=10)                       # not connected: nothing sent
+    assert len(v.port.sent) == n
+
+
+def test_status_reports_come_every_status_period_of_the_wall_clock():
+    from types import SimpleNamespace
+
+    clock = [100.0]
+    sim = SimpleNamespace(time=0.0)
+
+    def step():                                        # one step: 0.25 s of simulation and of the wall clock
+        sim.time += 0.25
+        clock[0] += 0.25
+
+    bridge = SimpleNamespace(sim=sim, dt=0.25, clock=lambda: clock[0], step=step,
+                             status_lines=lambda: [f"t={sim.time:g}"])
+    reports = []
+    pb.Px4Bridge.run(bridge, 3.0, status_every_s=1.0, on_status=lambda lines: reports.append((clock[0], lines)))
+    assert sim.time == 3.0                             # 12 steps
+    assert reports == [(101.0, ["t=1"]), (102.0, ["t=2"]), (103.0, ["t=3"])]
+    sim.time = 0.0
+    reports.clear()
+    pb.Px4Bridge.run(bridge, 1.0, status_every_s=0.0, on_status=lambda lines: reports.append(lines))
+    assert sim.time == 1.0 and reports == []           # no period: no reports
+
+
+def test_an_empty_payload_frame_decodes_as_pymavlink_decodes_it():
+    # a 12-byte frame: header, no payload, checksum (senders never truncate the first byte; pymavlink still
+    # parses it, zero-filled): the fast decoder and pymavlink's parser agree on it
+    hdr = bytes([0xFD, 0, 0, 0, 0, 1, 1]) + bytes((93, 0, 0))            # HIL_ACTUATOR_CONTROLS is message 93
+    crc = x25crc(hdr[1:])
+    crc.accumulate(bytes([mavlink.MAVLink_hil_actuator_controls_message.crc_extra]))
+    frame = hdr + struct.pack("<H", crc.crc)
+    (msg,) = mavlink.MAVLink(None).parse_buffer(frame)
+    assert decode_actuator_frame(frame) == (msg.time_usec, msg.flags, tuple(msg.controls), msg.mode) == (
+        0, 0, (0.0,) * 16, 0)
+
+
+class DatagramSocket:
+    """A UDP socket stand-in handing out queued datagrams (or raising queued errors), then nothing."""
+
+    def __init__(self, queue):
+        self.queue = list(queue)
+
+    def recvfrom(self, n):
+        if not self.queue:
+            raise BlockingIOError
+        item = self.queue.pop(0)
+        if isinstance(item, BaseException):
+            raise item
+        return item, ("127.0.0.1", 5760)
+
+    def close(self):
+        pass
+
+
+def test_one_receive_reads_every_waiting_datagram_past_errors_and_garbage():
+    v = ArduPilotVehicle(0, "127.0.0.1", 0, None, None)
+    v.sock.close()
+    v.sock = DatagramSocket([ConnectionRefusedError(111, "Connection refused"), b"garbage", servo16(1), servo16(2)])
+    v.receive(now=5.0)
+    # the ICMP error and the garbage are passed over; both frames read, the newer one pending (one missed)
+    assert v.stats.malformed == 1 and v.last_frame == 2 and v.pending.frame_count == 2
+    assert v.stats.missed_frames == 1 and v.peer == ("127.0.0.1", 5760) and v.last_packet_wall == 5.0
+
+
+def test_an_ardupilot_bridge_without_home_or_sensor_config_takes_the_defaults(monkeypatch):
+    from types import SimpleNamespace
+
+    from mavlink_peers import free_udp_ports
+
+    from viper_sim.mavlink import ardupilot_bridge as ab
+    from viper_sim.mavlink.frames import GeodeticHome
+    from viper_sim.mavlink.hil_sensors import HilSensorConfig
+
+    made = []
+
+    def sensors(sim, i, home, cfg):
+        made.append((i, home, cfg))
+        return SimpleNamespace(range_due=lambda t: False)
+
+    monkeypatch.setattr(ab, "HilSensors", sensors)
+    sim = SimpleNamespace(n=1, airframe="x500", time=0.0)
+    with ab.ArduPilotBridge(sim, ArduPilotBridgeConfig(port_base=free_udp_ports(1))) as bridge:
+        assert bridge.home == GeodeticHome() and made == [(0, GeodeticHome(), HilSensorConfig())]
+
+
+def test_a_frame_that_moves_the_clock_less_than_half_a_physics_step_steps_nothing():
+    from types import SimpleNamespace
+
+    from viper_sim.mavlink import ardupilot_bridge as ab
+    from viper_sim.mavlink.ardupilot_bridge import ServoPacket
+
+    calls = []
+    sim = SimpleNamespace(dt=0.002, time=0.0, set_thrusts=lambda t: calls.append("thrusts"),
+                          step=lambda n: calls.append(("step", n)))
+    sensors = SimpleNamespace(read_imu=lambda e: calls.append(("imu", e)), read_range=lambda: None,
+                              ardupilot_frame=lambda t: {"timestamp": t})
+    replies = []
+    v = SimpleNamespace(index=0, reset_requested=False, pending=ServoPacket(1000, 1, (1000,) * 16),
+                        motors=SimpleNamespace(thrusts_from_pwm=lambda pwm: np.zeros(4)),
+                        stats=ab.ArduPilotStats(), sensors=sensors, reply=replies.append)
+    bridge = SimpleNamespace(sim=sim, frame_time=0.0, _imu_time=0.0, vehicles=[v], _range_due=[lambda t: False],
+                             _thrusts=np.zeros((1, 4)), steps=0)
+    ab.ArduPilotBridge._step(bridge, [v])
+    # 1 kHz frames: 1 ms of frame time, floor(0.001 / 0.002 + 0.5) = 1 physics step
+    assert calls == ["thrusts", ("step", 1), ("imu", 0.0)]
+    calls.clear()
+    sim.time = 0.002                                   # the step done; the frame clock is at 1 ms
+    v.pending = ServoPacket(4000, 2, (1000,) * 16)
+    ab.ArduPilotBridge._step(bridge, [v])
+    # 0.25 ms more: floor((0.00125 - 0.002) / 0.002 + 0.5) = 0 steps: no physics, no IMU read
+    assert calls == ["thrusts"] and bridge.steps == 2 and len(replies) == 2 and v.pending is None
+
+
+def test_a_reset_drone_is_back_at_its_start_at_rest_with_its_motors_off(monkeypatch):
+    from types import SimpleNamespace
+
+    from viper_sim.mavlink import ardupilot_bridge as ab
+
+    monkeypatch.setattr(ab, "mujoco", SimpleNamespace(mj_forward=lambda model, data: None))
+    data = SimpleNamespace(qpos=np.full(14, 9.0), qvel=np.full(12, 9.0), ctrl=np.full(8, 9.0), act=np.full(8, 9.0))
+    scene = SimpleNamespace(qpos_adr=[0, 7], qvel_adr=[0, 6], starts=[(0.0, 0.0, 0.1), (1.0, 2.0, 0.05)],
+                            actuator_ids=[np.arange(4), np.arange(4, 8)])
+    sim = SimpleNamespace(scene=scene, data=data, model=SimpleNamespace(actuator_actadr=np.arange(8)),
+                          crashed=np.array([True, True]))
+    resets = []
+    vehicles = [SimpleNamespace(thrusts=np.ones(4), sensors=SimpleNamespace(reset=lambda k=k: resets.append(k)))
+                for k in range(2)]
+    ab.ArduPilotBridge._reset_drone(SimpleNamespace(sim=sim, vehicles=vehicles), 1)
+    assert data.qpos[7:].tolist() == [1.0, 2.0, 0.05, 1.0, 0.0, 0.0, 0.0] and data.qpos[:7].tolist() == [9.0] * 7
+    assert data.qvel[6:].tolist() == [0.0] * 6 and data.qvel[:6].tolist() == [9.0] * 6
+    assert data.ctrl[4:].tolist() == [0.0] * 4 and data.act[4:].tolist() == [0.0] * 4 and data.ctrl[0] == 9.0
+    assert sim.crashed.tolist() == [True, False] and vehicles[1].thrusts.tolist() == [0.0] * 4 and resets == [1]

@@ -1109,3 +1109,293 @@ def test_a_descent_is_flown_at_the_landing_speed_and_a_climb_at_the_climb_speed(
     assert fleet.model.orders[-1][0] == "position" and fleet.model.orders[-1][4] == 0.4
     v.state.fly_to(np.array([1.0, 2.0, 1.0]))  # level: the climb speed (target not below)
     assert fleet.model.orders[-1][4] == 1.5
+
+
+# --- sixth session (issue 27 mutation survivors, second pass) ---------------------------------------------------------
+POSITION_TARGET = 85          # MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: not streamed by default
+MISSION_CURRENT_ID = 42
+
+
+def two_link_vehicle():
+    fleet = Fleet()
+    a, b = Link(), Link()
+    v = SimVehicle(0, fleet, [a, b], np.array(ORIGIN), {name: spec[0] for name, spec in px4.PARAMS.items()})
+    return v, fleet, a, b
+
+
+def test_an_interval_for_no_message_id_is_unsupported_and_a_new_one_is_due_at_once():
+    v, fleet, link = vehicle()
+    before = dict(v.state.intervals)
+    assert result(v, link, INTERVAL, math.nan, 100000.0) == UNSUPPORTED   # no message id given
+    assert v.state.intervals == before
+    fleet.model.time = 0.5
+    assert POSITION_TARGET not in v.state.intervals
+    assert result(v, link, INTERVAL, POSITION_TARGET, 500000.0) == ACCEPTED   # every 0.5 s from now on
+    link.answers()
+    v.send_telemetry()
+    assert len(link.answers("POSITION_TARGET_LOCAL_NED")) == 1           # due at once
+    # its next time: a whole interval later (the first one was due at 0 and is sent a full interval late)
+    for t, sent in ((0.51, 0), (0.99, 0), (1.0, 1), (1.25, 0)):
+        fleet.model.time = t
+        v.send_telemetry()
+        assert len(link.answers("POSITION_TARGET_LOCAL_NED")) == sent, t
+
+
+def test_a_requested_message_goes_back_on_the_asking_link_after_a_broadcast_ack():
+    v, fleet, a, b = two_link_vehicle()
+    v.handle(a, frame(GROUND.command_long_encode(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0)))   # REQUEST_MESSAGE home
+    msgs = a.answers()
+    assert [m.get_type() for m in msgs] == ["COMMAND_ACK", "HOME_POSITION"]
+    ack = msgs[0]
+    assert (ack.command, ack.result, ack.progress, ack.result_param2, ack.target_system, ack.target_component) == (
+        512, ACCEPTED, 0, 0, 0, 0)
+    assert b.answers() == []
+    v.handle(b, frame(GROUND.mission_set_current_encode(1, 1, 0)))       # MISSION_CURRENT: the asking link only
+    assert [m.get_type() for m in b.answers()] == ["MISSION_CURRENT"] and a.answers() == []
+
+
+def test_a_finished_mission_started_again_starts_from_item_0_and_takeoff_by_mode_climbs():
+    v, fleet, link = vehicle()
+    upload(v, link, [item(0, 10000, 0, -1.0), item(1, 0, 10000, -1.0)])
+    result(v, link, ARM, 1.0)
+    v.state.mission_current, v.state.mission_done = 1, True            # flown to its end
+    assert result(v, link, MISSION_START) == ACCEPTED
+    assert v.state.mission_current == 0 and not v.state.mission_done and v.state.mission_phase == "start"
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=1.5)
+    result(v, link, ARM, 1.0)
+    assert result(v, link, SET_MODE, 1, 4, 2) == ACCEPTED              # AUTO.TAKEOFF as a mode
+    assert v.mode == PX4_TAKEOFF and v.target.tolist() == [1.0, 2.0, 1.5]
+
+
+def test_a_mission_item_sent_as_mission_item_keeps_its_acceptance_radius():
+    v, fleet, link = vehicle()
+    v.handle(link, frame(GROUND.mission_count_encode(1, 1, 1, 0)))
+    v.mission_protocol.resend_upload_request()
+    link.answers()
+    # MISSION_ITEM (floats): LOCAL_NED x 1 m north, y 0.5 m east, 1 m up; radius 0.4 m
+    v.handle(link, frame(GROUND.mission_item_encode(1, 1, 0, 1, 16, 0, 1, 0.0, 0.4, 0.0, math.nan, 1.0, 0.5, -1.0, 0)))
+    assert link.answers("MISSION_ACK")[0].type == 0
+    (it,) = v.mission
+    assert (it.seq, it.x, it.y, it.z, it.param2) == (0, 10000, 5000, -1.0, pytest.approx(0.4))
+
+
+def test_items_outside_an_upload_and_the_refusal_said_again():
+    v, fleet, link = vehicle(GF_N_MAX=5.0)
+    v.handle(link, item(0, 10000, 0, -1.0))                             # no upload ever: ignored
+    assert link.answers() == [] and v.mission == [] and v.state.errors == 0
+    assert upload(v, link, [item(0, 60000, 0, -1.0)]).type == 10        # 6 m north: MAV_MISSION_INVALID_PARAM5_X
+    v.handle(link, item(0, 60000, 0, -1.0))                             # the item again: our refusal was lost
+    assert [a.type for a in link.answers("MISSION_ACK")] == [10]
+
+
+def test_a_mission_uploaded_in_mission_mode_is_flown_from_its_start_and_a_cleared_one_holds():
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=1.0)
+    upload(v, link, [item(0, 10000, 0, -1.0)])
+    result(v, link, ARM, 1.0)
+    assert result(v, link, MISSION_START) == ACCEPTED
+    upload(v, link, [item(0, 0, 10000, -1.0)])                          # a new mission, still on the ground
+    assert v.mode == PX4_MISSION
+    v.tick()
+    assert v.state.mission_phase == "climb" and v.target.tolist() == [1.0, 2.0, 1.0]   # climbs first, over here
+    v.handle(link, frame(GROUND.mission_clear_all_encode(1, 1, 0)))
+    assert v.mission == [] and v.mode == PX4_HOLD
+
+
+def test_an_upload_request_is_said_again_exactly_at_its_deadline(monkeypatch):
+    import viper_sim.mavlink.vehicle.mission as M
+
+    clock = [1024.0]
+    monkeypatch.setattr(M, "time", type("T", (), {"monotonic": staticmethod(lambda: clock[0])}))
+    v, fleet, link = vehicle()
+    v.handle(link, frame(GROUND.mission_count_encode(1, 1, 2, 0)))
+    v.mission_protocol.resend_upload_request()                         # asked at once
+    assert [m.seq for m in link.answers("MISSION_REQUEST_INT")] == [0]
+    clock[0] = 1024.125
+    v.mission_protocol.resend_upload_request()
+    assert link.answers("MISSION_REQUEST_INT") == []                   # within MISSION_TIMEOUT_S
+    clock[0] = 1024.25                                                  # exactly 0.25 s later: its time has come
+    v.mission_protocol.resend_upload_request()
+    assert [m.seq for m in link.answers("MISSION_REQUEST_INT")] == [0] and v.state.upload.retries == 1
+
+
+def test_requests_of_another_mission_type_are_answered_for_that_type():
+    v, fleet, link = vehicle()
+    upload(v, link, [item(0, 10000, 0, -1.0), item(1, 0, 10000, -1.0)])
+    link.answers()
+    v.handle(link, frame(GROUND.mission_request_list_encode(1, 1, 0)))
+    (c,) = link.answers("MISSION_COUNT")
+    assert (c.count, c.mission_type, c.target_system, c.target_component) == (2, 0, 255, 190)
+    v.handle(link, frame(GROUND.mission_request_list_encode(1, 1, 1)))   # the fence: none here
+    (c,) = link.answers("MISSION_COUNT")
+    assert (c.count, c.mission_type, c.target_system, c.target_component) == (0, 1, 255, 190)
+    v.handle(link, frame(GROUND.mission_request_int_encode(1, 1, 0, 1)))  # fence item 0: no such item
+    msgs = link.answers()
+    assert [m.get_type() for m in msgs] == ["MISSION_ACK"]
+    assert (msgs[0].type, msgs[0].mission_type, msgs[0].target_system) == (13, 1, 255)   # INVALID_SEQUENCE
+
+
+def test_a_mission_starting_with_a_takeoff_item_climbs_to_the_higher_of_the_two_heights():
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=1.0)
+    upload(v, link, [item(0, 0, 0, -2.0, cmd=22), item(1, 10000, 0, -2.0)])   # NAV_TAKEOFF to 2 m, then 1 m north
+    result(v, link, ARM, 1.0)
+    result(v, link, MISSION_START)
+    v.tick()
+    assert v.state.mission_phase == "climb" and v.target.tolist() == [1.0, 2.0, 2.0]
+    v, fleet, link = vehicle(MIS_TAKEOFF_ALT=1.0)
+    upload(v, link, [item(0, 0, 0, -0.5, cmd=22)])                       # lower than MIS_TAKEOFF_ALT: 1 m
+    result(v, link, ARM, 1.0)
+    result(v, link, MISSION_START)
+    v.tick()
+    assert v.target.tolist() == [1.0, 2.0, 1.0]
+
+
+def test_mission_current_says_not_started_active_and_paused():
+    v, fleet, link = vehicle()
+    upload(v, link, [item(0, 10000, 0, -1.0)])
+    result(v, link, ARM, 1.0)
+
+    def state():
+        link.answers()
+        v.send_message(MISSION_CURRENT_ID)
+        return link.answers("MISSION_CURRENT")[0].mission_state
+
+    assert state() == 2                                                 # MISSION_STATE_NOT_STARTED
+    result(v, link, MISSION_START)
+    assert state() == 3                                                 # ACTIVE
+    assert result(v, link, SET_MODE, 1, 4, 3) == ACCEPTED               # AUTO.LOITER: HOLD
+    assert state() == 4                                                 # PAUSED
+
+
+def test_a_setpoint_that_ignores_position_and_velocity_is_not_taken():
+    v, fleet, link = vehicle()
+    result(v, link, ARM, 1.0)
+    setpoint(v, link, 0.0, 0.0, -1.0, vx=1.0, mask=0b111111)             # x, y, z and vx, vy, vz all ignored
+    assert v.state.setpoint is None and len(v.state.setpoint_times) == 0
+    setpoint(v, link, 0.0, 0.0, -1.0, vx=1.0, mask=0b000111)             # velocity only
+    pos, vel, _ = v.state.setpoint
+    assert pos is None and vel.tolist() == [1.0, 0.0, 0.0]
+
+
+def test_the_offboard_loss_failsafe_on_the_ground_keeps_the_target():
+    v, fleet, link = vehicle(COM_OF_LOSS_T=1.0)
+    result(v, link, ARM, 1.0)                                           # on the ground at (1, 2, 0)
+    setpoint(v, link, 0.0, 0.0, -1.0, mask=0b111000)                    # 1 m above its origin
+    v.state.mode = PX4_OFFBOARD
+    v.tick()
+    assert v.target.tolist() == [1.0, 2.0, 1.0]
+    v.state.setpoint_wall_times[-1] = -1e9
+    fleet.model.time = 1.02
+    v.tick()
+    assert v.mode == PX4_HOLD and v.target.tolist() == [1.0, 2.0, 1.0]   # not in the air: the target stays
+
+
+def test_an_airframe_without_defaults_starts_with_px4s():
+    p = starting_params("my_hexacopter", [np.zeros(3)], None, ArenaFrame(1.0), 1.5, None)
+    assert p == [{name: spec[0] for name, spec in px4.PARAMS.items()}]
+
+
+class _NoDrones:
+    """A model with no drones whose fifth step fails."""
+
+    n, dt = 0, 0.01
+
+    def __init__(self):
+        self.time, self.steps = 0.0, 0
+
+    def positions(self):
+        return np.zeros((0, 3))
+
+    velocities = body_rates = positions
+
+    def quaternions(self):
+        return np.zeros((0, 4))
+
+    def step(self):
+        if self.steps == 4:
+            raise RuntimeError("the model broke")
+        self.steps += 1
+        self.time += self.dt
+
+
+def test_the_fleet_thread_counts_its_ticks_keeps_its_error_and_sleeps_when_select_fails(monkeypatch):
+    from types import SimpleNamespace
+
+    import viper_sim.mavlink.vehicle.fleet as F
+
+    fleet = F.VehicleFleet(_NoDrones(), np.zeros((0, 3)), port_base=20000, gcs_port=None, home=GeodeticHome(),
+                           speed="max", signing_key=None, tlog_dir=None, params=[])
+    assert fleet._thread.name == "viper-vehicles" and fleet._thread.daemon
+    fleet._thread.join(10.0)
+    assert not fleet.running
+    assert isinstance(fleet.error, RuntimeError) and str(fleet.error) == "the model broke"
+    assert fleet.ticks == 4                                             # four steps done, the fifth failed
+
+    class Stop:
+        def __init__(self):
+            self.waits = []
+
+        def is_set(self):
+            return False
+
+        def wait(self, s):
+            self.waits.append(s)
+
+    def broken_select(*args):
+        raise ValueError("file descriptor cannot be a negative integer (-1)")   # a socket closed under us
+
+    monkeypatch.setattr(F, "select", SimpleNamespace(select=broken_select))
+    fleet._stop = Stop()
+    fleet._wait_answering(0.25)                                         # sleeps out what is left, then returns
+    (left,) = fleet._stop.waits
+    assert 0.0 < left <= 0.25
+
+
+def test_start_fleet_boundaries_and_defaults():
+    import inspect
+
+    from viper_sim.errors import ConfigError
+    from viper_sim.mavlink.vehicle import start_fleet
+
+    speed = "speed must be 'realtime', 'max' or a positive number of times real time, got 'warp'."
+    for kw in (dict(port_base=1024), dict(port_base=65534), dict(gcs_port=1024), dict(gcs_port=65535)):
+        with pytest.raises(ConfigError) as err:                          # the ports pass: the speed is refused next
+            start_fleet(1, speed="warp", **kw)
+        assert str(err.value) == speed, kw
+    defaults = {k: p.default for k, p in inspect.signature(start_fleet).parameters.items()}
+    assert defaults["port_base"] == 14540 and defaults["wall_height"] == 0.5   # PX4 SITL's first port
+
+
+def test_a_fleet_on_a_map_starts_clear_of_the_walls_near_the_start_cell():
+    from mavlink_peers import free_udp_ports
+
+    from viper_sim.mavlink.vehicle import start_fleet
+
+    # 8 x 8 cells of 0.125 m, start cell (0, 0) in the corner. A crazyflie2 needs its rotor tips
+    # (hypot(0.0325, 0.0325) = 0.046 m) plus 3 cm = 0.076 m: a cell centre one cell from the map's edge is 0.0625 m
+    # clear, two cells 0.1875 m. So the first start is cell (1, 1); the second the nearest to (0, 0), in row-major
+    # order among equals, at least 0.3 m from it: (1, 4) (0.375 m; (2, 3) is 0.28 m away).
+    occ = OccupancyMap(np.zeros((8, 8), np.uint8), cell_size=0.125, origin=(0.0625, 0.0625), start=(0, 0),
+                       name="corner")
+    home = GeodeticHome(10.0, 20.0, 30.0)
+    with start_fleet(2, occupancy_map=occ, port_base=free_udp_ports(2), home=home, autopilot="ardupilot") as fleet:
+        assert fleet.origins_enu.tolist() == [[0.1875, 0.1875, 0.0], [0.5625, 0.1875, 0.0]]
+        assert fleet.home is home and fleet.autopilot == "ardupilot" and fleet.vehicles[0].ardupilot
+        assert fleet.vehicles[0].params["GF_ALT_MAX"] == 1.5             # 3 wall heights of 0.5 m
+
+
+def test_a_mujoco_start_too_near_a_wall_is_refused_before_anything_is_built():
+    from mavlink_peers import free_udp_ports
+
+    from viper_sim.errors import ConfigError
+    from viper_sim.mavlink.vehicle import start_fleet
+
+    cells = np.zeros((8, 8), np.uint8)
+    cells[4, 5] = 1                                                     # a wall cell: x in [0.625, 0.75]
+    occ = OccupancyMap(cells, cell_size=0.125, origin=(0.0625, 0.0625), name="pillar")
+    # 0.03125 m from the wall; needed: its rotor tips, 0.046 m to a rotor axis plus the 2.25 cm propeller = 0.068 m
+    with pytest.raises(ConfigError) as err:
+        start_fleet(1, model="mujoco", occupancy_map=occ, starts_enu=[[0.59375, 0.5625, 0.0]],
+                    port_base=free_udp_ports(1))
+    msg = str(err.value)
+    assert msg == ("vehicle 0's start at map (0.59, 0.56) m is 0.031 m (arena) from the wall at cell row 4, col 5; a "
+                   "crazyflie2 needs 0.068 m (its rotor tips) at arena scale 1.")

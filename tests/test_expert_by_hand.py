@@ -177,3 +177,42 @@ def test_with_no_contamination_reachable_each_slot_scores_only_its_length():
 
 def test_the_expert_does_one_pass_by_default():
     assert LookaheadExpert(pocket_world()).passes == 1
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (sixth session)
+
+
+def test_the_teacher_planner_keeps_its_spec_and_hands_its_seed_to_one_teacher_per_episode():
+    """The one-step teacher draws its agent order from its generator (``rng.permutation`` each pass), so the
+    planner's seed must reach it, and one teacher serves a whole episode: after two plans its generator has
+    drawn exactly what a LookaheadExpert reset with the same seed draws in two plans on the same world."""
+    w, obs = corridor_world(start_col=2, n_agents=2)
+    p = TeacherPlanner("lookahead")
+    assert p.spec == "lookahead"
+    p.reset(7)
+    p.plan(obs, BeliefView(w))
+    first = p._teacher
+    p.plan(obs, BeliefView(w))
+    assert p._teacher is first  # bound once for this world, not rebuilt every decision
+    reference = LookaheadExpert(w)
+    reference.reset(7)
+    reference.plan(obs)
+    reference.plan(obs)
+    assert p._teacher.rng.permutation(20).tolist() == reference.rng.permutation(20).tolist()
+
+
+def test_a_teacher_planner_refuses_options_it_does_not_take():
+    """The registry hands its keyword options on; a teacher takes none, so one is refused, not ignored."""
+    from viper_sim.planners import make_planner
+
+    with pytest.raises(TypeError, match="break_loops"):
+        make_planner("teacher:lookahead", break_loops=False)
+
+
+def test_the_empty_teacher_names_both_forms_in_its_sentence():
+    from viper_sim.planners import make_planner
+
+    with pytest.raises(ConfigError) as e:
+        make_planner("teacher:")
+    assert str(e.value) == ("planner 'teacher:' names a teacher: teacher:search[:OPTIONS] or "
+                            "teacher:lookahead[:PULL].")

@@ -937,3 +937,13 @@ def test_connect_returns_once_each_vehicle_said_heartbeat_position_and_home(monk
         assert opened == [(EP, dict(source_system=255, source_component=190, tlog_path=None, signing_key=None,
                                     link_id=1))]
     assert ap.closed and h._thread is None
+
+
+def test_a_target_with_a_missing_coordinate_is_refused_as_not_finite_before_anything_is_sent():
+    h, (ap,) = handoff()
+    heartbeat(ap, armed=True, custom_mode=PX4_OFFBOARD, state=4)
+    position(ap, (0.0, 0.0, -1.0))
+    with pytest.raises(PlanRefused) as err:
+        h.fly_to([[None, 2.0]])                                      # read as NaN
+    assert str(err.value) == "plan refused: agent 0, waypoint 0 is not a finite point: [nan, 2.0, 1.0]."
+    assert ap.sent == []

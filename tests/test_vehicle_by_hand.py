@@ -1399,3 +1399,113 @@ def test_a_mujoco_start_too_near_a_wall_is_refused_before_anything_is_built():
     msg = str(err.value)
     assert msg == ("vehicle 0's start at map (0.59, 0.56) m is 0.031 m (arena) from the wall at cell row 4, col 5; a "
                    "crazyflie2 needs 0.068 m (its rotor tips) at arena scale 1.")
+
+
+class _PacedModel(_NoDrones):
+    """No drones; each step takes ``costs[k]`` seconds of a fake wall clock and stops the fleet after the last."""
+
+    def __init__(self, clock, t0, dt, costs, stop):
+        super().__init__()
+        self.clock, self.time, self.dt, self.costs, self.stop = clock, t0, dt, list(costs), stop
+        self.starts = []
+
+    def step(self):
+        self.starts.append(self.clock.t)
+        self.clock.t += self.costs.pop(0)
+        self.time += self.dt
+        if not self.costs:
+            self.stop.set()
+
+
+def test_the_fleet_paces_simulation_time_to_its_speed_and_restarts_the_pacing_when_a_second_behind(monkeypatch):
+    import threading
+    from types import SimpleNamespace
+
+    import viper_sim.mavlink.vehicle.fleet as F
+
+    fleet = F.VehicleFleet(_NoDrones(), np.zeros((0, 3)), port_base=20000, gcs_port=None, home=GeodeticHome(),
+                           speed="max", signing_key=None, tlog_dir=None, params=[])
+    fleet._thread.join(10.0)                            # its model broke at once; the loop is run here from now on
+    clock = SimpleNamespace(t=1000.0, sleeps=[])
+    monkeypatch.setattr(F, "time", SimpleNamespace(monotonic=lambda: clock.t,
+                                                   sleep=lambda s: clock.sleeps.append((fleet.ticks, s))))
+
+    def select(r, w, x, timeout):                       # nothing arrives: the wait sleeps out its timeout
+        clock.t += timeout
+        return [], [], []
+
+    monkeypatch.setattr(F, "select", SimpleNamespace(select=select))
+
+    def run(factor, t0, dt, costs):
+        fleet._stop, fleet.factor, fleet.ticks, fleet.error = threading.Event(), factor, 0, None
+        clock.t = 1000.0
+        fleet.model = _PacedModel(clock, t0, dt, costs, fleet._stop)
+        fleet._run()
+        assert fleet.error is None
+        return fleet.model.starts
+
+    # twice real time from simulation time 5 s: each 0.25 s step is due 0.125 s of wall time after the last
+    assert run(2.0, 5.0, 0.25, [0, 0, 0]) == [1000.0, 1000.125, 1000.25]
+    # real time, a first step that takes 1.5 s for 0.5 s: exactly 1 s behind, not more: no new start; the next
+    # steps run at once until the simulation catches up
+    assert run(1.0, 0.0, 0.5, [1.5, 0, 0]) == [1000.0, 1001.5, 1001.5]
+    # 1.25 s behind: pace from now, so the next step waits its 0.5 s
+    assert run(1.0, 0.0, 0.5, [1.75, 0, 0]) == [1000.0, 1001.75, 1002.25]
+    # as fast as it goes: no waiting, and a yield to the other threads (sleep(0)) after every 10th tick
+    assert run(math.inf, 0.0, 0.5, [0] * 25) == [1000.0] * 25 and clock.sleeps == [(10, 0), (20, 0)]
+
+
+def test_a_mujoco_fleet_flies_in_a_scene_of_its_map():
+    from mavlink_peers import free_udp_ports
+
+    from viper_sim.mavlink.models import MujocoModel
+    from viper_sim.mavlink.vehicle import start_fleet
+
+    cells = np.zeros((8, 8), np.uint8)
+    cells[0, 7] = 1                                                      # one wall cell, far from the start
+    occ = OccupancyMap(cells, cell_size=0.5, origin=(0.25, 0.25), name="one wall")
+    with start_fleet(1, model="mujoco", occupancy_map=occ, starts_enu=[[1.0, 1.0, 0.0]],
+                     port_base=free_udp_ports(1)) as fleet:
+        assert isinstance(fleet.model, MujocoModel)
+        scene = fleet.model.scene
+        assert scene.occ_map is occ and scene.n_walls == 1 and scene.wall_height == 0.5   # the default height
+
+
+def test_a_start_with_a_missing_coordinate_is_refused_in_one_sentence():
+    from viper_sim.errors import ConfigError
+    from viper_sim.mavlink.vehicle import start_fleet
+
+    with pytest.raises(ConfigError) as err:
+        start_fleet(1, starts_enu=[[None, 0.0, 0.0]])                # read as NaN: not finite
+    assert str(err.value) == "starts_enu must be a finite (1, 3) array of arena metres, got shape (1, 3)."
+
+
+def test_a_fleet_reports_four_battery_cells_only_above_half_a_kilogram(monkeypatch):
+    from types import SimpleNamespace
+
+    from mavlink_peers import free_udp_ports
+
+    import viper_sim.sim.airframe as airframe
+    from viper_sim.mavlink.vehicle import start_fleet
+
+    real = airframe.load_airframe("crazyflie2")
+    for mass, cells in ((0.5, 1), (0.5000001, 4)):                 # 1S up to 0.5 kg, 4S above
+        monkeypatch.setattr(airframe, "load_airframe", lambda name, m=mass: SimpleNamespace(
+            mass=m, rotor_xy=real.rotor_xy))
+        with start_fleet(1, port_base=free_udp_ports(1)) as fleet:
+            assert fleet.cells == cells, mass
+
+
+@pytest.mark.xfail(strict=True, reason="library bug, mavlink/vehicle/mission.py _item_problem and item_target: a "
+                   "LOCAL_NED mission item whose altitude is NaN is acknowledged (MAV_MISSION_ACCEPTED) without a "
+                   "fence check and then flown to a NaN target")
+def test_a_local_mission_item_without_an_altitude_is_never_flown_to_a_nan_point():
+    v, fleet, link = vehicle()
+    ack = upload(v, link, [item(0, 10000, 0, math.nan)])          # 1 m north, altitude NaN
+    result(v, link, ARM, 1.0)
+    if ack.type == 0:                                              # taken: then it must be flown somewhere real
+        result(v, link, MISSION_START)
+        put(fleet, (1.0, 2.0, 1.0))
+        for _ in range(3):
+            v.tick()
+    assert all(np.isfinite(o[2]).all() for o in fleet.model.orders if o[0] == "position")

@@ -688,3 +688,41 @@ def test_a_reset_drone_is_back_at_its_start_at_rest_with_its_motors_off(monkeypa
     assert data.qvel[6:].tolist() == [0.0] * 6 and data.qvel[:6].tolist() == [9.0] * 6
     assert data.ctrl[4:].tolist() == [0.0] * 4 and data.act[4:].tolist() == [0.0] * 4 and data.ctrl[0] == 9.0
     assert sim.crashed.tolist() == [True, False] and vehicles[1].thrusts.tolist() == [0.0] * 4 and resets == [1]
+
+
+def test_a_lockstep_step_waits_for_each_engaged_vehicle_until_the_late_timeout_and_counts_who_answered(monkeypatch):
+    from types import SimpleNamespace
+
+    clock = [50.0]
+    timeouts = []
+
+    def vehicle(engaged, armed, answers):
+        v = SimpleNamespace(connected=True, engaged=engaged, armed=armed, answered=False, reads=[],
+                            stats=pb.VehicleStats())
+
+        def read(t_us):
+            v.reads.append(t_us)
+            v.answered = answers
+        v.read = read
+        return v
+
+    prompt, late, silent, booting = (vehicle(True, True, True), vehicle(True, True, False),
+                                     vehicle(True, False, False), vehicle(False, False, False))
+
+    def select(r, w, x, timeout):                      # the first wait: the prompt one answers at once; then nothing
+        timeouts.append(timeout)
+        assert len(timeouts) < 10, "the wait does not end"
+        if prompt in r:
+            return [prompt], [], []
+        clock[0] += timeout                            # nothing until the timeout
+        return [], [], []
+
+    monkeypatch.setattr(pb, "select", SimpleNamespace(select=select))
+    bridge = SimpleNamespace(vehicles=[prompt, late, silent, booting], clock=lambda: clock[0],
+                             config=SimpleNamespace(late_timeout_s=0.25))
+    pb.Px4Bridge._wait_for_answers(bridge, 4000)
+    assert timeouts == [0.25, 0.25] and clock[0] == 50.25  # the deadline is the step's, not each read's
+    assert prompt.reads == [4000] and booting.reads == []
+    s = [(v.stats.answered_steps, v.stats.late_steps, v.stats.unanswered_steps, v.stats.not_waited_steps)
+         for v in (prompt, late, silent, booting)]
+    assert s == [(1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1)]   # armed and silent: late; disarmed: not

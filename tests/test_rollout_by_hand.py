@@ -255,3 +255,144 @@ def test_a_viper_map_is_read_from_the_folder_given(tmp_path):
     with pytest.raises(ConfigError) as e:
         load_training_map("viper:5", None)
     assert str(e.value) == "maps.viper_dir is not set but the curriculum asks for ViPER maps."
+
+
+# --------------------------------------------------------------------------- sixth session (issue 27's mutation run)
+# Ray's own cluster does not start in mutation testing's forked children (tests/run_mutation.py leaves the Ray test
+# out there), so the pool's Ray path is pinned here against a recording stand-in for the `ray` module: the same
+# calls, run in this process.
+
+
+class _FakeRay:
+    def __init__(self):
+        self.started = None
+        self.put_objects, self.killed, self.actors = [], [], []
+
+    def is_initialized(self):
+        return self.started is not None
+
+    def init(self, **kw):
+        self.started = kw
+
+    def remote(self, **options):
+        ray = self
+
+        def wrap(cls):
+            class Actor:
+                def __init__(self, *args):
+                    self.args, self.options, self.obj = args, options, cls(*args)
+
+                    class Method:
+                        def remote(_, *a):
+                            return ("future", self.obj.run(*a))
+                    self.run = Method()
+
+            class Factory:
+                def remote(self, *args):
+                    a = Actor(*args)
+                    ray.actors.append(a)
+                    return a
+            return Factory()
+        return wrap
+
+    def put(self, obj):
+        self.put_objects.append(obj)
+        return obj
+
+    def get(self, futures):
+        assert all(f[0] == "future" for f in futures)
+        return [f[1] for f in futures]
+
+    def kill(self, actor):
+        self.killed.append(actor)
+
+
+def test_the_ray_pool_starts_its_workers_splits_the_specs_and_returns_them_in_episode_order(monkeypatch):
+    import sys
+
+    from viper_sim.learning.rollout import RolloutPool
+
+    fake = _FakeRay()
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    torch.manual_seed(3)
+    net = PolicyNet(TINY).eval()
+    policy_cfg, world_cfg = TINY.to_dict(), {"max_steps": 3}
+    pool = RolloutPool(2, policy_cfg, world_cfg, "/maps", torch_threads=1)
+    # a local cluster with one CPU per worker, no dashboard, worker logs kept off the driver
+    assert fake.started == {"num_cpus": 2, "include_dashboard": False, "log_to_driver": False}
+    assert len(pool.actors) == 2
+    for a in pool.actors:
+        assert a.options == {"num_cpus": 1}
+        assert a.args == (policy_cfg, world_cfg, "/maps", 1)
+    specs = [EpisodeSpec(episode=e, map_spec="generated:3:10", n_agents=2, seed=e, privileged=False)
+             for e in (0, 1, 2)]
+    weights = net.state_dict()
+    out = pool.run(weights, specs)
+    # the workers got specs 0, 2 and 1 (round robin); the results come back in episode order, as in-process
+    assert [r["stats"]["episode"] for r in out] == [0, 1, 2]
+    local = RolloutPool(0, policy_cfg, world_cfg, None).run(weights, specs)
+    for r, q in zip(out, local):
+        assert {k: v for k, v in r["stats"].items() if k != "seconds"} == \
+            {k: v for k, v in q["stats"].items() if k != "seconds"}
+    (sent,) = fake.put_objects  # the weights go to the object store once, as detached copies
+    assert sent.keys() == weights.keys() and all(torch.equal(sent[k], weights[k]) for k in weights)
+    assert all(sent[k] is not weights[k] for k in weights)
+    actors = list(pool.actors)
+    pool.close()
+    assert fake.killed == actors and pool.actors == []
+
+
+def test_the_ray_pool_joins_a_cluster_by_address_and_does_not_start_ray_twice(monkeypatch):
+    import sys
+
+    from viper_sim.learning.rollout import RolloutPool
+
+    fake = _FakeRay()
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    RolloutPool(1, TINY.to_dict(), {}, None, ray_address="10.0.0.5:6379")
+    assert fake.started == {"address": "10.0.0.5:6379", "log_to_driver": False}
+    fake.started = {"already": True}
+    RolloutPool(1, TINY.to_dict(), {}, None)
+    assert fake.started == {"already": True}  # an initialised Ray is joined, not started again
+
+
+def test_zero_workers_play_in_process_with_this_process_torch_threads(monkeypatch):
+    import sys
+
+    from viper_sim.learning.rollout import RolloutPool
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # importing ray would fail: 0 workers must not need it
+    pool = RolloutPool(0, TINY.to_dict(), {}, None, torch_threads=5)
+    assert pool.ray is None and torch.get_num_threads() == 1  # one_torch_thread: left as it was, not 5
+    pool.close()
+
+
+def test_the_expert_and_the_episode_are_seeded_from_the_spec(monkeypatch):
+    import viper_sim.learning.rollout as rollout
+
+    seeds = {}
+    real_make_expert, real_runner = rollout.make_expert, rollout.EpisodeRunner
+
+    def recording_expert(spec, world):
+        e = real_make_expert(spec, world)
+        reset = e.reset
+        e.reset = lambda seed=None: (seeds.setdefault("expert", seed), reset(seed))[1]
+        return e
+
+    class RecordingRunner(real_runner):
+        def reset(self, seed=None, **kw):
+            seeds["runner"] = seed
+            return super().reset(seed=seed, **kw)
+
+    monkeypatch.setattr(rollout, "make_expert", recording_expert)
+    monkeypatch.setattr(rollout, "EpisodeRunner", RecordingRunner)
+    net = PolicyNet(TINY).eval()
+    spec = EpisodeSpec(episode=0, map_spec="generated:3:10", n_agents=2, seed=11, expert="lookahead",
+                       privileged=False)
+    import time
+
+    t0 = time.perf_counter()
+    out = run_episode(spec, net, {"max_steps": 2})
+    elapsed = time.perf_counter() - t0
+    assert seeds == {"expert": 11, "runner": 11}
+    assert 0.0 <= out["stats"]["seconds"] <= elapsed

@@ -307,3 +307,160 @@ def test_check_plan_gives_each_combination_its_label_fidelity_and_length_budget(
     bad = CampaignPlan.build(p, [0], [("team.size", [2, 0])])
     with pytest.raises(ConfigError, match=r"^campaign combination 1 \(team\.size=0\): tiny\.yaml: --set team\.size=0"):
         check_plan(bad)
+
+
+# --------------------------------------------------------------------------- the sixth session (issue 27: the
+# survivors of campaign.py's mutation run): the worker's own death signal, the lock, a run task in this process,
+# the progress clock, the outcome plot's data and layout, refusals naming what they read
+
+
+def test_parse_vary_names_the_key_of_a_value_that_is_not_yaml():
+    from viper_sim.missions.campaign import parse_vary
+
+    with pytest.raises(ConfigError, match=r"^vary team\.size '\[1': the value is not valid YAML\.$"):
+        parse_vary("team.size=[1,2")
+
+
+def test_a_missing_campaign_file_is_named_as_a_campaign_or_mission_file(tmp_path):
+    with pytest.raises(ConfigError, match=r"none\.yaml: no such campaign or mission file\.$"):
+        read_campaign_file(tmp_path / "none.yaml")
+
+
+def test_the_progress_clock_minutes_below_an_hour_hours_from_it():
+    from viper_sim.missions.campaign import _fmt_s
+
+    assert [_fmt_s(x) for x in (0, 59.4, 59.6, 120, 3599.4)] == ["0m00s", "0m59s", "1m00s", "2m00s", "59m59s"]
+    assert [_fmt_s(x) for x in (3600, 3659, 3660, 7199, 10800, 90061)] == ["1h00m", "1h00m", "1h01m", "1h59m",
+                                                                          "3h00m", "25h01m"]
+
+
+def test_a_local_worker_asks_linux_to_kill_it_with_its_campaign():
+    import ctypes
+    import signal
+    import sys
+
+    from viper_sim.missions.campaign import _die_with_parent
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux's")
+    libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    got = ctypes.c_int(-1)
+    try:
+        _die_with_parent()
+        assert libc.prctl(2, ctypes.byref(got)) == 0   # PR_GET_PDEATHSIG
+    finally:
+        libc.prctl(1, 0)   # this test process must not die with its parent
+    assert got.value == int(signal.SIGKILL)
+
+
+def test_pid_alive_for_this_process_and_not_for_a_finished_child():
+    import os
+    import subprocess
+    import sys
+
+    from viper_sim.missions.campaign import _pid_alive
+
+    assert _pid_alive(os.getpid()) is True   # asked with signal 0: nothing is sent
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    assert _pid_alive(child.pid) is False
+
+
+def test_the_lock_holds_this_pid_and_refuses_a_live_other_campaign(tmp_path):
+    import os
+
+    from viper_sim.missions.campaign import LOCK, _take_lock
+
+    lock = _take_lock(tmp_path)
+    assert lock == tmp_path / LOCK and json.loads(lock.read_text()) == {"pid": os.getpid()}
+    assert _take_lock(tmp_path) == lock   # its own lock: taken again
+    other = os.getppid()   # alive, and not this process
+    lock.write_text(json.dumps({"pid": other}))
+    with pytest.raises(ConfigError, match=rf"another campaign \(pid {other}\) is running in this folder"):
+        _take_lock(tmp_path)
+    for stale in ("{bad", json.dumps({"no": 1}), json.dumps({"pid": "x"})):   # unreadable: taken over
+        lock.write_text(stale)
+        assert json.loads(_take_lock(tmp_path).read_text()) == {"pid": os.getpid()}
+
+
+def test_only_an_interrupted_mission_stops_the_campaign():
+    from types import SimpleNamespace
+
+    from viper_sim.missions.campaign import _stop_if_interrupted
+
+    with pytest.raises(KeyboardInterrupt):
+        _stop_if_interrupted(SimpleNamespace(summary={"end": "interrupted"}))
+    for end in ("success", "steps", "crash", None):
+        _stop_if_interrupted(SimpleNamespace(summary={"end": end}))
+
+
+TINY_RUN = "name: tiny\nseed: 0\nmap: {seed: 0, tiles: 8, sensor_range_m: 8.0}\nteam: {size: 2}\nplanner: greedy\n" \
+           "limits: {max_steps: 2}\noutputs: {plots: false, gif_2d: false}\n"
+
+
+def test_a_run_task_in_the_campaign_s_own_process_keeps_its_death_signal_alone(tmp_path, monkeypatch):
+    from viper_sim.missions import campaign as campaign_module
+
+    called = []
+    monkeypatch.setattr(campaign_module, "_die_with_parent", lambda: called.append(1))
+    p = tmp_path / "tiny.yaml"
+    p.write_text(TINY_RUN)
+    task = {"mission": str(p), "overrides": {}, "folder": str(tmp_path / "local"), "combo": 3, "seed": 0,
+            "ship": False, "local": True}
+    res = campaign_module.run_campaign_task(task)
+    assert called == []   # not a worker process: only a worker asks to die with its parent
+    assert set(res) == {"combo", "seed", "wall_s"} and (res["combo"], res["seed"]) == (3, 0) and res["wall_s"] > 0
+    assert finished_summary(tmp_path / "local")["steps"] == 2
+    shipped = campaign_module.run_campaign_task(dict(task, ship=True, local=False, folder=str(tmp_path / "no")))
+    assert set(shipped) == {"combo", "seed", "wall_s", "files"} and shipped["wall_s"] > 0
+    assert json.loads(shipped["files"]["summary.json"])["steps"] == 2 and not (tmp_path / "no").exists()
+
+
+def test_the_outcome_plot_stacks_each_combination_s_shares_and_scatters_its_cleared_rates(tmp_path, monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from viper_sim.missions.campaign import plot_outcomes
+
+    figs = []
+    real_close = plt.close
+    monkeypatch.setattr(plt, "close", lambda fig=None: figs.append(fig))
+    runs = ([{"combo": 0, "true_success": True, "success": True, "end": "success", "true_cleared_rate": 1.0}] * 2
+            + [{"combo": 0, "true_success": False, "success": True, "end": "success", "true_cleared_rate": 0.9},
+               {"combo": 0, "true_success": False, "success": False, "end": "crash", "true_cleared_rate": 0.25}]
+            + [{"combo": 1, "true_success": False, "success": False, "end": "steps", "true_cleared_rate": 0.5}])
+    combos = [{"index": 0, "label": "a=1", "runs": 4}, {"index": 1, "label": "a=2", "runs": 1},
+              {"index": 2, "label": "a=3", "runs": 0}]
+    plot_outcomes({"combinations": combos, "runs": runs}, tmp_path / "o.png")
+    assert (tmp_path / "o.png").stat().st_size > 0
+    (fig,) = figs
+    try:
+        assert tuple(fig.get_size_inches()) == pytest.approx((11, 0.6 * 3 + 2.2))
+        ax, bx = fig.axes
+        # bars: per outcome (in OUTCOMES' order) one bar per combination, each starting where the last ended
+        names = ["true success", "believed only", "length", "steps", "crash", "other"]
+        want = {0: [0.5, 0.25, 0.0, 0.0, 0.25, 0.0], 1: [0.0, 0.0, 0.0, 1.0, 0.0, 0.0], 2: [0.0] * 6}
+        bars = ax.patches
+        assert len(bars) == 6 * 3
+        for k, name in enumerate(names):
+            for c in range(3):
+                bar = bars[3 * k + c]
+                assert bar.get_width() == pytest.approx(want[c][k])
+                assert bar.get_x() == pytest.approx(sum(want[c][:k]))
+        assert ax.get_xlim() == (0.0, 1.0) and ax.get_xlabel() == "share of runs"
+        assert [t.get_text() for t in ax.get_yticklabels()] == ["0: a=1", "1: a=2", "2: a=3"]
+        leg = ax.get_legend()
+        assert [t.get_text() for t in leg.get_texts()] == names and leg.get_texts()[0].get_fontsize() == 7
+        anchor = leg.get_bbox_to_anchor().transformed(ax.transAxes.inverted())
+        assert (anchor.x0, anchor.y0, anchor.width, anchor.height) == pytest.approx((0.5, 1.0, 0.0, 0.0))
+        # the true cleared rate of every run, spread +-0.2 about its combination's row
+        (pts0, pts1, pts2) = [c.get_offsets() for c in bx.collections]
+        assert np.allclose(pts0, [[1.0, -0.2], [1.0, -0.2 + 0.4 / 3], [0.9, 0.2 - 0.4 / 3], [0.25, 0.2]])
+        assert np.allclose(pts1, [[0.5, 0.8]]) and len(pts2) == 0
+        assert bx.get_xlim() == (0.0, 1.02) and bx.get_xlabel() == "true cleared rate at the end"
+        # the left panel three fifths of the width, the right two
+        assert ax.get_position().width / bx.get_position().width == pytest.approx(1.5, rel=1e-6)
+    finally:
+        real_close(fig)

@@ -80,8 +80,10 @@ def test_dedup_shares_equal_arrays_read_only_and_keeps_dtypes_apart():
     assert f[0] == 0.0
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def episode():
+    # function-scoped on purpose: mutation testing runs, for a mutant, only the tests that called its function,
+    # and a module-scoped fixture's calls count for the first test that used it alone
     torch.manual_seed(0)
     net = PolicyNet(TINY).eval()
     spec = EpisodeSpec(episode=7, map_spec="generated:3:10", n_agents=3, seed=2, beta=1.0, expert="lookahead",
@@ -362,9 +364,24 @@ def test_zero_workers_play_in_process_with_this_process_torch_threads(monkeypatc
     from viper_sim.learning.rollout import RolloutPool
 
     monkeypatch.setitem(sys.modules, "ray", None)  # importing ray would fail: 0 workers must not need it
-    pool = RolloutPool(0, TINY.to_dict(), {}, None, torch_threads=5)
-    assert pool.ray is None and torch.get_num_threads() == 1  # one_torch_thread: left as it was, not 5
+    torch.set_num_threads(2)
+    try:
+        pool = RolloutPool(0, TINY.to_dict(), {}, None, torch_threads=5)
+        assert pool.ray is None and torch.get_num_threads() == 2  # this process's count, not 5 and not 1
+    finally:
+        torch.set_num_threads(1)
     pool.close()
+
+
+def test_an_in_process_pool_reads_viper_maps_from_the_folder_given(tmp_path):
+    from viper_sim.learning.rollout import RolloutPool
+    from viper_sim.maps import save_viper_png
+
+    save_viper_png(generate_dungeon(3, tiles=10), tmp_path / "5.png")
+    net = PolicyNet(TINY).eval()
+    spec = EpisodeSpec(episode=0, map_spec="viper:5", n_agents=2, seed=0, privileged=False)
+    (out,) = RolloutPool(0, TINY.to_dict(), {"max_steps": 2}, str(tmp_path)).run(net.state_dict(), [spec])
+    assert out["stats"]["map"] == "viper:5" and out["stats"]["steps"] == 2
 
 
 def test_the_expert_and_the_episode_are_seeded_from_the_spec(monkeypatch):

@@ -181,9 +181,11 @@ def _header(path):
         return next(csv.reader(f))
 
 
-@pytest.fixture(scope="module")
-def ideal_success(tmp_path_factory):
-    """The tiny map cleared by 3 agents (greedy) with two worst-case evaders, every step's world figures kept."""
+@pytest.fixture
+def ideal_success(tmp_path):
+    """The tiny map cleared by 3 agents (greedy) with two worst-case evaders, every step's world figures kept
+    (built for each test: mutmut runs a mutant only against the tests that reached its code, and a module-scoped
+    fixture reaches it in its first test only)."""
     m = _m(team={"size": 3}, seed=0, limits={"max_steps": 20},
            evader={"simulated": [{"kind": "worst_case", "count": 2}]})
     seen = {"infos": [], "explored": [], "xy": [], "true_rate": []}
@@ -195,7 +197,7 @@ def ideal_success(tmp_path_factory):
         seen["xy"].append(np.asarray(mission.world.agent_xy, float).copy())
 
     m.add_callback(cb)
-    out = tmp_path_factory.mktemp("ideal") / "r"
+    out = tmp_path / "r"
     info0 = m.reset(out=out)
     seen["xy"].insert(0, np.asarray(m.world.agent_xy, float).copy())
     while not m.done:
@@ -541,9 +543,9 @@ def test_the_plots_get_the_title_the_paths_and_the_false_clearance_of_flights_on
 
 
 SCRIPT_T = [0.0, 0.12345, 0.2469]
-SCRIPT_TRUE = [[[0.1, 0.2, 0.3], [1.0, 1.0, 0.45]], [[0.13, 0.24, 0.30004], [1.0, 1.0, 0.45]],
-               [[0.16, 0.28, 0.300049], [1.0, 1.0, 0.45]]]
-SCRIPT_BEL = [[[0.1, 0.2, 0.3], [1.0, 1.0, 0.45]], [[0.131234, 0.2403, 0.30004], [1.0, 1.0, 0.45]],
+SCRIPT_TRUE = [[[0.1, 0.2, 0.3], [1.000123, 1.0, 0.45]], [[0.13, 0.24, 0.30004], [1.000123, 1.0, 0.45]],
+               [[0.16, 0.28, 0.300049], [1.000123, 1.0, 0.45]]]
+SCRIPT_BEL = [[[0.1, 0.2, 0.3], [1.000123, 1.0, 0.45]], [[0.131234, 0.2403, 0.30004], [1.000123, 1.0, 0.45]],
               [[0.16, 0.31, 0.300049], [1.02, 1.0, 0.45]]]
 
 
@@ -571,6 +573,7 @@ def test_a_flight_log_becomes_trajectories_in_map_metres_rounded_as_documented(m
                          "believed_y": str(round(be[1] / SCALE, 4)), "believed_z": str(round(be[2], 4))})
     assert [{k: float(v) for k, v in r.items()} for r in rows] == [{k: float(v) for k, v in r.items()} for r in want]
     assert rows[2]["t_s"] == "0.123" and rows[2]["believed_x"] == "1.3123" and rows[4]["believed_z"] == "0.3"
+    assert rows[1]["true_x"] == "10.0012" and rows[1]["believed_x"] == "10.0012"
     a, k = calls["map"]
     paths_true, paths_believed = a[1], a[2]
     assert [p.shape for p in paths_true] == [(3, 2), (3, 2)] and [p.shape for p in paths_believed] == [(3, 2), (3, 2)]
@@ -582,11 +585,11 @@ def test_drift_is_the_final_and_every_sample_s_horizontal_error_in_arena_metres(
     d = s["drift"]
     # agent 0 flies (0.1, 0.2) -> (0.13, 0.24) -> (0.16, 0.28): 0.05 + 0.05 m; agent 1 stays
     e1 = math.hypot(0.131234 - 0.13, 0.2403 - 0.24)
-    final = [0.03, 0.02]
+    final = [0.03, 1.02 - 1.000123]
     assert d["measured"] is True and d["final_error_m"] == pytest.approx(final)
-    assert d["rms_error_m"] == pytest.approx(math.sqrt((e1 ** 2 + 0.03 ** 2 + 0.02 ** 2) / 6))
+    assert d["rms_error_m"] == pytest.approx(math.sqrt((e1 ** 2 + final[0] ** 2 + final[1] ** 2) / 6))
     assert d["distance_flown_m"] == pytest.approx(0.1) and d["distance_flown_m_per_agent"] == pytest.approx([0.1, 0])
-    assert d["error_pct_of_distance"] == pytest.approx(100 * 0.05 / 0.1)
+    assert d["error_pct_of_distance"] == pytest.approx(100 * sum(final) / 0.1)
     assert d["error_pct_of_own_distance"][0] == pytest.approx(100 * 0.03 / 0.1)
     assert d["error_pct_of_own_distance"][1] is None
     assert d["units"] == "arena metres (map metres x flight.arena_scale)"
@@ -624,3 +627,42 @@ def test_the_fit_check_at_a_tiny_scale_refuses_the_start_naming_the_mission():
     with pytest.raises(ConfigError, match=r"^mission: agent 0's start at map \(") as err:
         Mission.from_dict(_fit(arena_scale=0.01)).check_fit()
     assert "a crazyflie2 needs 0.068 m (its rotor tips) at arena scale 0.01." in str(err.value)
+
+
+def test_start_xy_is_team_starts_snapped_or_the_seed_s_draw():
+    drawn = {seed: Mission.from_dict(dict(TINY, seed=seed)).start_xy() for seed in (1, 5)}
+    assert drawn[1].shape == (2, 2) and drawn[1].dtype == float and not np.allclose(drawn[1], drawn[5])
+    # seed 1's mission told to start on seed 5's draw (viewpoints already, so snapping keeps them)
+    told = Mission.from_dict(dict(TINY, seed=1, team={"size": 2, "starts": drawn[5].tolist()}))
+    assert np.array_equal(told.start_xy(), drawn[5])
+
+
+def _wall_distance(occ, points):
+    """Brute force: the distance (map metres) from each point to the nearest occupied cell, cells as squares."""
+    h = occ.cell_size / 2
+    walls = occ.cell_to_world(np.argwhere(~occ.free))
+    d = np.abs(np.asarray(points, float)[:, None, :] - walls[None, :, :]) - h
+    return np.hypot(*np.clip(d, 0.0, None).transpose(2, 0, 1)).min(axis=1)
+
+
+def test_the_fit_check_refuses_a_first_leg_that_grazes_a_wall_from_a_start_that_fits(monkeypatch):
+    # where the team is sent first: asked of the check itself (the planner's decision is not this test's business)
+    sent = {}
+
+    def record(occ, starts, scale, airframe, margin, what="start", ends_map_xy=None, **kw):
+        sent.setdefault(what, (occ, np.asarray(starts, float), ends_map_xy))
+
+    with monkeypatch.context() as mp:
+        mp.setattr(mission_module, "check_fits", record)
+        Mission.from_dict(_fit()).check_fit()
+    occ, starts, ends = sent["first leg"]
+    t = np.linspace(0.0, 1.0, 801)[:, None]
+    at_start = _wall_distance(occ, starts).min()
+    on_leg = min(_wall_distance(occ, p + t * (q - p)).min() for p, q in zip(starts, ends))
+    assert on_leg < 0.9 * at_start   # the first leg passes nearer a wall than any start stands
+    # a scale at which the drone's reach lies between the two: the start fits, the leg does not
+    radius = math.hypot(0.0325, 0.0325) + 0.0225
+    scale = radius / (0.5 * (on_leg + at_start))
+    with pytest.raises(ConfigError, match=r"^mission: agent \d's first leg from map \(") as err:
+        Mission.from_dict(_fit(arena_scale=scale)).check_fit()
+    assert "'s start" not in str(err.value)

@@ -470,3 +470,154 @@ def test_the_clock_box_fits_the_label_in_the_frames_own_font_size():
     d = ImageDraw.Draw(Image.new("RGB", (1, 1)))
     right = int(d.textlength("t =    0.0 s (simulated)", font=ImageFont.load_default(size=20))) + 8
     assert (big[26, right] == 255).all() and (big[26, right + 1] == 0).all()
+
+
+# --- the sixth session (issue 27: movers.py's survivors at its tool run): the video's snapshots, the estimator
+# built from the mission's sensors and anchors, the controller reset from the start, a crash's flight time in a
+# later move, and the overview camera and drone markers of the flight video (on a recording stand-in renderer)
+
+
+def test_a_recorded_flight_keeps_one_snapshot_and_its_time_per_chunk(monkeypatch):
+    m = _mover(monkeypatch, TRUE)
+    m.record_video = True
+    m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))   # arrives after two 0.2 s chunks
+    assert len(m.video_qpos) == 2 and m.video_t == pytest.approx([0.2, 0.4])
+    assert all(q.shape == m.sim.data.qpos.shape for q in m.video_qpos)
+    unrecorded = _mover(monkeypatch, TRUE)
+    unrecorded.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    assert unrecorded.video_qpos == [] and unrecorded.video_t == []
+
+
+def test_a_crash_in_a_later_move_counts_only_that_move_s_flight_time(monkeypatch):
+    def script(k, sim, follower):
+        if k == 2:
+            follower.done[:] = True   # the first move arrives at 0.4 s
+        if k == 3:   # the second move's first chunk: a crash
+            sim.crash_events.append(SimpleNamespace(drone=1, other="wall", time=0.55, position=[2.5, 0.0, 0.6]))
+
+    m = _mover(monkeypatch, TRUE, script=script)
+    first = m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    second = m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    assert first.flight_s == pytest.approx(0.4) and first.end is None
+    assert second.end == "crash" and second.flight_s == pytest.approx(0.2)
+    assert second.detail.startswith("drone 1 hit wall at t = 0.55 s during the decision step, map (10.0, 0.0) m")
+
+
+def _started(monkeypatch, spec, on_estimate):
+    import viper_sim.control.flight_stack as fs
+
+    got = {}
+
+    def fake_stack(occ, n, starts, **kw):
+        got.update(kw)
+        sim = FakeSim(starts)
+        got["flight"] = FakeFlight(sim, arrive)
+        return SimpleNamespace(scene="scene", sim=sim, flight=got["flight"], estimator=None)
+
+    def arrive(k, sim, follower):
+        follower.done[:] = True
+
+    monkeypatch.setattr(fs, "build_flight_stack", fake_stack)
+    monkeypatch.setattr(mv, "WaypointFollower", FakeFollower)
+    occ = SimpleNamespace(size_m=(8.0, 4.0))
+    m = mv.FlightMover(SimpleNamespace(spec=spec, occ=occ, gains=None), seed=4, on_estimate=on_estimate)
+    m.start(np.array([[4.0, 8.0], [12.0, 2.0]]))
+    return m, got
+
+
+def test_the_start_hover_resets_the_controller_on_its_first_chunk(monkeypatch):
+    m, got = _started(monkeypatch, _spec(), on_estimate=False)
+    assert got["flight"].runs == [(mv.FLIGHT_CHUNK_S, True)]
+    m.move(np.array([[4.0, 8.0], [12.0, 2.0]]), np.zeros(2, bool))
+    assert got["flight"].runs[1:] == [(mv.FLIGHT_CHUNK_S, False)]
+
+
+def test_the_flow_estimator_gets_the_mission_s_sensor_suite_and_its_uwb_anchors(monkeypatch):
+    import viper_sim.estimation.estimator_source as es
+    from viper_sim.estimation.odometry import SensorSuite, sensor_suite
+
+    made = []
+    monkeypatch.setattr(es, "EstimatorSource", lambda sim, drones, suite, **kw: made.append((suite, kw)) or "est")
+    anchors = [[0.0, 0.0, 0.1], [2.0, 0.0, 2.0], [0.0, 1.0, 0.1], [2.0, 1.0, 2.0]]
+    spec = from_dict(MissionSpec, {"team": {"size": 2},
+                                   "flight": {"fidelity": "mujoco+flow", "arena_scale": SCALE},
+                                   "sensors": {"noise": "off", "drift": False, "position_fix": "uwb",
+                                               "uwb_anchors": anchors}}, "m")
+    m, got = _started(monkeypatch, spec, on_estimate=True)
+    assert got["estimator"]("sim") == "est"
+    suite, kw = made[-1]
+    assert isinstance(suite, SensorSuite) and suite == sensor_suite(spec.sensors) and suite != SensorSuite()
+    assert np.array_equal(kw["anchors"], np.asarray(anchors)) and kw["seed"] == 4
+    # no position fix: no anchors handed on
+    spec = from_dict(MissionSpec, {"team": {"size": 2}, "flight": {"fidelity": "mujoco+flow", "arena_scale": SCALE}},
+                     "m")
+    m, got = _started(monkeypatch, spec, on_estimate=True)
+    got["estimator"]("sim")
+    assert "anchors" not in made[-1][1]
+
+
+class RecordingRenderer:
+    """Stands in for mujoco.Renderer: the scene starts empty each frame; records the camera and the geoms."""
+
+    made = []
+
+    def __init__(self, model, height, width):
+        import mujoco
+
+        self.scene = mujoco.MjvScene(model, maxgeom=40)
+        self.size = (height, width)
+        self.cameras, self.frames = [], []
+        RecordingRenderer.made.append(self)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def update_scene(self, data, camera=None, scene_option=None):
+        self.scene.ngeom = 0
+        self.cameras.append((np.array(camera.lookat), camera.distance, camera.elevation, camera.azimuth))
+
+    def render(self):
+        g = [self.scene.geoms[k] for k in range(self.scene.ngeom)]
+        self.frames.append([(int(x.type), np.array(x.size), np.array(x.rgba), float(x.emission)) for x in g])
+        return np.zeros(self.size + (3,), np.uint8)
+
+
+def test_the_flight_video_looks_down_on_the_map_s_middle_and_marks_each_drone_in_its_colour(monkeypatch):
+    import mujoco
+
+    from viper_sim.maps.occupancy import OccupancyMap
+    from viper_sim.sim.scene import build_scene
+    from viper_sim.viz.frames import agent_colour
+
+    monkeypatch.setattr(mujoco, "Renderer", RecordingRenderer)
+    RecordingRenderer.made = []
+    occ = OccupancyMap.from_free(np.ones((10, 20), bool), cell_size=0.4, origin=(0.2, 0.2))   # 8 m x 4 m
+    scale = 0.5
+    scene = build_scene(occ, 2, starts=[[1.0, 1.0, 0.5], [2.0, 1.0, 0.5]], wall_height=0.35)
+    m = mv.FlightMover(SimpleNamespace(spec=_spec(), occ=occ, gains=None), seed=0, on_estimate=False)
+    m.scene, m.frame, m.sim = scene, ArenaFrame(scale), SimpleNamespace(n=2)
+    m.video_qpos, m.video_t = [scene.data.qpos.copy()], [0.2]
+    m.traj_t = [0.0, 0.1, 0.2]
+    m.traj_true = [np.array([[1.0, 1.0, 0.5], [2.0, 1.0, 0.5]]) + [0.1 * k, 0.0, 0.0] for k in range(3)]
+    (frame,) = m.render_video(1, (64, 48))
+    assert frame.shape == (48, 64, 3)
+    (r,) = RecordingRenderer.made
+    ((lookat, distance, elevation, azimuth),) = r.cameras
+    # the map spans x in [0, 8], y in [0, 4] m (cell centres from 0.2): its middle (4, 2) x 0.5, on the floor,
+    # within half a cell
+    assert lookat[2] == 0.0 and np.abs(lookat[:2] - [2.0, 1.0]).max() <= 0.5 * 0.4 * scale + 1e-9
+    assert distance == pytest.approx(1.25 * 8.0 * scale) and elevation == -55.0 and azimuth == 90.0
+    # a sphere per drone (mjv_initGeom gives a sphere its radius on all three axes), 2 % of the map's longer
+    # side, in its agent colour dimmed to 40 %, opaque, lit by itself;
+    # then each drone's path so far as capsules a quarter of the sphere's radius wide
+    (geoms,) = r.frames
+    radius = 0.02 * 8.0 * scale
+    spheres, paths = geoms[:2], geoms[2:]
+    for i, (kind, size, rgba, emission) in enumerate(spheres):
+        assert kind == int(mujoco.mjtGeom.mjGEOM_SPHERE) and size == pytest.approx([radius] * 3)
+        assert rgba == pytest.approx([*(0.4 * np.asarray(agent_colour(i)) / 255.0), 1.0]) and emission == 1.0
+    assert len(paths) == 2 * 2 and all(k == int(mujoco.mjtGeom.mjGEOM_CAPSULE) for k, *_ in paths)
+    assert all(size[0] == pytest.approx(0.25 * radius) for _, size, _, _ in paths)

@@ -368,16 +368,25 @@ def test_pid_alive_for_this_process_and_not_for_a_finished_child():
 
 def test_the_lock_holds_this_pid_and_refuses_a_live_other_campaign(tmp_path):
     import os
+    import subprocess
+    import sys
 
     from viper_sim.missions.campaign import LOCK, _take_lock
 
     lock = _take_lock(tmp_path)
     assert lock == tmp_path / LOCK and json.loads(lock.read_text()) == {"pid": os.getpid()}
     assert _take_lock(tmp_path) == lock   # its own lock: taken again
-    other = os.getppid()   # alive, and not this process
-    lock.write_text(json.dumps({"pid": other}))
-    with pytest.raises(ConfigError, match=rf"another campaign \(pid {other}\) is running in this folder"):
-        _take_lock(tmp_path)
+    # alive and not this process: a child of this test's own, never the parent (a bug that signalled the pid
+    # named in the lock would then hit pytest's parent: under mutation testing it killed the whole run)
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        other = child.pid
+        lock.write_text(json.dumps({"pid": other}))
+        with pytest.raises(ConfigError, match=rf"another campaign \(pid {other}\) is running in this folder"):
+            _take_lock(tmp_path)
+    finally:
+        child.kill()
+        child.wait()
     for stale in ("{bad", json.dumps({"no": 1}), json.dumps({"pid": "x"})):   # unreadable: taken over
         lock.write_text(stale)
         assert json.loads(_take_lock(tmp_path).read_text()) == {"pid": os.getpid()}

@@ -420,6 +420,23 @@ def test_an_error_over_k_sigma_is_counted_at_its_step(monkeypatch, tmp_path):
     assert s["k_sigma_bound_failures"] == {"agent_steps": 1, "of_agent_steps": 6, "steps": [2]}
 
 
+class BoundMover(StandInMover):
+    """Agent 0 off by exactly its sigma, agent 1 by twice its sigma, at every move."""
+
+    def move(self, targets_xy, hold):
+        a = super().move(targets_xy, hold)
+        a.true_xy = a.believed_xy + [[0.3, 0.1], [0.0, 0.2]]
+        d = np.linalg.norm(a.believed_xy - a.true_xy, axis=1)   # the error as the mission measures it
+        a.believed_sigma = np.array([d[0], d[1] / 2])
+        return a
+
+
+def test_an_error_equal_to_the_bound_is_inside_it(monkeypatch, tmp_path):
+    # k_sigma 1: the bound is the sigma itself, so agent 0's error equals its bound exactly: not a failure
+    m, s, out = _fly(monkeypatch, tmp_path, BoundMover(), limits={"max_steps": 2}, sensing={"k_sigma": 1.0})
+    assert s["k_sigma_bound_failures"] == {"agent_steps": 2, "of_agent_steps": 4, "steps": [1, 2]}
+
+
 def test_conservative_clearing_hands_k_sigma_to_the_runner_nominal_does_not(monkeypatch, tmp_path):
     m, s, out = _fly(monkeypatch, tmp_path, StandInMover(), limits={"max_steps": 1},
                      sensing={"clearing": "conservative", "k_sigma": 2.5})

@@ -478,10 +478,14 @@ def test_the_clock_box_fits_the_label_in_the_frames_own_font_size():
 
 
 def test_a_recorded_flight_keeps_one_snapshot_and_its_time_per_chunk(monkeypatch):
-    m = _mover(monkeypatch, TRUE)
+    def every_second_chunk(k, sim, follower):
+        follower.done[:] = k % 2 == 0
+
+    m = _mover(monkeypatch, TRUE, script=every_second_chunk)
     m.record_video = True
-    m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))   # arrives after two 0.2 s chunks
-    assert len(m.video_qpos) == 2 and m.video_t == pytest.approx([0.2, 0.4])
+    for _ in range(2):   # each move arrives after two 0.2 s chunks; the clock is the simulation's, not the move's
+        m.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))
+    assert len(m.video_qpos) == 4 and m.video_t == pytest.approx([0.2, 0.4, 0.6, 0.8])
     assert all(q.shape == m.sim.data.qpos.shape for q in m.video_qpos)
     unrecorded = _mover(monkeypatch, TRUE)
     unrecorded.move(np.array([[4.0, 8.0], [10.0, -2.0]]), np.zeros(2, bool))

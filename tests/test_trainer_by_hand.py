@@ -304,3 +304,55 @@ def test_the_round_report_line_and_its_tensorboard_scalars(tmp_path):
                                               "validation/mean_length", "validation/cleared_rate"}
     t._report(row, dict(val, best=False))
     assert lines[1].endswith("\n    validation: success 0.25 len 40 m cleared 0.50")
+
+
+# ---------------------------------------------------------------- survivors of the mutation run (sixth session)
+
+
+def test_the_sac_groups_knobs_reach_the_learner(tmp_path):
+    t = trainer(tmp_path, sac={"episodes": 30, "gamma": 0.9, "tau": 0.02, "lr_actor": 3e-4, "init_alpha": 0.5})
+    c = t.learner.cfg
+    assert (c.gamma, c.tau, c.lr_actor, c.init_alpha) == (0.9, 0.02, 3e-4, 0.5)
+
+
+def test_a_policy_files_metadata_names_updates_and_wall_seconds_to_a_tenth(tmp_path):
+    t = trainer(tmp_path)
+    t.wall_seconds = 12.36
+    t.learner.updates = 17
+    t.episodes_done, t.rounds_done = 9, 4
+    meta = t._policy_meta()
+    assert {k: meta[k] for k in ("config_name", "episodes", "updates", "rounds", "wall_seconds", "validation")} == \
+        {"config_name": "plan", "episodes": 9, "updates": 17, "rounds": 4, "wall_seconds": 12.4, "validation": None}
+
+
+class _RecordingWriter:
+    made: list = []
+
+    def __init__(self, logdir, **kw):
+        self.made.append((logdir, kw))
+
+    def add_scalar(self, *a, **k):
+        pass
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("rounds_done, purge", [(0, None), (3, 3)])
+def test_a_run_writes_its_config_in_the_config_order_and_purges_tensorboard_past_a_resume(tmp_path, monkeypatch,
+                                                                                          rounds_done, purge):
+    """A resumed run (3 rounds done) asks TensorBoard to drop events logged after round 3 by the killed session;
+    a fresh run purges nothing. config.yaml keeps the config's own key order (name first), not sorted."""
+    import torch.utils.tensorboard
+    import yaml
+
+    monkeypatch.setattr(torch.utils.tensorboard, "SummaryWriter", _RecordingWriter)
+    _RecordingWriter.made = []
+    t = trainer(tmp_path)
+    t.rounds_done = rounds_done
+    t.run(max_rounds=0)
+    assert _RecordingWriter.made == [(str(t.run_dir / "tb"), {"purge_step": purge})]
+    text = (t.run_dir / "config.yaml").read_text()
+    keys = list(yaml.safe_load(text))
+    assert keys[0] == "name" and keys != sorted(keys)
+    assert text.startswith("name: plan\n")

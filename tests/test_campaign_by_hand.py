@@ -473,3 +473,54 @@ def test_the_outcome_plot_stacks_each_combination_s_shares_and_scatters_its_clea
         assert ax.get_position().width / bx.get_position().width == pytest.approx(1.5, rel=1e-6)
     finally:
         real_close(fig)
+
+
+class TickingClock:
+    """time for campaign.py alone: perf_counter ticks one second per reading, from a large start."""
+
+    def __init__(self, start=1e6):
+        self.now = start
+
+    def perf_counter(self):
+        self.now += 1.0
+        return self.now
+
+
+def test_the_progress_lines_count_the_runs_draw_the_bar_and_reach_an_eta_of_zero(tmp_path, monkeypatch):
+    import re
+
+    from viper_sim.missions import campaign as campaign_module
+
+    monkeypatch.setattr(campaign_module, "time", TickingClock())
+    p = tmp_path / "tiny.yaml"
+    p.write_text(TINY_RUN)
+    out = tmp_path / "c"
+    lines = []
+    plan = CampaignPlan.build(p, [0, 1], [("team.size", [1, 2])])
+    result = campaign_module.Campaign(plan, out, workers=1, progress=True, log=lines.append).run()
+    assert lines[0] == "[campaign] 2 combination(s) x 2 seed(s) = 4 runs; 0 already finished, 4 to run on 1 worker(s)"
+    pattern = re.compile(r"^\[campaign\] \[(#*) *\] (\d)/(\d) runs \| (\d+) runs/h \| ETA (\d+m\d\ds) \| "
+                         r"c(\d\d) seed (\d): (.*)$")
+    got = [pattern.match(line).groups() for line in lines[1:]]
+    # seed by seed, each combination of a seed before the next seed; the bar is 24 wide at the end
+    assert [(len(g[0]), int(g[1]), int(g[2]), int(g[5]), int(g[6])) for g in got] == [
+        (6, 1, 4, 0, 0), (12, 2, 4, 1, 0), (18, 3, 4, 0, 1), (24, 4, 4, 1, 1)]
+    # two steps clear neither the 1- nor the 2-agent team's map: each run says how it ended
+    assert [g[7] for g in got] == ["fail (steps)"] * 4
+    # the clock ticks: the rate is runs done over the time so far, and the ETA the mean time of a run times the
+    # runs left, 0 at the last
+    for k, g in enumerate(got, start=1):
+        el = 3600 * k / int(g[3])
+        mins, secs = re.match(r"(\d+)m(\d\d)s", g[4]).groups()
+        assert 60 * int(mins) + int(secs) == pytest.approx(el / k * (4 - k), abs=1)
+    assert got[-1][4] == "0m00s"
+    assert 0 < result["wall_s_this_session"] < 1000   # clock ticks, not the clock's reading
+    # resumed with one more seed: the 4 finished runs are counted first
+    lines.clear()
+    plan = CampaignPlan.build(p, [0, 1, 2], [("team.size", [1, 2])])
+    result = campaign_module.Campaign(plan, out, workers=1, progress=True, log=lines.append).run()
+    assert lines[0] == "[campaign] 2 combination(s) x 3 seed(s) = 6 runs; 4 already finished, 2 to run on 1 worker(s)"
+    got = [pattern.match(line).groups() for line in lines[1:]]
+    assert [(len(g[0]), int(g[1]), int(g[2]), int(g[5]), int(g[6])) for g in got] == [(20, 5, 6, 0, 2),
+                                                                                    (24, 6, 6, 1, 2)]
+    assert result["complete"] and result["runs_done"] == 6

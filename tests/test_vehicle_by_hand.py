@@ -1496,10 +1496,9 @@ def test_a_fleet_reports_four_battery_cells_only_above_half_a_kilogram(monkeypat
             assert fleet.cells == cells, mass
 
 
-@pytest.mark.xfail(strict=True, reason="library bug, mavlink/vehicle/mission.py _item_problem and item_target: a "
-                   "LOCAL_NED mission item whose altitude is NaN is acknowledged (MAV_MISSION_ACCEPTED) without a "
-                   "fence check and then flown to a NaN target")
 def test_a_local_mission_item_without_an_altitude_is_never_flown_to_a_nan_point():
+    # found by this test (sixth session): the item was acknowledged and flown to (x, y, NaN); a NaN altitude now
+    # keeps the current one, as the global frames read it
     v, fleet, link = vehicle()
     ack = upload(v, link, [item(0, 10000, 0, math.nan)])          # 1 m north, altitude NaN
     result(v, link, ARM, 1.0)

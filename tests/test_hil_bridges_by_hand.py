@@ -726,3 +726,65 @@ def test_a_lockstep_step_waits_for_each_engaged_vehicle_until_the_late_timeout_a
     s = [(v.stats.answered_steps, v.stats.late_steps, v.stats.unanswered_steps, v.stats.not_waited_steps)
          for v in (prompt, late, silent, booting)]
     assert s == [(1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1)]   # armed and silent: late; disarmed: not
+
+
+def test_a_repeated_frame_does_not_end_the_read_of_the_datagrams_behind_it():
+    v = ArduPilotVehicle(0, "127.0.0.1", 0, None, None)
+    v.sock.close()
+    v.sock = DatagramSocket([servo16(1)])
+    v.receive(now=1.0)
+    v.pending = None                                   # frame 1 stepped
+    v.sock = DatagramSocket([servo16(1), servo16(2)])  # frame 1 again (its reply was lost), then frame 2
+    v.receive(now=2.0)
+    assert v.stats.repeated_frames == 1 and v.owed_repeats == 1
+    assert v.pending is not None and v.pending.frame_count == 2 and v.last_frame == 2
+
+
+def test_fields_go_in_mavlinks_wire_order_worked_out_afresh(monkeypatch):
+    # MAVLink 2 puts a message's fields largest type first, in declaration order among equals: HEARTBEAT declares
+    # type, autopilot, base_mode, custom_mode (uint32), system_status, mavlink_version; custom_mode goes first
+    monkeypatch.setattr(pb, "_DECLARED_AT", {})       # nothing worked out yet
+    hb = mavlink.MAVLink_heartbeat_message
+    assert pb._wire_order(hb, ("t", "a", "b", "c", "s", "v")) == ["c", "t", "a", "b", "s", "v"]
+    assert pb._DECLARED_AT[hb] == [3, 0, 1, 2, 4, 5]
+    assert pb._wire_order(hb, ("t", "a", "b", "c", "s", "v")) == ["c", "t", "a", "b", "s", "v"]   # from the cache
+    # arrays are flattened in place: HIL_ACTUATOR_CONTROLS is time_usec (uint64), controls (float[16]), mode, flags
+    act = mavlink.MAVLink_hil_actuator_controls_message
+    assert act.fieldnames == ["time_usec", "controls", "mode", "flags"]
+    assert pb._wire_order(act, (1, [0.5] * 16, 2, 3)) == [1, 3] + [0.5] * 16 + [2]   # flags is a uint64 too
+
+
+class CountingPort:
+    def __init__(self, connected):
+        self.conn = object() if connected else None
+        self.accepts = 0
+
+    def accept(self):
+        self.accepts += 1
+        return False
+
+
+def test_a_connected_vehicle_looks_for_a_new_connection_every_50_steps_and_a_waiting_one_every_step():
+    v = Px4Vehicle(0, CountingPort(connected=True), motor_map("x500", "px4"), None, 1, 51)
+    asked = []
+    for step in range(1, 102):
+        before = v.port.accepts
+        v.poll_accept()
+        if v.port.accepts > before:
+            asked.append(step)
+    assert asked == [1, 51, 101]
+    v = Px4Vehicle(0, CountingPort(connected=False), motor_map("x500", "px4"), None, 1, 51)
+    for _ in range(5):
+        v.poll_accept()
+    assert v.port.accepts == 5
+
+
+def test_a_serial_bridge_refuses_a_scene_of_several_drones(monkeypatch):
+    from types import SimpleNamespace
+
+    pytest.importorskip("serial")
+    serial_port(monkeypatch, SerialLink())
+    cfg = Px4BridgeConfig(serial="serial:/dev/ttyACM0:921600", lockstep=False)
+    with pytest.raises(ConfigError) as err:
+        pb.Px4Bridge(SimpleNamespace(dt=0.002, n=2, airframe="x500"), cfg)
+    assert str(err.value) == "px4 bridge over serial flies one vehicle, the scene has 2."

@@ -524,3 +524,42 @@ def test_the_progress_lines_count_the_runs_draw_the_bar_and_reach_an_eta_of_zero
     assert [(len(g[0]), int(g[1]), int(g[2]), int(g[5]), int(g[6])) for g in got] == [(20, 5, 6, 0, 2),
                                                                                     (24, 6, 6, 1, 2)]
     assert result["complete"] and result["runs_done"] == 6
+
+
+def test_the_tasks_handed_to_the_dispatcher_name_their_run_and_where_it_runs(tmp_path, monkeypatch):
+    import viper_sim.evaluation.harness as harness
+    from viper_sim.missions import campaign as campaign_module
+
+    handed = []
+
+    def local(tasks, workers, on_result, fn=None):
+        handed.append(("local", workers, [dict(t) for t in tasks]))
+        for t in tasks:
+            on_result(fn(t))
+
+    def ray(tasks, address, on_result, ray_module=None, fn=None):
+        handed.append(("ray", address, [dict(t) for t in tasks]))
+        for t in tasks:
+            on_result(fn(t))
+
+    monkeypatch.setattr(harness, "dispatch_local", local)
+    monkeypatch.setattr(harness, "dispatch_ray", ray)
+    p = tmp_path / "tiny.yaml"
+    p.write_text(TINY_RUN)
+    plan = CampaignPlan.build(p, [3, 5], [("team.size", [1, 2])], sets={"limits.max_steps": 1})
+    out = tmp_path / "c"
+    campaign_module.Campaign(plan, out, workers=3, progress=False).run()
+    ((kind, workers, tasks),) = handed
+    assert (kind, workers) == ("local", 3)
+    want = [{"mission": str(p.resolve()), "overrides": plan.overrides({"team.size": size}, seed),
+             "folder": str(run_folder(out, c, seed)), "combo": c, "seed": seed, "ship": False, "local": True}
+            for seed in (3, 5) for c, size in enumerate((1, 2))]
+    assert tasks == want
+    assert tasks[0]["overrides"] == {"outputs.gif_2d": False, "outputs.video_3d": False, "limits.max_steps": 1,
+                                     "team.size": 1, "seed": 3}
+    handed.clear()
+    campaign_module.Campaign(plan, tmp_path / "r", ray_address="ray://head:10001", progress=False).run()
+    ((kind, address, tasks),) = handed
+    assert (kind, address) == ("ray", "ray://head:10001")
+    assert [(t["ship"], t["local"]) for t in tasks] == [(True, False)] * 4
+    assert finished_summary(run_folder(tmp_path / "r", 1, 5))["steps"] == 1   # shipped back and written

@@ -1508,3 +1508,13 @@ def test_a_local_mission_item_without_an_altitude_is_never_flown_to_a_nan_point(
         for _ in range(3):
             v.tick()
     assert all(np.isfinite(o[2]).all() for o in fleet.model.orders if o[0] == "position")
+
+
+def test_a_local_item_without_an_altitude_targets_its_point_at_the_current_altitude():
+    v, fleet, link = vehicle(origin=(1.0, 2.0, 0.5))
+    put(fleet, (1.5, 2.5, 1.25))
+    nan_z = MissionItem(0, 1, 16, 0, 1, 0.0, 0.0, 0.0, math.nan, 10000, -5000, math.nan)   # LOCAL_NED, z NaN
+    # 1 m north, 0.5 m west of the origin (1, 2, 0.5): arena (0.5, 3.0); the height kept: 1.25 m
+    assert v.mission_protocol.item_target(nan_z).tolist() == [0.5, 3.0, 1.25]
+    with_z = MissionItem(0, 1, 16, 0, 1, 0.0, 0.0, 0.0, math.nan, 10000, -5000, -1.0)       # 1 m above the origin
+    assert v.mission_protocol.item_target(with_z).tolist() == [0.5, 3.0, 1.5]

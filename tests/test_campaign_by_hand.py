@@ -563,3 +563,57 @@ def test_the_tasks_handed_to_the_dispatcher_name_their_run_and_where_it_runs(tmp
     assert (kind, address) == ("ray", "ray://head:10001")
     assert [(t["ship"], t["local"]) for t in tasks] == [(True, False)] * 4
     assert finished_summary(run_folder(tmp_path / "r", 1, 5))["steps"] == 1   # shipped back and written
+
+
+def test_a_plan_read_back_without_its_newer_keys_gets_their_defaults(mission):
+    plan = CampaignPlan.build(mission, [0, 2], [("team.size", [2, 3])])
+    d = plan.to_dict()
+    del d["mission_sha256"], d["listed"]   # a plan file written before these keys existed
+    back = CampaignPlan.from_dict(d)
+    assert back.mission_sha256 == "" and back.listed == []
+    assert (back.mission, back.seeds, back.vary) == (plan.mission, [0, 2], [("team.size", [2, 3])])
+
+
+def test_paired_comparison_skips_a_combination_without_runs_and_takes_a_percentage_of_any_positive_length():
+    combos = [{"index": 0, "label": "ideal", "values": {"flight.fidelity": "ideal"}},
+              {"index": 1, "label": "mujoco", "values": {"flight.fidelity": "mujoco"}},
+              {"index": 2, "label": "flow", "values": {"flight.fidelity": "mujoco+flow"}}]
+    rec = [dict(_r(True, length=0.5, steps=2), combo=0, seed=0), dict(_r(True, length=0.75, steps=3), combo=1, seed=0)]
+    (g,) = paired_comparison(combos, rec, "flight.fidelity", "ideal")   # flow has no runs: no pair, no error
+    assert g["combination"] == "mujoco" and g["mean_length_change_m"] == pytest.approx(0.25)
+    assert g["mean_length_change_pct"] == pytest.approx(50.0)   # a baseline under 1 m still has a percentage
+
+
+def test_the_campaign_table_text_gap_header_and_rows(tmp_path):
+    import re
+
+    def combo(index, label, values, runs):
+        info = {"index": index, "label": label, "values": values, "fidelity": "ideal", "length_budget_m": 100.0}
+        recs = [_r(True, end="success", length=12.345, steps=4, tcr=1.0, bcr=1.0)] * runs
+        return combination_stats(recs, info, 1)
+
+    gap = [{"combination": "flight.fidelity=mujoco", "true_success_rate": 0.5, "baseline_true_success_rate": 0.75,
+            "true_success_drop": 0.25, "seeds_outcome_differs": 3, "seeds": 4, "seeds_lost": [1, 2],
+            "seeds_gained": [3]}]
+    c0 = combo(0, "flight.fidelity=ideal", {"flight.fidelity": "ideal"}, 1)
+    c1 = combo(1, "flight.fidelity=mujoco", {"flight.fidelity": "mujoco"}, 0)
+    result = {"plan": {"mission": "/x/m.yaml", "seeds": [0]}, "combinations": [c0, c1], "runs_done": 1,
+              "runs_total": 2, "complete": False, "sim_to_real_gap": gap, "clearing_comparison": []}
+    lines = format_campaign(result).splitlines()
+    assert lines[1] == "sim-to-real gap (true success, paired by seed):"
+    assert lines[2] == ("  flight.fidelity=mujoco: 50.0 % vs 75.0 % ideal = drop 25.0 points; outcome differs on "
+                        "3/4 seeds (lost 2, gained 1)")
+    head = lines[3]
+    for column in ("#", "true success % [95% CI]", "believed %", "cleared % true/bel", "false-clear runs %",
+                   "FC steps", "pos err m", "length m", "steps", "decide s", "wall s", "combination"):
+        assert re.search(rf"(^| ){re.escape(column)}( |$)", head), column   # the name alone, right-aligned
+    one, none = lines[4], lines[5]
+    lo, hi = wilson(1, 1, Z95)
+    assert f"100.0 [{100 * lo:.1f}, 100.0]" in one and "12.3 " in one and "12.345" not in one   # one decimal
+    assert one.endswith("flight.fidelity=ideal (1/1 runs)")
+    # a combination with no finished run: a dash in every figure
+    cells = none.split()
+    assert cells[0] == "1" and cells[1] == "-" and cells.count("-") >= 8 and none.endswith("(0/1 runs)")
+    # a varied fidelity without a gap yet says so
+    result["sim_to_real_gap"] = []
+    assert format_campaign(result).splitlines()[1] == "sim-to-real gap: no ideal twin with finished runs yet"

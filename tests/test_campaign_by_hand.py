@@ -617,3 +617,52 @@ def test_the_campaign_table_text_gap_header_and_rows(tmp_path):
     # a varied fidelity without a gap yet says so
     result["sim_to_real_gap"] = []
     assert format_campaign(result).splitlines()[1] == "sim-to-real gap: no ideal twin with finished runs yet"
+
+
+def test_collect_pairs_the_finished_runs_for_the_gap_and_the_clearing_comparison(mission, tmp_path):
+    from viper_sim.missions.campaign import PLAN, collect
+
+    vary = [("flight.fidelity", ["ideal", "mujoco"]), ("sensing.clearing", ["nominal", "conservative"])]
+    plan = CampaignPlan.build(mission, [0, 1], vary)
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / PLAN).write_text(json.dumps(plan.to_dict()))
+    infos = [{"index": i, "values": v, "label": " ".join(f"{k}={x}" for k, x in v.items()), "fidelity": "ideal",
+              "length_budget_m": 100.0} for i, v in enumerate(plan.combinations())]
+    for i, v in enumerate(plan.combinations()):
+        for seed in (0, 1):
+            ok = v["flight.fidelity"] == "ideal" or seed == 0   # mujoco loses seed 1
+            folder = run_folder(out, i, seed)
+            folder.mkdir(parents=True)
+            (folder / "summary.json").write_text(json.dumps(dict(
+                _summary(success=ok, true_success=ok, end="success" if ok else "steps"), complete=True)))
+    r = collect(out, infos)
+    assert r["complete"] and r["runs_done"] == r["runs_total"] == 8
+    assert [(g["baseline"], g["combination"], g["seeds_lost"]) for g in r["sim_to_real_gap"]] == [
+        ("flight.fidelity=ideal sensing.clearing=nominal", "flight.fidelity=mujoco sensing.clearing=nominal", [1]),
+        ("flight.fidelity=ideal sensing.clearing=conservative", "flight.fidelity=mujoco sensing.clearing=conservative",
+         [1])]
+    assert [(g["baseline"], g["combination"]) for g in r["clearing_comparison"]] == [
+        ("flight.fidelity=ideal sensing.clearing=nominal", "flight.fidelity=ideal sensing.clearing=conservative"),
+        ("flight.fidelity=mujoco sensing.clearing=nominal", "flight.fidelity=mujoco sensing.clearing=conservative")]
+
+
+def test_the_table_s_clearing_lines_footnote_position_error_and_incomplete_note():
+    info = {"index": 0, "label": "sensing.clearing=conservative", "values": {"sensing.clearing": "conservative"},
+            "fidelity": "mujoco", "length_budget_m": 100.0}
+    c = combination_stats([_r(True, end="success", err=0.04)], info, 2)
+    cmp_ = {"combination": "sensing.clearing=conservative", "seeds": 3, "false_clearance_share": 0.0,
+            "baseline_false_clearance_share": 2 / 3, "true_success_rate": 1 / 3, "baseline_true_success_rate": 1.0,
+            "mean_length_change_pct": 12.345, "mean_steps_change": 1.5}
+    result = {"plan": {"mission": "/x/m.yaml", "seeds": [0, 1]}, "combinations": [c], "runs_done": 1,
+              "runs_total": 2, "complete": False, "sim_to_real_gap": [], "clearing_comparison": [cmp_]}
+    lines = format_campaign(result).splitlines()
+    row = next(line for line in lines if line.endswith("(1/2 runs)"))
+    assert " 0.040 " in row   # the final position error to the millimetre
+    assert ("length: the paper's way (a run that did not truly succeed counts as the budget); pos err: final "
+            "estimate error, arena metres, mean over agents; decide s: planning per step") in lines
+    assert ("clearing: sensing.clearing=conservative vs nominal on 3 seeds: false-clearance runs 0.0 % vs 66.7 %, "
+            "true success 33.3 % vs 100.0 %, length +12.3 %, steps +1.5") in lines   # signed
+    assert lines[-1] == "(incomplete: 1 of 2 runs; rerun the same command to resume)"
+    result.update(complete=True, runs_done=2)
+    assert not any(line.startswith("(incomplete") for line in format_campaign(result).splitlines())

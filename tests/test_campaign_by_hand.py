@@ -666,3 +666,20 @@ def test_the_table_s_clearing_lines_footnote_position_error_and_incomplete_note(
     assert lines[-1] == "(incomplete: 1 of 2 runs; rerun the same command to resume)"
     result.update(complete=True, runs_done=2)
     assert not any(line.startswith("(incomplete") for line in format_campaign(result).splitlines())
+
+
+def test_a_folder_without_a_plan_and_a_folder_with_another_plan_are_refused_in_full(mission, tmp_path):
+    from viper_sim.missions import campaign as campaign_module
+    from viper_sim.missions.campaign import read_plan
+
+    with pytest.raises(ConfigError, match=r": no campaign_plan\.json; not a campaign folder\.$"):
+        read_plan(tmp_path)
+    p = tmp_path / "tiny.yaml"
+    p.write_text(TINY_RUN)
+    out = tmp_path / "c"
+    campaign_module.Campaign(CampaignPlan.build(p, [0], [("team.size", [1])]), out, progress=False).run()
+    other = CampaignPlan.build(p, [0], [("team.size", [2])])
+    with pytest.raises(ConfigError) as err:
+        campaign_module.Campaign(other, out, progress=False).run()
+    assert str(err.value) == (f"{out} holds a campaign with another plan (vary differ); rerun it with the same "
+                              "arguments to resume (other --seeds are fine) or choose another --out.")

@@ -558,10 +558,11 @@ def test_the_tasks_handed_to_the_dispatcher_name_their_run_and_where_it_runs(tmp
     assert tasks[0]["overrides"] == {"outputs.gif_2d": False, "outputs.video_3d": False, "limits.max_steps": 1,
                                      "team.size": 1, "seed": 3}
     handed.clear()
-    campaign_module.Campaign(plan, tmp_path / "r", ray_address="ray://head:10001", progress=False).run()
+    one_seed = CampaignPlan.build(p, [5], [("team.size", [1, 2])], sets={"limits.max_steps": 1})
+    campaign_module.Campaign(one_seed, tmp_path / "r", ray_address="ray://head:10001", progress=False).run()
     ((kind, address, tasks),) = handed
     assert (kind, address) == ("ray", "ray://head:10001")
-    assert [(t["ship"], t["local"]) for t in tasks] == [(True, False)] * 4
+    assert [(t["ship"], t["local"]) for t in tasks] == [(True, False)] * 2
     assert finished_summary(run_folder(tmp_path / "r", 1, 5))["steps"] == 1   # shipped back and written
 
 

@@ -115,7 +115,9 @@ def _compare(kept: BeliefSight, belief, radius, cells):
             assert np.array_equal(np.sort(a), np.sort(b)), f"{kind} footprint from {rc} is stale"
 
 
-@pytest.mark.parametrize("radius", [1.5, 2.0, 3.0])
+# 6 cells: a change invalidates footprints up to a radius plus two cells away, on both sides (a window of twice
+# that); with only radius-sized windows the small radii still pass, 6 does not (a hand-planted bug, sixth session)
+@pytest.mark.parametrize("radius", [1.5, 2.0, 3.0, 6.0])
 def test_memory_equals_fresh_footprints_as_a_belief_is_discovered(radius):
     """A belief discovered the way the world discovers it: unknown cells become known free or known
     occupied, a few blobs at a time, on a map with walls and pillars. After every change the remembered

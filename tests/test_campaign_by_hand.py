@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from statistics import NormalDist
 
 import numpy as np
@@ -684,3 +685,17 @@ def test_a_folder_without_a_plan_and_a_folder_with_another_plan_are_refused_in_f
         campaign_module.Campaign(other, out, progress=False).run()
     assert str(err.value) == (f"{out} holds a campaign with another plan (vary differ); rerun it with the same "
                               "arguments to resume (other --seeds are fine) or choose another --out.")
+
+
+def test_a_plan_holds_its_mission_s_sha256_and_names_a_missing_mission_and_an_unvaried_one(mission, tmp_path):
+    import hashlib
+
+    from viper_sim.missions.campaign import combo_label
+
+    plan = CampaignPlan.build(mission, [0])
+    assert plan.mission_sha256 == hashlib.sha256(b"name: m\n").hexdigest()
+    missing = tmp_path / "none.yaml"
+    with pytest.raises(ConfigError, match=rf"^campaign: mission file {re.escape(repr(str(missing)))} does not exist"):
+        CampaignPlan.build(missing, [0])
+    assert combo_label({}) == "(the mission as written)"
+    assert combo_label({"a": True, "b": None, "c": 2}) == "a=true b=null c=2"

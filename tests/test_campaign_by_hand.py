@@ -652,7 +652,7 @@ def test_collect_pairs_the_finished_runs_for_the_gap_and_the_clearing_comparison
 def test_the_table_s_clearing_lines_footnote_position_error_and_incomplete_note():
     info = {"index": 0, "label": "sensing.clearing=conservative", "values": {"sensing.clearing": "conservative"},
             "fidelity": "mujoco", "length_budget_m": 100.0}
-    c = combination_stats([_r(True, end="success", err=0.04)], info, 2)
+    c = combination_stats([_r(True, end="success", err=0.04, bound=1, of=4)], info, 2)
     cmp_ = {"combination": "sensing.clearing=conservative", "seeds": 3, "false_clearance_share": 0.0,
             "baseline_false_clearance_share": 2 / 3, "true_success_rate": 1 / 3, "baseline_true_success_rate": 1.0,
             "mean_length_change_pct": 12.345, "mean_steps_change": 1.5}
@@ -665,6 +665,7 @@ def test_the_table_s_clearing_lines_footnote_position_error_and_incomplete_note(
             "estimate error, arena metres, mean over agents; decide s: planning per step") in lines
     assert ("clearing: sensing.clearing=conservative vs nominal on 3 seeds: false-clearance runs 0.0 % vs 66.7 %, "
             "true success 33.3 % vs 100.0 %, length +12.3 %, steps +1.5") in lines   # signed
+    assert "k-sigma bound failed at 25.0 % of agent-steps: sensing.clearing=conservative" in lines   # 1 of 4
     assert lines[-1] == "(incomplete: 1 of 2 runs; rerun the same command to resume)"
     result.update(complete=True, runs_done=2)
     assert not any(line.startswith("(incomplete") for line in format_campaign(result).splitlines())

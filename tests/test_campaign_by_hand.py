@@ -700,3 +700,35 @@ def test_a_plan_holds_its_mission_s_sha256_and_names_a_missing_mission_and_an_un
         CampaignPlan.build(missing, [0])
     assert combo_label({}) == "(the mission as written)"
     assert combo_label({"a": True, "b": None, "c": 2}) == "a=true b=null c=2"
+
+
+def test_a_run_believed_but_not_truly_successful_says_so_in_its_progress_line(tmp_path, monkeypatch):
+    from viper_sim.episode.runner import Arrival
+    from viper_sim.missions import campaign as campaign_module
+    from viper_sim.missions import mission as mission_module
+
+    class Staying:
+        """Believes it flies to every target; truly never leaves its start."""
+
+        teleports, name, timings = False, "staying", {}
+
+        def start(self, xy):
+            self.xy = np.asarray(xy, float).copy()
+            return Arrival(self.xy.copy(), self.xy.copy())
+
+        def move(self, targets, hold):
+            return Arrival(self.xy.copy(), np.asarray(targets, float).copy(), 1.0)
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(mission_module, "make_mover", lambda checked, seed, **kw: Staying())
+    p = tmp_path / "tiny.yaml"
+    p.write_text(TINY_RUN)
+    plan = CampaignPlan.build(p, [0], sets={"flight.fidelity": "mujoco", "map.sensor_range_m": 20.0,
+                                            "limits.max_steps": 10})
+    lines = []
+    result = campaign_module.Campaign(plan, tmp_path / "c", progress=True, log=lines.append).run()
+    (r,) = result["runs"]
+    assert r["success"] is True and r["true_success"] is False   # the believed world cleared, the true one not
+    assert lines[-1].endswith("| c00 seed 0: believed success")

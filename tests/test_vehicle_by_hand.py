@@ -1518,3 +1518,12 @@ def test_a_local_item_without_an_altitude_targets_its_point_at_the_current_altit
     assert v.mission_protocol.item_target(nan_z).tolist() == [0.5, 3.0, 1.25]
     with_z = MissionItem(0, 1, 16, 0, 1, 0.0, 0.0, 0.0, math.nan, 10000, -5000, -1.0)       # 1 m above the origin
     assert v.mission_protocol.item_target(with_z).tolist() == [0.5, 3.0, 1.5]
+
+
+def test_a_fleet_started_without_a_port_base_talks_from_px4_sitls_first_port(monkeypatch):
+    import viper_sim.mavlink.vehicle.fleet as F
+
+    made = []
+    monkeypatch.setattr(F, "VehicleFleet", lambda model, origins, **kw: made.append(kw) or kw)   # no sockets
+    F.start_fleet(1)
+    assert made[0]["port_base"] == 14540 and made[0]["gcs_port"] is None

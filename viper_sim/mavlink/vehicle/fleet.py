@@ -179,8 +179,8 @@ def start_fleet(count: int, *, airframe: str = "crazyflie2", model: str = "kinem
     starts_enu: (count, 3) take-off points in arena metres (default: free cells near the map's start,
     or a row 1 m apart without a map). With a map the geofence is its extent (arena metres) and
     ``alt_max_m`` (default 3 wall heights); ``params`` overrides any parameter (px4.PARAMS names).
-    ``model="mujoco"`` drones must stand clear of the walls (their rotor tips plus 3 cm): a start
-    closer is refused in one sentence naming the wall's cell. ``autopilot``: ``px4`` or ``ardupilot``
+    ``model="mujoco"`` drones must stand clear of the walls (their rotor tips: the airframe's radius): a
+    start closer is refused in one sentence naming the wall's cell. ``autopilot``: ``px4`` or ``ardupilot``
     (ArduCopter's modes and HEARTBEAT, for ground software that speaks ArduPilot). ``local_frame``:
     ``takeoff`` (each vehicle's LOCAL_POSITION_NED from its own take-off point, as an EKF starts) or ``arena``
     (one shared frame from the arena origin, as a motion-capture or lighthouse system gives; home is still the

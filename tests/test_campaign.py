@@ -275,13 +275,7 @@ def test_the_demo_campaign_file_validates(capsys):
     assert "valid campaign: 4 combination(s) x 12 seed(s) of demo.yaml" in capsys.readouterr().out
 
 
-def test_ctrl_c_stops_the_campaign_and_the_cut_run_is_run_again(tmp_path):
-    # The belief search plans each step: about 0.8 s a run here, where greedy's runs took 0.1 s, so the five runs
-    # left after the first summary could all end before a test process starved on a loaded machine sent the
-    # signal (seen once: the campaign finished, exit 0).
-    mission = tmp_path / "slow.yaml"
-    mission.write_text(TINY.replace("planner: greedy", "planner: search-fast"))
-    reference = run_campaign(mission, SEEDS, VARY, out=tmp_path / "reference", workers=1, progress=False)
+def test_ctrl_c_stops_the_campaign_and_the_cut_run_is_run_again(uninterrupted, mission, tmp_path):
     out = tmp_path / "sigint"
     cmd = [sys.executable, "-m", "viper_sim.cli", "campaign", str(mission), "--seeds", "0:3", "--vary",
            "team.size=2,3", "--workers", "1", "--out", str(out), "--quiet"]
@@ -290,12 +284,11 @@ def test_ctrl_c_stops_the_campaign_and_the_cut_run_is_run_again(tmp_path):
     deadline = time.monotonic() + 120
     while len(_summaries(out)) < 1 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.01)
-    assert proc.poll() is None, "the campaign ended before the signal could cut it"
     os.killpg(proc.pid, signal.SIGINT)
     assert proc.wait(timeout=60) == 130  # the campaign stops; it does not go on to the next run
     assert len(_summaries(out)) < 6 and not (out / RESULT).exists()
     subprocess.run(cmd, cwd=REPO, check=True, capture_output=True)
-    assert table_without_timing(read_campaign(out)) == table_without_timing(reference)
+    assert table_without_timing(read_campaign(out)) == table_without_timing(uninterrupted[1])
 
 
 def test_a_word_yaml_reads_as_a_boolean_still_names_its_choice(mission, tmp_path):

@@ -279,8 +279,10 @@ def test_ctrl_c_stops_the_campaign_and_the_cut_run_is_run_again(uninterrupted, m
     out = tmp_path / "sigint"
     cmd = [sys.executable, "-m", "viper_sim.cli", "campaign", str(mission), "--seeds", "0:3", "--vary",
            "team.size=2,3", "--workers", "1", "--out", str(out), "--quiet"]
+    # SIGINT's default action in the child: a shell starts a background job with SIGINT ignored, and a child
+    # inherits that (pytest run with `&` then saw the campaign ignore Ctrl-C and exit 0)
     proc = subprocess.Popen(cmd, cwd=REPO, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stderr=subprocess.DEVNULL, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while len(_summaries(out)) < 1 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.01)

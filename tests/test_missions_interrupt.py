@@ -26,8 +26,11 @@ def start(tmp_path):
     path = tmp_path / "long.yaml"
     path.write_text(yaml.safe_dump(MISSION))
     out = tmp_path / "out"
+    # SIGINT's default action in the child: a shell starts a background job with SIGINT ignored, and a child
+    # inherits that (pytest run with `&` then saw the mission ignore Ctrl-C and exit 0)
     proc = subprocess.Popen([sys.executable, "-m", "viper_sim.cli", "run", str(path), "--out", str(out), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     return proc, out
 
 

@@ -610,9 +610,8 @@ def test_the_flight_video_looks_down_on_the_map_s_middle_and_marks_each_drone_in
     assert frame.shape == (48, 64, 3)
     (r,) = RecordingRenderer.made
     ((lookat, distance, elevation, azimuth),) = r.cameras
-    # the map spans x in [0, 8], y in [0, 4] m (cell centres from 0.2): its middle (4, 2) x 0.5, on the floor,
-    # within half a cell
-    assert lookat[2] == 0.0 and np.abs(lookat[:2] - [2.0, 1.0]).max() <= 0.5 * 0.4 * scale + 1e-9
+    # the map spans x in [0, 8], y in [0, 4] m (cell centres from 0.2): its middle (4, 2) x 0.5, on the floor
+    assert lookat[2] == 0.0 and np.abs(lookat[:2] - [2.0, 1.0]).max() <= 1e-9
     assert distance == pytest.approx(1.25 * 8.0 * scale) and elevation == -55.0 and azimuth == 90.0
     # a sphere per drone (mjv_initGeom gives a sphere its radius on all three axes), 2 % of the map's longer
     # side, in its agent colour dimmed to 40 %, opaque, lit by itself;

@@ -221,8 +221,9 @@ class FlightMover:
         cam = mujoco.MjvCamera()
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         w, h = self.occ.size_m
-        ox, oy = self.occ.origin
-        cam.lookat[:] = [*self.frame.map_to_arena([ox + w / 2, oy + h / 2]), 0.0]
+        ox, oy = self.occ.origin  # the centre of cell (0, 0): the map spans origin - cell / 2 to that + size
+        c = self.occ.cell_size
+        cam.lookat[:] = [*self.frame.map_to_arena([ox + (w - c) / 2, oy + (h - c) / 2]), 0.0]
         cam.distance = 1.25 * max(w, h) * self.frame.arena_scale
         cam.elevation = -55.0
         cam.azimuth = 90.0

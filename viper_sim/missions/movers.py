@@ -221,9 +221,8 @@ class FlightMover:
         cam = mujoco.MjvCamera()
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         w, h = self.occ.size_m
-        ox, oy = self.occ.origin  # the centre of cell (0, 0): the map spans origin - cell / 2 to that + size
-        c = self.occ.cell_size
-        cam.lookat[:] = [*self.frame.map_to_arena([ox + (w - c) / 2, oy + (h - c) / 2]), 0.0]
+        middle = self.occ.cell_to_world([(self.occ.rows - 1) / 2, (self.occ.cols - 1) / 2])  # of the map's cells
+        cam.lookat[:] = [*self.frame.map_to_arena(middle), 0.0]
         cam.distance = 1.25 * max(w, h) * self.frame.arena_scale
         cam.elevation = -55.0
         cam.azimuth = 90.0

@@ -155,8 +155,9 @@ class Mission:
             return np.array([s.home_point[0], s.home_point[1], here[2]])
         if item.frame == mavlink.MAV_FRAME_LOCAL_NED:
             # a NaN altitude keeps the current one, as in the global frames (not a NaN point to fly to)
-            target = s.arena_from_ned([item.x / 1e4, item.y / 1e4, item.z if math.isfinite(item.z) else 0.0])
-            if not math.isfinite(item.z):
+            has_z = math.isfinite(item.z)
+            target = s.arena_from_ned([item.x / 1e4, item.y / 1e4, item.z if has_z else 0.0])
+            if not has_z:
                 target[2] = here[2]
             return target
         if item.frame == mavlink.MAV_FRAME_MISSION:
